@@ -1,0 +1,29 @@
+# The dual-arm description: which arms, where their bases stand, and the plant's
+# deviations from the URDF the controller uses. Read by every node (`/**`).
+/**:
+  ros__parameters:
+    description:
+      arm_names: [arm1, arm2]          # order fixes the stacking of every vector
+      # Coupling graph of the cross-coupling error e_c = (I + alpha (L x I)) e.
+      # complete | chain | ring (identical for two arms).
+      coupling: complete
+      gravity_m_s2: [0.0, 0.0, -9.81]
+      arm1:
+        urdf: urdf/rrr_arm.urdf        # relative to the repository / share root
+        joint_prefix: arm1_            # arm1_joint1, arm1_joint2, ...
+        base_xyz_m: [0.0, -0.5, 0.0]   # in world
+        base_rpy_rad: [0.0, 0.0, 0.0]
+        tool_frame: tool0
+        # Reflected actuator (rotor) inertia on every joint, known to the
+        # controller's nominal model too (see shared/spec/paper.md).
+        rotor_inertia_kgm2: 0.1
+        # Plant only: link masses and rotational inertias x this factor.
+        plant_mass_scale: 1.0
+      arm2:
+        urdf: urdf/rrr_arm.urdf
+        joint_prefix: arm2_
+        base_xyz_m: [0.0, 0.5, 0.0]
+        base_rpy_rad: [0.0, 0.0, 0.0]
+        tool_frame: tool0
+        rotor_inertia_kgm2: 0.1
+        plant_mass_scale: 1.2          # "each robot has a different modelling error"

@@ -1,0 +1,1 @@
+"""dualarm controller: synchronous sliding-mode control laws and the controller node."""

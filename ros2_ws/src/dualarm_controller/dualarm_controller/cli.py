@@ -1,0 +1,102 @@
+"""`dualarm`: the project's command line.
+
+Bad input (a malformed file, an unknown controller, a wrong argument) ends with
+status 2 and one line naming the culprit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from dualarm_msgs_util.config import ConfigError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, status 2
+        self.exit(EXIT_USAGE, f"dualarm: error: {message}\n")
+
+
+def _progress_printer(stream=sys.stderr):
+    state = {"last": -1.0}
+    interactive = stream.isatty()
+
+    def show(controller: str, t_s: float, total_s: float) -> None:
+        pct = 100.0 * t_s / total_s if total_s else 100.0
+        if interactive:
+            stream.write(f"\r  {controller:>10}: {t_s:5.1f} / {total_s:.0f} s ({pct:3.0f} %)")
+            if t_s >= total_s:
+                stream.write("\n")
+        elif pct >= state["last"] + 25.0 or t_s >= total_s:
+            state["last"] = pct
+            stream.write(f"  {controller}: {t_s:.1f} / {total_s:.0f} s ({pct:.0f} %)\n")
+        if t_s >= total_s:
+            state["last"] = -1.0
+        stream.flush()
+
+    return show
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .experiment import headless_study
+
+    if not args.headless:
+        sys.stderr.write("dualarm: the node-graph study is not available yet; running "
+                         "--headless\n")
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers:
+        raise ValueError("--controllers: give at least one controller name")
+    out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
+    print(f"dualarm study: {', '.join(controllers)} -> {out}", file=sys.stderr)
+    metrics = headless_study(
+        controllers, out, scenario=args.scenario, description=args.description,
+        controller_config=args.config, gain_set=args.gain_set,
+        progress=None if args.quiet else _progress_printer(),
+    )
+    print((out / "report.md").read_text())
+    for name in controllers:
+        rt = metrics[name].get("realtime_factor")
+        if rt:
+            print(f"{name}: {rt:.1f}x real time", file=sys.stderr)
+    print(f"metrics: {out / 'metrics.json'}\nreport:  {out / 'report.md'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="dualarm", description="Synchronous dual-arm control studies.")
+    sub = parser.add_subparsers(dest="verb", required=True, parser_class=_Parser)
+    study = sub.add_parser("study", help="run the paper's study and write metrics and a report")
+    study.add_argument("--headless", action="store_true",
+                       help="run plant and laws in one process, without middleware")
+    study.add_argument("--controllers", default="proposed,ssmc",
+                       help="comma-separated laws (proposed, ssmc, ctc); default proposed,ssmc")
+    study.add_argument("--scenario", help="scenario file (default config/study_paper.yaml)")
+    study.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
+    study.add_argument("--config", help="controller parameters (default config/controller.yaml)")
+    study.add_argument("--gain-set", help="gain set in the controller file (default: its gain_set)")
+    study.add_argument("--out", help="output folder (default runs/<timestamp>)")
+    study.add_argument("--quiet", action="store_true", help="no progress output")
+    study.set_defaults(func=_cmd_study)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError, OSError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        sys.stderr.write(f"dualarm: error: {message}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write("dualarm: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""Controller parameters: the law, its rate and a gain set from config/controller.yaml."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, per_joint, resolve_path
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Per-joint gains, stacked arm1-then-arm2 (length K * n)."""
+
+    alpha: np.ndarray
+    sigma: np.ndarray
+    lam: np.ndarray
+    k: np.ndarray
+    eta: np.ndarray
+    omega0_rad_s: float
+    ctc_kp: np.ndarray
+    ctc_kd: np.ndarray
+    zeta_limit: float = 26.0
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    law: str
+    rate_hz: float
+    gain_set: str
+    gains: Gains
+    source: str
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def load_controller_config(
+    path: str | os.PathLike[str] | None,
+    n_arms: int,
+    n_joints: int,
+    gain_set: str | None = None,
+    law: str | None = None,
+) -> ControllerConfig:
+    """Read the `controller` node's parameters; `gain_set`/`law` override the file."""
+    path = resolve_path(path or "config/controller.yaml")
+    params = node_parameters(path, "controller")
+    return controller_config_from_parameters(params, str(path), n_arms, n_joints, gain_set, law)
+
+
+def controller_config_from_parameters(
+    params: dict,
+    source: str,
+    n_arms: int,
+    n_joints: int,
+    gain_set: str | None = None,
+    law: str | None = None,
+) -> ControllerConfig:
+    f = Fields(params, source)
+    law_name = law or f.string("law", "proposed")
+    rate = f.number("rate_hz", 100.0, strictly_positive=True)
+    set_name = gain_set or f.string("gain_set", "tuned")
+    sets = f.sub("gains", required=True)
+    if not sets.has(set_name):
+        raise ConfigError(source, f"gains.{set_name}",
+                          f"no such gain set (sets: {', '.join(sets.keys()) or 'none'})")
+    g = sets.sub(set_name)
+
+    def vec(key: str, default: list[float] | None = None, positive: bool = True) -> np.ndarray:
+        values = g.numbers(key, default, strictly_positive=positive)
+        return np.array(per_joint(values, n_arms, n_joints, source, g.field(key)))
+
+    gains = Gains(
+        alpha=vec("alpha"),
+        sigma=vec("sigma"),
+        lam=vec("lambda"),
+        k=vec("k"),
+        eta=vec("eta", positive=False),
+        omega0_rad_s=g.number("omega0_rad_s", strictly_positive=True),
+        ctc_kp=vec("ctc_kp", [100.0]),
+        ctc_kd=vec("ctc_kd", [20.0]),
+        zeta_limit=f.number("nussbaum_zeta_limit", 26.0, strictly_positive=True, high=26.6),
+    )
+    return ControllerConfig(law_name, rate, set_name, gains, source)

@@ -1,0 +1,160 @@
+"""Control laws behind one interface, selected by name.
+
+- `proposed`: cross-coupled sliding mode + ESO + Nussbaum gain (Tran, Dao & Ahn 2023)
+      tau0 = M (ddq_d - lambda de - x3_hat) + C dq + G - K s - eta sign(s)
+- `ssmc`: the paper's eq. 27, the same without the ESO term
+- `ctc`: computed-torque PD, tau = M (ddq_d - Kd de - Kp e) + C dq + G
+
+Sliding-mode laws apply tau = sat(N(zeta) tau0) elementwise. A law sees only what a
+real controller has: measured q and dq, its own commands and the nominal model.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+import pinocchio as pin
+
+from dualarm_sim.model import MultiArmModel
+
+from .eso import ExtendedStateObserver
+from .gains import Gains
+from .nussbaum import NussbaumGain
+from .surface import CrossCoupledSlidingSurface
+
+
+class NominalDynamics:
+    """M(q) and C(q, dq) dq + G(q) of the controller's (nominal) model."""
+
+    def __init__(self, arms: MultiArmModel) -> None:
+        self.model = arms.model
+        self.data = self.model.createData()
+
+    def evaluate(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = pin.crba(self.model, self.data, q)
+        m = np.triu(m) + np.triu(m, 1).T
+        return m, pin.nonLinearEffects(self.model, self.data, q, dq)
+
+
+class ControlLaw(ABC):
+    """One control period: measured state and reference in, saturated torque out."""
+
+    name = "base"
+    internal_names: tuple[str, ...] = ()
+
+    def __init__(self, arms: MultiArmModel, gains: Gains, dt_s: float) -> None:
+        self.arms = arms
+        self.gains = gains
+        self.dt_s = float(dt_s)
+        self.nv = arms.nv
+        self.effort_limit_nm = arms.effort_limit_nm.copy()
+        self.dynamics = NominalDynamics(arms)
+        self.surface = CrossCoupledSlidingSurface(
+            arms.n_arms, arms.n_joints, gains.alpha, gains.lam, arms.description.coupling)
+        self.internals: dict[str, np.ndarray] = {}
+        self.failure: str | None = None
+
+    def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
+        self.failure = None
+
+    @abstractmethod
+    def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
+                ddq_d: np.ndarray) -> np.ndarray:
+        """The torque command (N*m), already saturated to the effort limits."""
+
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        return np.clip(tau, -self.effort_limit_nm, self.effort_limit_nm)
+
+
+class SlidingModeLaw(ControlLaw):
+    """Shared machinery of `proposed` and `ssmc`; `use_eso` tells them apart."""
+
+    use_eso = True
+    internal_names = ("e", "e_s", "e_c", "s", "tau0", "zeta", "nussbaum_gain",
+                      "eso_disturbance", "nominal_accel")
+
+    def __init__(self, arms: MultiArmModel, gains: Gains, dt_s: float) -> None:
+        super().__init__(arms, gains, dt_s)
+        self.eso = ExtendedStateObserver(self.nv, gains.omega0_rad_s, dt_s)
+        self.nussbaum = NussbaumGain(self.nv, gains.sigma, dt_s, gains.zeta_limit)
+
+    def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
+        super().reset(q, dq)
+        self.eso.reset(q, dq)
+        self.nussbaum.reset()
+
+    def direction_gain(self, sv_s: np.ndarray, tau0: np.ndarray) -> np.ndarray:
+        """The gain multiplying tau0 this period (the literal Nussbaum law here)."""
+        return self.nussbaum.gain
+
+    def adapt(self, sv_s: np.ndarray, tau0: np.ndarray, applied: np.ndarray) -> None:
+        self.nussbaum.update(sv_s, tau0)
+        if self.nussbaum.overflowed:
+            self.failure = "Nussbaum gain overflow (|zeta| reached its limit)"
+
+    def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
+                ddq_d: np.ndarray) -> np.ndarray:
+        g = self.gains
+        m, nle = self.dynamics.evaluate(q, dq)
+        sv = self.surface.evaluate(q, dq, q_d, dq_d)
+        accel = ddq_d - g.lam * sv.de
+        if self.use_eso:
+            accel = accel - self.eso.disturbance
+        tau0 = m @ accel + nle - g.k * sv.s - g.eta * np.sign(sv.s)
+        gain = self.direction_gain(sv.s, tau0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            tau = self.saturate(gain * tau0)
+        tau = np.where(np.isfinite(tau), tau, 0.0)
+        # The ESO is fed the torque the drive was commanded after saturation (paper.md).
+        nominal_accel = np.linalg.solve(m, tau - nle)
+        self.internals = {
+            "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
+            "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,
+            "eso_disturbance": self.eso.disturbance.copy() if self.use_eso
+            else np.zeros(self.nv),
+            "nominal_accel": nominal_accel,
+        }
+        if self.use_eso:
+            self.eso.update(q, dq, nominal_accel)
+        self.adapt(sv.s, tau0, tau)
+        return tau
+
+
+class ProposedLaw(SlidingModeLaw):
+    name = "proposed"
+    use_eso = True
+
+
+class SsmcLaw(SlidingModeLaw):
+    name = "ssmc"
+    use_eso = False
+
+
+class ComputedTorqueLaw(ControlLaw):
+    name = "ctc"
+    internal_names = ("e", "e_s", "e_c", "s", "nominal_accel")
+
+    def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
+                ddq_d: np.ndarray) -> np.ndarray:
+        g = self.gains
+        m, nle = self.dynamics.evaluate(q, dq)
+        sv = self.surface.evaluate(q, dq, q_d, dq_d)
+        tau = self.saturate(m @ (ddq_d - g.ctc_kd * sv.de - g.ctc_kp * sv.e) + nle)
+        self.internals = {"e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s,
+                          "nominal_accel": np.linalg.solve(m, tau - nle)}
+        return tau
+
+
+LAWS: dict[str, type[ControlLaw]] = {
+    cls.name: cls for cls in (ProposedLaw, SsmcLaw, ComputedTorqueLaw)
+}
+
+
+def make_law(name: str, arms: MultiArmModel, gains: Gains, dt_s: float) -> ControlLaw:
+    """Instantiate a law by name; an unknown name lists the known ones."""
+    try:
+        cls = LAWS[name]
+    except KeyError:
+        raise ValueError(f"unknown control law '{name}' (known: {', '.join(LAWS)})") from None
+    return cls(arms, gains, dt_s)

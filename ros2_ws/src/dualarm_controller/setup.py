@@ -1,0 +1,25 @@
+"""ament_python package dualarm_controller; also installs with plain `pip install -e`."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "dualarm_controller"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    # Versions are pinned once, in the repository's requirements.txt.
+    install_requires=["dualarm_msgs_util", "numpy", "pin"],
+    zip_safe=True,
+    description=(
+        "Synchronous sliding-mode control laws (proposed, SSMC, CTC) and the controller node."
+    ),
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": ["dualarm = dualarm_controller.cli:main"],
+    },
+)

@@ -1,0 +1,1 @@
+"""dualarm shared utilities: configuration, middleware runtime, bags and analysis."""

@@ -1,0 +1,123 @@
+"""Per-phase metrics of paper.md, from plain arrays sampled at the control rate.
+
+The same function serves the headless study and (later) runs read back from bags,
+so both produce the same `metrics.json`. Field names are a contract: other tools
+read them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+RECOVERY_BAND_DEG = 1.0
+RECOVERY_HOLD_S = 1.0
+
+
+@dataclass(frozen=True)
+class PhaseSpan:
+    name: str
+    t_start_s: float
+    t_end_s: float
+    direction_change: bool  # the actuator directions change at t_start_s
+
+
+@dataclass(frozen=True)
+class RunSamples:
+    """One run, (samples, K*n) arrays stacked arm1-then-arm2, angles in rad."""
+
+    t_s: np.ndarray
+    e_rad: np.ndarray
+    e_s_rad: np.ndarray
+    torque_nm: np.ndarray
+    n_arms: int
+    nussbaum_gain: np.ndarray | None = None
+    eso_disturbance: np.ndarray | None = None
+    true_disturbance: np.ndarray | None = None
+    diverged_at_s: float | None = None
+
+
+def _per_arm(values: np.ndarray, n_arms: int) -> list[list[float]]:
+    return [list(map(float, row)) for row in np.asarray(values).reshape(n_arms, -1)]
+
+
+def recovery_time_s(t_s: np.ndarray, e_rad: np.ndarray, onset_s: float,
+                    end_s: float) -> float | None:
+    """Time from onset until every |e| stays below 1 deg for 1 s; None if never within end_s."""
+    mask = (t_s >= onset_s - 1e-12) & (t_s < end_s - 1e-12)
+    t = t_s[mask]
+    if t.size == 0:
+        return None
+    inside = np.all(np.abs(np.rad2deg(e_rad[mask])) < RECOVERY_BAND_DEG, axis=1)
+    # Walk back from the end: start of the last run of samples inside the band.
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    run_start = None
+    for i in range(t.size):
+        if inside[i]:
+            if run_start is None:
+                run_start = i
+            if t[i] - t[run_start] + dt >= RECOVERY_HOLD_S - 1e-9:
+                return float(t[run_start] - onset_s)
+        else:
+            run_start = None
+    return None
+
+
+def phase_metrics(run: RunSamples, phase: PhaseSpan) -> dict:
+    """The metrics of one phase; phases the run never reached have null values."""
+    n_arms = run.n_arms
+    end = phase.t_end_s
+    if run.diverged_at_s is not None:
+        end = min(end, run.diverged_at_s)
+    mask = (run.t_s >= phase.t_start_s - 1e-12) & (run.t_s < end - 1e-12)
+    out: dict = {"name": phase.name, "t_start": phase.t_start_s, "t_end": phase.t_end_s,
+                 "samples": int(mask.sum()),
+                 "reached": bool(mask.any())}
+    if not mask.any():
+        out.update({k: None for k in ("rms_error_deg", "max_abs_error_deg", "rms_sync_error_deg",
+                                      "peak_torque_nm", "recovery_s", "chattering_nm",
+                                      "nussbaum_gain_end", "eso_rms_error")})
+        return out
+    e = np.rad2deg(run.e_rad[mask])
+    es = np.rad2deg(run.e_s_rad[mask])
+    tau = run.torque_nm[mask]
+    nv = e.shape[1]
+    n = nv // n_arms
+    out["rms_error_deg"] = _per_arm(np.sqrt(np.mean(e**2, axis=0)), n_arms)
+    out["max_abs_error_deg"] = _per_arm(np.max(np.abs(e), axis=0), n_arms)
+    # RMS over samples and arms of each joint's e_s (for two arms: RMS of e1 - e2).
+    out["rms_sync_error_deg"] = list(map(float, np.sqrt(np.mean(
+        es.reshape(-1, n_arms, n) ** 2, axis=(0, 1)))))
+    out["peak_torque_nm"] = _per_arm(np.max(np.abs(tau), axis=0), n_arms)
+    out["recovery_s"] = (recovery_time_s(run.t_s, run.e_rad, phase.t_start_s, end)
+                         if phase.direction_change else None)
+    first = np.argmax(mask)
+    prev = run.torque_nm[max(first - 1, 0): first + int(mask.sum())]
+    out["chattering_nm"] = float(np.mean(np.abs(np.diff(prev, axis=0)))) if len(prev) > 1 else 0.0
+    if run.nussbaum_gain is not None and np.all(np.isfinite(run.nussbaum_gain[mask][-1])):
+        out["nussbaum_gain_end"] = _per_arm(run.nussbaum_gain[mask][-1], n_arms)
+    else:
+        out["nussbaum_gain_end"] = None
+    if run.eso_disturbance is not None and run.true_disturbance is not None:
+        err = run.eso_disturbance[mask] - run.true_disturbance[mask]
+        ok = np.all(np.isfinite(err), axis=1)
+        out["eso_rms_error"] = (_per_arm(np.sqrt(np.mean(err[ok] ** 2, axis=0)), n_arms)
+                                if ok.any() else None)
+    else:
+        out["eso_rms_error"] = None
+    return out
+
+
+def run_metrics(run: RunSamples, phases: Sequence[PhaseSpan]) -> dict:
+    """`{"phases": [...], "diverged_at_s": ...}` for one controller."""
+    return {"phases": [phase_metrics(run, p) for p in phases],
+            "diverged_at_s": run.diverged_at_s}
+
+
+def worst(values: list[list[float]] | list[float] | None) -> float | None:
+    """Largest entry of a nested per-arm list (None stays None)."""
+    if values is None:
+        return None
+    return float(np.max(np.asarray(values, dtype=float)))

@@ -1,0 +1,248 @@
+"""Reading dualarm's YAML files (ROS 2 parameter-file format) with errors that name the culprit.
+
+Every loader in the project raises :class:`ConfigError` carrying the file and the
+dotted field, so the command line can print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+WILDCARD_NODE = "/**"
+SHARE_ENV = "DUALARM_SHARE"
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, malformed or out of range."""
+
+    def __init__(self, source: str | os.PathLike[str], field: str, message: str) -> None:
+        self.source = str(source)
+        self.field = field
+        self.message = message
+        where = f"{self.source}: {field}" if field else self.source
+        super().__init__(f"{where}: {message}")
+
+
+def share_root() -> Path:
+    """Folder holding `config/` and `urdf/`: $DUALARM_SHARE, else the source checkout."""
+    env = os.environ.get(SHARE_ENV)
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "config" / "dualarm.yaml").is_file() and (parent / "urdf").is_dir():
+            return parent
+    raise ConfigError(SHARE_ENV, "", "cannot find the dualarm share folder; set DUALARM_SHARE")
+
+
+def resolve_path(path: str | os.PathLike[str], base: Path | None = None) -> Path:
+    """An absolute path as given; a relative one against `base` (default: the share root)."""
+    p = Path(path)
+    if p.is_absolute():
+        return p
+    if p.exists():
+        return p.resolve()
+    return (base or share_root()) / p
+
+
+def load_yaml(path: str | os.PathLike[str]) -> Any:
+    """Parse a YAML file; a missing file or a syntax error names the file (and line)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(p, "", "file not found")
+    try:
+        with p.open(encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f"line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(p, line, f"invalid YAML: {problem}") from None
+
+
+def unflatten(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Turn ROS 2 dotted parameter names (`gains.k`) back into nested dicts."""
+    out: dict[str, Any] = {}
+    for key, value in params.items():
+        node = out
+        parts = str(key).split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError("parameters", str(key), "conflicts with a scalar parameter")
+        if isinstance(value, Mapping):
+            node.setdefault(parts[-1], {}).update(unflatten(value))
+        else:
+            node[parts[-1]] = value
+    return out
+
+
+def node_parameters(path: str | os.PathLike[str], node_name: str) -> dict[str, Any]:
+    """The `ros__parameters` of `node_name` in a ROS 2 parameter file, merged over `/**`."""
+    data = load_yaml(path)
+    if not isinstance(data, Mapping):
+        raise ConfigError(path, "", "expected a mapping of node names to ros__parameters")
+    merged: dict[str, Any] = {}
+    found = False
+    for key in (WILDCARD_NODE, node_name, "/" + node_name.lstrip("/")):
+        if key not in data:
+            continue
+        section = data[key]
+        if not isinstance(section, Mapping) or "ros__parameters" not in section:
+            raise ConfigError(path, str(key), "expected a 'ros__parameters' mapping")
+        params = section["ros__parameters"]
+        if not isinstance(params, Mapping):
+            raise ConfigError(path, f"{key}.ros__parameters", "expected a mapping")
+        _deep_update(merged, unflatten(params))
+        found = True
+    if not found:
+        raise ConfigError(path, node_name, f"no parameters for node '{node_name}' (nor '/**')")
+    return merged
+
+
+def _deep_update(dst: dict[str, Any], src: Mapping[str, Any]) -> None:
+    for key, value in src.items():
+        if isinstance(value, Mapping) and isinstance(dst.get(key), dict):
+            _deep_update(dst[key], value)
+        else:
+            dst[key] = value
+
+
+class Fields:
+    """Typed access to one mapping of a config file; every error names file and field."""
+
+    def __init__(self, data: Any, source: str | os.PathLike[str], prefix: str = "") -> None:
+        if data is None:
+            data = {}
+        if not isinstance(data, Mapping):
+            raise ConfigError(source, prefix, "expected a mapping")
+        self.data = data
+        self.source = str(source)
+        self.prefix = prefix
+
+    def field(self, key: str) -> str:
+        return f"{self.prefix}.{key}" if self.prefix else key
+
+    def error(self, key: str, message: str) -> ConfigError:
+        return ConfigError(self.source, self.field(key), message)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def keys(self) -> list[str]:
+        return [str(k) for k in self.data]
+
+    def sub(self, key: str, required: bool = False) -> Fields:
+        if key not in self.data:
+            if required:
+                raise self.error(key, "missing")
+            return Fields({}, self.source, self.field(key))
+        return Fields(self.data[key], self.source, self.field(key))
+
+    def raw(self, key: str, default: Any = None) -> Any:
+        return self.data.get(key, default)
+
+    def string(self, key: str, default: str | None = None) -> str:
+        value = self.data.get(key, default)
+        if value is None:
+            raise self.error(key, "missing")
+        if not isinstance(value, str) or not value:
+            raise self.error(key, f"expected a non-empty string, got {value!r}")
+        return value
+
+    def number(
+        self,
+        key: str,
+        default: float | None = None,
+        *,
+        low: float | None = None,
+        high: float | None = None,
+        strictly_positive: bool = False,
+    ) -> float:
+        value = self.data.get(key, default)
+        if value is None:
+            raise self.error(key, "missing")
+        return check_number(value, self.source, self.field(key), low, high, strictly_positive)
+
+    def numbers(
+        self,
+        key: str,
+        default: Sequence[float] | None = None,
+        *,
+        length: int | None = None,
+        allowed_lengths: Sequence[int] | None = None,
+        low: float | None = None,
+        strictly_positive: bool = False,
+    ) -> list[float]:
+        value = self.data.get(key, default)
+        if value is None:
+            raise self.error(key, "missing")
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value]
+        if not isinstance(value, Sequence) or isinstance(value, str):
+            raise self.error(key, f"expected a list of numbers, got {value!r}")
+        out = [
+            check_number(v, self.source, f"{self.field(key)}[{i}]", low, None, strictly_positive)
+            for i, v in enumerate(value)
+        ]
+        if length is not None and len(out) != length:
+            raise self.error(key, f"expected {length} numbers, got {len(out)}")
+        if allowed_lengths is not None and len(out) not in allowed_lengths:
+            allowed = " or ".join(str(n) for n in allowed_lengths)
+            raise self.error(key, f"expected {allowed} numbers, got {len(out)}")
+        return out
+
+    def strings(self, key: str, default: Sequence[str] | None = None) -> list[str]:
+        value = self.data.get(key, default)
+        if value is None:
+            raise self.error(key, "missing")
+        if not isinstance(value, Sequence) or isinstance(value, str):
+            raise self.error(key, f"expected a list of strings, got {value!r}")
+        for i, v in enumerate(value):
+            if not isinstance(v, str) or not v:
+                raise ConfigError(self.source, f"{self.field(key)}[{i}]", "expected a string")
+        return list(value)
+
+
+def check_number(
+    value: Any,
+    source: str,
+    field: str,
+    low: float | None = None,
+    high: float | None = None,
+    strictly_positive: bool = False,
+) -> float:
+    """A finite float within bounds, else a ConfigError naming `field`."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(source, field, f"expected a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ConfigError(source, field, f"must be finite, got {value!r}")
+    if strictly_positive and x <= 0.0:
+        raise ConfigError(source, field, f"must be > 0, got {x:g}")
+    if low is not None and x < low:
+        raise ConfigError(source, field, f"must be >= {low:g}, got {x:g}")
+    if high is not None and x > high:
+        raise ConfigError(source, field, f"must be <= {high:g}, got {x:g}")
+    return x
+
+
+def per_joint(
+    values: Sequence[float], n_arms: int, n_joints: int, source: str, field: str
+) -> list[float]:
+    """Expand a per-joint setting given as 1, n or K*n numbers to K*n, arm1-then-arm2."""
+    if len(values) == 1:
+        return list(values) * (n_arms * n_joints)
+    if len(values) == n_joints:
+        return list(values) * n_arms
+    if len(values) == n_arms * n_joints:
+        return list(values)
+    raise ConfigError(
+        source, field, f"expected 1, {n_joints} or {n_arms * n_joints} values, got {len(values)}"
+    )

@@ -1,0 +1,1 @@
+"""dualarm simulator: the Pinocchio multi-arm plant, scenario timeline and their nodes."""

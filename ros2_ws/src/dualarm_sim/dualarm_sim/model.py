@@ -1,0 +1,207 @@
+"""Build one Pinocchio model holding K arms from URDF files and the dual-arm description.
+
+All arms live in a single model (separate subtrees of `universe`): arms are not
+coupled mechanically, so the mass matrix is block diagonal, and one ABA call per
+stage serves every arm. Joint names get the arm's prefix (`arm1_joint1`), vectors
+are stacked arm1-then-arm2 in each arm's kinematic order.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, resolve_path
+
+COUPLINGS = ("complete", "chain", "ring")
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """One arm of the description: where it comes from and where it stands (world frame)."""
+
+    name: str
+    urdf_path: Path
+    joint_prefix: str
+    base_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tool_frame: str = "tool0"
+    rotor_inertia_kgm2: float = 0.0
+    plant_mass_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class Description:
+    """The robot as both plant and controller see it (the plant adds mass scaling)."""
+
+    arms: tuple[ArmSpec, ...]
+    coupling: str = "complete"
+    gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    source: str = "<description>"
+
+    @property
+    def arm_names(self) -> list[str]:
+        return [a.name for a in self.arms]
+
+    def with_arms(self, **changes: object) -> Description:
+        """A copy with every arm's fields changed, e.g. `plant_mass_scale=1.0`."""
+        arms = tuple(ArmSpec(**{**a.__dict__, **changes}) for a in self.arms)
+        return Description(arms, self.coupling, self.gravity_m_s2, self.source)
+
+
+def load_description(path: str | os.PathLike[str] | None = None) -> Description:
+    """Read the `description` parameters of a ROS 2 parameter file (default config/dualarm.yaml)."""
+    path = resolve_path(path or "config/dualarm.yaml")
+    params = node_parameters(path, "simulator")
+    return description_from_parameters(params.get("description"), str(path))
+
+
+def description_from_parameters(data: object, source: str) -> Description:
+    f = Fields(data, source, "description")
+    names = f.strings("arm_names")
+    if len(set(names)) != len(names):
+        raise f.error("arm_names", "arm names must be unique")
+    coupling = f.string("coupling", "complete")
+    if coupling not in COUPLINGS:
+        raise f.error("coupling", f"must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+    gravity = tuple(f.numbers("gravity_m_s2", [0.0, 0.0, -9.81], length=3))
+    base = Path(source).resolve().parent.parent if Path(source).is_file() else None
+    arms = []
+    for name in names:
+        a = f.sub(name, required=True)
+        urdf = resolve_path(a.string("urdf"), base)
+        if not urdf.is_file():
+            raise a.error("urdf", f"file not found: {urdf}")
+        arms.append(
+            ArmSpec(
+                name=name,
+                urdf_path=urdf,
+                joint_prefix=a.raw("joint_prefix", f"{name}_") or "",
+                base_xyz_m=tuple(a.numbers("base_xyz_m", [0.0, 0.0, 0.0], length=3)),
+                base_rpy_rad=tuple(a.numbers("base_rpy_rad", [0.0, 0.0, 0.0], length=3)),
+                tool_frame=a.string("tool_frame", "tool0"),
+                rotor_inertia_kgm2=a.number("rotor_inertia_kgm2", 0.0, low=0.0),
+                plant_mass_scale=a.number("plant_mass_scale", 1.0, strictly_positive=True),
+            )
+        )
+    prefixes = [a.joint_prefix for a in arms]
+    if len(set(prefixes)) != len(prefixes):
+        raise f.error("joint_prefix", "every arm needs its own joint_prefix")
+    return Description(tuple(arms), coupling, gravity, source)
+
+
+@dataclass
+class MultiArmModel:
+    """A Pinocchio model of K arms plus the bookkeeping that maps names to indices."""
+
+    model: pin.Model
+    description: Description
+    joint_names: list[str]
+    arm_joint_names: list[list[str]]
+    tool_frame_ids: list[int]
+    effort_limit_nm: np.ndarray
+    arm_joint_ids: list[list[int]] = field(repr=False)
+    nominal_inertias: list[pin.Inertia] = field(repr=False)
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.arm_joint_names)
+
+    @property
+    def n_joints(self) -> int:
+        """Joints per arm (all arms have the same count)."""
+        return len(self.arm_joint_names[0])
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    def index_of(self, joint_name: str) -> int:
+        """Position of a joint in the stacked vectors; KeyError names the joint."""
+        try:
+            return self.joint_names.index(joint_name)
+        except ValueError:
+            raise KeyError(f"unknown joint '{joint_name}'") from None
+
+    def arm_slice(self, arm: int) -> slice:
+        return slice(arm * self.n_joints, (arm + 1) * self.n_joints)
+
+    def set_mass_scales(self, scales: list[float] | np.ndarray) -> None:
+        """Scale each arm's link masses and rotational inertias (COMs unchanged)."""
+        for arm, scale in enumerate(scales):
+            for jid in self.arm_joint_ids[arm]:
+                nominal = self.nominal_inertias[jid]
+                self.model.inertias[jid] = pin.Inertia(
+                    nominal.mass * float(scale), nominal.lever, nominal.inertia * float(scale)
+                )
+
+
+def _load_arm(spec: ArmSpec, source: str) -> pin.Model:
+    try:
+        arm = pin.buildModelFromUrdf(str(spec.urdf_path))
+    except (RuntimeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(spec.urdf_path, "", f"malformed URDF: {first}") from None
+    if arm.njoints <= 1:
+        raise ConfigError(spec.urdf_path, "", "URDF has no movable joint")
+    if arm.nq != arm.nv:
+        raise ConfigError(
+            spec.urdf_path, "", "only revolute and prismatic joints are supported (nq != nv)"
+        )
+    if not arm.existFrame(spec.tool_frame):
+        raise ConfigError(source, f"description.{spec.name}.tool_frame",
+                          f"frame '{spec.tool_frame}' not in {spec.urdf_path.name}")
+    for i in range(1, arm.njoints):
+        arm.names[i] = spec.joint_prefix + arm.names[i]
+    for frame in arm.frames:
+        frame.name = spec.joint_prefix + frame.name
+    return arm
+
+
+def build_model(description: Description, plant: bool = False) -> MultiArmModel:
+    """The combined model: nominal (the controller's) or, with `plant=True`, mass-scaled."""
+    combined = pin.Model()
+    arm_joint_names: list[list[str]] = []
+    arm_joint_ids: list[list[int]] = []
+    tool_ids: list[int] = []
+    rotor = []
+    for spec in description.arms:
+        arm = _load_arm(spec, description.source)
+        placement = pin.SE3(pin.rpy.rpyToMatrix(np.array(spec.base_rpy_rad)),
+                            np.array(spec.base_xyz_m))
+        first = combined.njoints
+        combined = pin.appendModel(combined, arm, 0, placement)
+        ids = list(range(first, combined.njoints))
+        arm_joint_ids.append(ids)
+        arm_joint_names.append([combined.names[j] for j in ids])
+        rotor += [spec.rotor_inertia_kgm2] * len(ids)
+    counts = {len(n) for n in arm_joint_names}
+    if len(counts) != 1:
+        raise ConfigError(description.source, "description.arm_names",
+                          "all arms must have the same number of joints")
+    for spec in description.arms:
+        tool_ids.append(combined.getFrameId(spec.joint_prefix + spec.tool_frame))
+    combined.armature = np.array(rotor, dtype=float)
+    combined.gravity = pin.Motion(np.array(description.gravity_m_s2), np.zeros(3))
+    names = [n for arm in arm_joint_names for n in arm]
+    # Stacked order is the model's velocity order: check rather than assume.
+    idx_v = [combined.joints[combined.getJointId(n)].idx_v for n in names]
+    if idx_v != list(range(combined.nv)):
+        raise ConfigError(description.source, "description", "unexpected joint ordering")
+    result = MultiArmModel(
+        model=combined,
+        description=description,
+        joint_names=names,
+        arm_joint_names=arm_joint_names,
+        tool_frame_ids=tool_ids,
+        effort_limit_nm=np.array(combined.effortLimit, dtype=float),
+        arm_joint_ids=arm_joint_ids,
+        nominal_inertias=[pin.Inertia(i) for i in combined.inertias],
+    )
+    if plant:
+        result.set_mass_scales([a.plant_mass_scale for a in description.arms])
+    return result

@@ -1,0 +1,230 @@
+"""The study's timeline: reference trajectory and fault phases, read from parameters.
+
+A phase states the complete fault state while it lasts (friction, wrenches,
+control-direction gains, mass scaling); only `defaults` carry across phases.
+Outside every phase the defaults hold. Joints and arms are named, never indexed.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dualarm_msgs_util.config import (
+    ConfigError,
+    Fields,
+    node_parameters,
+    per_joint,
+    resolve_path,
+)
+
+FRICTION_DEFAULT_KEY = "default"
+
+
+@dataclass(frozen=True)
+class FaultState:
+    """What the plant suffers at one instant. Arrays are stacked arm1-then-arm2."""
+
+    direction_gain: np.ndarray            # Pi, per joint (-1 reversed, (0, 1] weak)
+    viscous_nm_s_rad: np.ndarray          # F_v per joint
+    coulomb_nm: np.ndarray                # F_c per joint
+    epsilon_rad_s: np.ndarray             # tanh smoothing velocity per joint
+    wrench_world: np.ndarray              # (K, 6): force N, torque N*m at each tool frame
+    mass_scale: np.ndarray                # (K,) plant mass/inertia factor per arm
+
+    def same_as(self, other: FaultState) -> bool:
+        return all(
+            np.array_equal(getattr(self, k), getattr(other, k))
+            for k in self.__dataclass_fields__
+        )
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    t_start_s: float
+    t_end_s: float
+    faults: FaultState
+
+
+@dataclass(frozen=True)
+class Reference:
+    """q_d = offset + amplitude sin(2 pi f t) per joint, the same for every arm."""
+
+    offset_rad: np.ndarray
+    amplitude_rad: np.ndarray
+    omega_rad_s: np.ndarray
+    n_arms: int
+
+    def evaluate(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q_d rad, dq_d rad/s, ddq_d rad/s^2), stacked for all arms."""
+        wt = self.omega_rad_s * t_s
+        s, c = np.sin(wt), np.cos(wt)
+        q = self.offset_rad + self.amplitude_rad * s
+        dq = self.amplitude_rad * self.omega_rad_s * c
+        ddq = -self.amplitude_rad * self.omega_rad_s**2 * s
+        return q, dq, ddq
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """Phases in time order with the defaults that hold outside them."""
+
+    phases: tuple[Phase, ...]
+    defaults: FaultState
+    duration_s: float
+    reference: Reference
+    source: str = "<scenario>"
+    _starts: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_starts", np.array([p.t_start_s for p in self.phases]))
+
+    def phase_index(self, t_s: float) -> int | None:
+        """Index of the phase containing t (phases are [t_start, t_end)), else None."""
+        i = int(np.searchsorted(self._starts, t_s, side="right")) - 1
+        if i >= 0 and t_s < self.phases[i].t_end_s:
+            return i
+        return None
+
+    def faults_at(self, t_s: float) -> FaultState:
+        i = self.phase_index(t_s)
+        return self.defaults if i is None else self.phases[i].faults
+
+    def change_times(self) -> list[float]:
+        """Times where the fault state changes (phase starts and ends), ascending."""
+        times = sorted({p.t_start_s for p in self.phases} | {p.t_end_s for p in self.phases})
+        out = []
+        for t in times:
+            before = self.faults_at(t - 1e-9) if t > 0 else None
+            if before is None or not before.same_as(self.faults_at(t)):
+                out.append(t)
+        return out
+
+
+def load_timeline(
+    path: str | os.PathLike[str], joint_names: list[str], arm_names: list[str]
+) -> Timeline:
+    """Read the `scenario` node's parameters from a ROS 2 parameter file."""
+    path = resolve_path(path)
+    return timeline_from_parameters(node_parameters(path, "scenario"), str(path),
+                                    joint_names, arm_names)
+
+
+def timeline_from_parameters(
+    params: dict[str, Any], source: str, joint_names: list[str], arm_names: list[str]
+) -> Timeline:
+    """Validate and build a timeline; errors name the file, the phase and the field."""
+    root = Fields(params, source)
+    n_arms = len(arm_names)
+    if n_arms == 0 or len(joint_names) % n_arms:
+        raise ConfigError(source, "", "joint names do not split evenly over the arms")
+    n = len(joint_names) // n_arms
+    duration = root.number("duration_s", strictly_positive=True)
+    reference = _reference(root.sub("reference", required=True), n, n_arms)
+    base = _healthy(len(joint_names), n_arms)
+    defaults = _faults(root.sub("defaults"), base, joint_names, arm_names)
+
+    phases_f = root.sub("phases")
+    phases = []
+    for name in phases_f.keys():
+        pf = phases_f.sub(name)
+        t0 = pf.number("t_start_s", low=0.0)
+        t1 = pf.number("t_end_s")
+        if t1 <= t0:
+            raise pf.error("t_end_s", f"must be after t_start_s ({t0:g} s), got {t1:g}")
+        if t0 >= duration:
+            raise pf.error("t_start_s", f"starts at or after duration_s ({duration:g} s)")
+        allowed = {"t_start_s", "t_end_s", "friction", "wrench", "direction", "mass_scale"}
+        for key in pf.keys():
+            if key not in allowed:
+                raise pf.error(key, f"unknown field (expected one of {', '.join(sorted(allowed))})")
+        phases.append(Phase(name, t0, min(t1, duration),
+                            _faults(pf, defaults, joint_names, arm_names)))
+    phases.sort(key=lambda p: p.t_start_s)
+    for prev, cur in zip(phases, phases[1:], strict=False):
+        if cur.t_start_s < prev.t_end_s:
+            raise ConfigError(source, f"phases.{cur.name}.t_start_s",
+                              f"overlaps phase '{prev.name}' (ends at {prev.t_end_s:g} s)")
+    return Timeline(tuple(phases), defaults, duration, reference, source)
+
+
+def _reference(f: Fields, n: int, n_arms: int) -> Reference:
+    def vec(key: str) -> np.ndarray:
+        values = f.numbers(key, allowed_lengths=(1, n) if n > 1 else (1,))
+        return np.array(per_joint(values, n_arms, n, f.source, f.field(key)))
+
+    return Reference(
+        offset_rad=np.deg2rad(vec("offset_deg")),
+        amplitude_rad=np.deg2rad(vec("amplitude_deg")),
+        omega_rad_s=2.0 * np.pi * vec("frequency_hz"),
+        n_arms=n_arms,
+    )
+
+
+def _healthy(nv: int, n_arms: int) -> FaultState:
+    return FaultState(
+        direction_gain=np.ones(nv),
+        viscous_nm_s_rad=np.zeros(nv),
+        coulomb_nm=np.zeros(nv),
+        epsilon_rad_s=np.full(nv, 0.01),
+        wrench_world=np.zeros((n_arms, 6)),
+        mass_scale=np.full(n_arms, np.nan),
+    )
+
+
+def _faults(f: Fields, base: FaultState, joints: list[str], arms: list[str]) -> FaultState:
+    """Apply the fault fields of one mapping (a phase or `defaults`) over `base`."""
+    gain = base.direction_gain.copy()
+    fv, fc, eps = base.viscous_nm_s_rad.copy(), base.coulomb_nm.copy(), base.epsilon_rad_s.copy()
+    wrench = base.wrench_world.copy()
+    scale = base.mass_scale.copy()
+
+    d = f.sub("direction")
+    for joint in d.keys():
+        gain[_joint_index(d, joint, joints)] = d.number(joint, low=-1.0, high=1.0)
+        if gain[joints.index(joint)] == 0.0:
+            raise d.error(joint, "a zero direction gain leaves the joint uncontrollable")
+
+    fr = f.sub("friction")
+    for key in fr.keys():
+        entry = fr.sub(key)
+        idx = slice(None) if key == FRICTION_DEFAULT_KEY else _joint_index(fr, key, joints)
+        for k in entry.keys():
+            if k not in ("viscous_nm_s_rad", "coulomb_nm", "epsilon_rad_s"):
+                raise entry.error(k, "unknown friction field")
+        if entry.has("viscous_nm_s_rad"):
+            fv[idx] = entry.number("viscous_nm_s_rad", low=0.0)
+        if entry.has("coulomb_nm"):
+            fc[idx] = entry.number("coulomb_nm", low=0.0)
+        if entry.has("epsilon_rad_s"):
+            eps[idx] = entry.number("epsilon_rad_s", strictly_positive=True)
+
+    w = f.sub("wrench")
+    for arm in w.keys():
+        if arm not in arms:
+            raise w.error(arm, f"unknown arm (arms: {', '.join(arms)})")
+        entry = w.sub(arm)
+        for k in entry.keys():
+            if k not in ("force_n", "torque_nm"):
+                raise entry.error(k, "unknown wrench field (force_n, torque_nm)")
+        i = arms.index(arm)
+        wrench[i, :3] = entry.numbers("force_n", [0.0, 0.0, 0.0], length=3)
+        wrench[i, 3:] = entry.numbers("torque_nm", [0.0, 0.0, 0.0], length=3)
+
+    m = f.sub("mass_scale")
+    for arm in m.keys():
+        if arm not in arms:
+            raise m.error(arm, f"unknown arm (arms: {', '.join(arms)})")
+        scale[arms.index(arm)] = m.number(arm, strictly_positive=True)
+
+    return FaultState(gain, fv, fc, eps, wrench, scale)
+
+
+def _joint_index(f: Fields, joint: str, joints: list[str]) -> int:
+    if joint not in joints:
+        raise f.error(joint, f"unknown joint (joints: {', '.join(joints)})")
+    return joints.index(joint)

@@ -1,0 +1,153 @@
+"""Headless closed loop: the very plant and law objects the nodes wrap, in one process.
+
+Each control period: measure (q, dq) -> law -> hold the torque over the period
+while the plant integrates its sub-steps. The simulator's truth (fault state,
+true acceleration) is logged for analysis only; the law never sees it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .plant import MultiArmPlant
+from .scenario import Timeline
+
+
+class Law(Protocol):
+    name: str
+    internal_names: tuple[str, ...]
+    internals: dict[str, np.ndarray]
+    failure: str | None
+
+    def reset(self, q: np.ndarray, dq: np.ndarray) -> None: ...
+
+    def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
+                ddq_d: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class DivergenceLimits:
+    """A run is declared lost past these (or on any non-finite number)."""
+
+    max_abs_error_deg: float = 180.0
+    max_abs_velocity_rad_s: float = 100.0
+
+
+@dataclass
+class StudyLog:
+    """Samples at the control rate; arrays are (samples, K*n) stacked arm1-then-arm2."""
+
+    law: str
+    joint_names: list[str]
+    n_arms: int
+    t_s: np.ndarray
+    q_rad: np.ndarray
+    dq_rad_s: np.ndarray
+    q_d_rad: np.ndarray
+    torque_nm: np.ndarray
+    direction_gain_true: np.ndarray
+    true_disturbance: np.ndarray
+    internals: dict[str, np.ndarray]
+    diverged_at_s: float | None = None
+    divergence_reason: str | None = None
+    wall_time_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def e_rad(self) -> np.ndarray:
+        return self.q_rad - self.q_d_rad
+
+
+def run_study(
+    plant: MultiArmPlant,
+    law: Law,
+    timeline: Timeline,
+    rate_hz: float,
+    limits: DivergenceLimits | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> StudyLog:
+    """Run the timeline to its end or to divergence; never raises on a lost arm."""
+    limits = limits or DivergenceLimits()
+    dt = 1.0 / rate_hz
+    steps = int(round(timeline.duration_s * rate_hz))
+    nv = plant.model.nv
+    arrays = {k: np.full((steps, nv), np.nan) for k in
+              ("q", "dq", "qd", "tau", "pi", "dist")}
+    internals = {k: np.full((steps, nv), np.nan) for k in law.internal_names}
+    t_log = np.arange(steps) * dt
+
+    q_d, _, _ = timeline.reference.evaluate(0.0)
+    plant.reset(q_d)  # at rest at q_d(0), as in the paper
+    law.reset(plant.q_rad, plant.dq_rad_s)
+    max_err = np.deg2rad(limits.max_abs_error_deg)
+    diverged_at, reason = None, None
+    phase = -2
+    started = time.perf_counter()
+    report_every = max(1, steps // 100)
+    done = steps
+    for k in range(steps):
+        t = k * dt
+        current = timeline.phase_index(t)
+        if current != phase:
+            plant.apply_faults(timeline.faults_at(t))
+            phase = current
+        q, dq = plant.q_rad, plant.dq_rad_s
+        q_d, dq_d, ddq_d = timeline.reference.evaluate(t)
+        reason = _lost(q, dq, q_d, max_err, limits.max_abs_velocity_rad_s)
+        if reason is None:
+            tau = law.compute(q, dq, q_d, dq_d, ddq_d)
+            reason = law.failure
+        if reason is not None:
+            diverged_at, done = t, k
+            break
+        drive = plant.drive_torque_nm(tau)
+        arrays["q"][k], arrays["dq"][k], arrays["qd"][k] = q, dq, q_d
+        arrays["tau"][k], arrays["pi"][k] = tau, plant.direction_gain
+        for name in law.internal_names:
+            internals[name][k] = law.internals[name]
+        nominal = law.internals.get("nominal_accel")
+        if nominal is not None:
+            true_accel = plant.acceleration(q, dq, drive + plant.external_torque_nm(q))
+            arrays["dist"][k] = true_accel - nominal
+        plant.step(tau, dt)
+        if progress is not None and k % report_every == 0:
+            progress(t)
+    if progress is not None:
+        progress(done * dt)
+
+    def cut(a: np.ndarray) -> np.ndarray:
+        return a[:done]
+
+    return StudyLog(
+        law=law.name,
+        joint_names=list(plant.arms.joint_names),
+        n_arms=plant.arms.n_arms,
+        t_s=t_log[:done],
+        q_rad=cut(arrays["q"]),
+        dq_rad_s=cut(arrays["dq"]),
+        q_d_rad=cut(arrays["qd"]),
+        torque_nm=cut(arrays["tau"]),
+        direction_gain_true=cut(arrays["pi"]),
+        true_disturbance=cut(arrays["dist"]),
+        internals={k: cut(v) for k, v in internals.items()},
+        diverged_at_s=diverged_at,
+        divergence_reason=reason,
+        wall_time_s=time.perf_counter() - started,
+    )
+
+
+def _lost(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, max_err_rad: float,
+          max_vel: float) -> str | None:
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        return "non-finite joint state"
+    worst = float(np.max(np.abs(q - q_d)))
+    if worst > max_err_rad:
+        return f"tracking error {np.rad2deg(worst):.0f} deg exceeds the divergence limit"
+    if float(np.max(np.abs(dq))) > max_vel:
+        return f"joint speed exceeds {max_vel:g} rad/s"
+    return None
