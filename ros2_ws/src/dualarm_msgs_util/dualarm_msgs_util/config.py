@@ -42,13 +42,16 @@ def share_root() -> Path:
 
 
 def resolve_path(path: str | os.PathLike[str], base: Path | None = None) -> Path:
-    """An absolute path as given; a relative one against `base` (default: the share root)."""
+    """An absolute path as given; a relative one against `base`, else the working
+    directory when it exists there, else the share root."""
     p = Path(path)
     if p.is_absolute():
         return p
+    if base is not None:
+        return base / p
     if p.exists():
         return p.resolve()
-    return (base or share_root()) / p
+    return share_root() / p
 
 
 def load_yaml(path: str | os.PathLike[str]) -> Any:

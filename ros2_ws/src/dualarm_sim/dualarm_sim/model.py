@@ -8,7 +8,9 @@ are stacked arm1-then-arm2 in each arm's kinematic order.
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +20,23 @@ import pinocchio as pin
 from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, resolve_path
 
 COUPLINGS = ("complete", "chain", "ring")
+EXAMPLE_ROBOT_DATA = "example-robot-data:"
+
+
+def locate_urdf(value: str, base: Path | None) -> Path:
+    """A URDF path from the description; `example-robot-data:robots/...` finds the file
+    that the example-robot-data wheel installed."""
+    if value.startswith(EXAMPLE_ROBOT_DATA):
+        relative = value[len(EXAMPLE_ROBOT_DATA):].lstrip("/")
+        try:
+            files = importlib.metadata.files("example-robot-data") or []
+        except importlib.metadata.PackageNotFoundError:
+            files = []
+        for f in files:
+            if str(f).endswith("example-robot-data/" + relative):
+                return Path(str(f.locate()))
+        return Path(relative)
+    return resolve_path(value, base)
 
 
 @dataclass(frozen=True)
@@ -73,7 +92,7 @@ def description_from_parameters(data: object, source: str) -> Description:
     arms = []
     for name in names:
         a = f.sub(name, required=True)
-        urdf = resolve_path(a.string("urdf"), base)
+        urdf = locate_urdf(a.string("urdf"), base)
         if not urdf.is_file():
             raise a.error("urdf", f"file not found: {urdf}")
         arms.append(
@@ -140,12 +159,30 @@ class MultiArmModel:
                 )
 
 
+def _parse_urdf(path: Path) -> pin.Model:
+    """buildModelFromUrdf, with urdfdom's stderr chatter turned into one ConfigError."""
+    with tempfile.TemporaryFile(mode="w+b") as captured:
+        saved = os.dup(2)
+        os.dup2(captured.fileno(), 2)
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+            error = None
+        except (RuntimeError, ValueError) as exc:
+            model, error = None, str(exc).strip() or type(exc).__name__
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        chatter = captured.read().decode(errors="replace")
+    if model is None:
+        details = [ln.split("Error:", 1)[1].strip() for ln in chatter.splitlines()
+                   if "Error:" in ln]
+        raise ConfigError(path, "", f"malformed URDF: {details[0] if details else error}")
+    return model
+
+
 def _load_arm(spec: ArmSpec, source: str) -> pin.Model:
-    try:
-        arm = pin.buildModelFromUrdf(str(spec.urdf_path))
-    except (RuntimeError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(spec.urdf_path, "", f"malformed URDF: {first}") from None
+    arm = _parse_urdf(spec.urdf_path)
     if arm.njoints <= 1:
         raise ConfigError(spec.urdf_path, "", "URDF has no movable joint")
     if arm.nq != arm.nv:

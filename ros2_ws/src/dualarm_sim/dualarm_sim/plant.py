@@ -45,7 +45,7 @@ class MultiArmPlant:
         self.inv_eps = np.full(nv, 100.0)
         self.wrench_world = np.zeros((arms.n_arms, 6))
         self._mass_scale = np.array([a.plant_mass_scale for a in arms.description.arms])
-        self._has_wrench = False
+        self._wrenches: list[tuple[int, np.ndarray]] = []
         self._has_friction = False
 
     # -- state and faults -------------------------------------------------------------------
@@ -62,7 +62,9 @@ class MultiArmPlant:
         self.coulomb = faults.coulomb_nm.astype(float).copy()
         self.inv_eps = 1.0 / faults.epsilon_rad_s
         self.wrench_world = faults.wrench_world.astype(float).copy()
-        self._has_wrench = bool(np.any(self.wrench_world))
+        self._wrenches = [(fid, w.copy()) for fid, w in
+                          zip(self.arms.tool_frame_ids, self.wrench_world, strict=True)
+                          if np.any(w)]
         self._has_friction = bool(np.any(self.viscous) or np.any(self.coulomb))
         scale = np.where(np.isnan(faults.mass_scale),
                          [a.plant_mass_scale for a in self.arms.description.arms],
@@ -73,7 +75,8 @@ class MultiArmPlant:
 
     # -- dynamics ---------------------------------------------------------------------------
     def saturate(self, torque_nm: np.ndarray) -> np.ndarray:
-        return np.clip(torque_nm, -self.effort_limit_nm, self.effort_limit_nm)
+        lim = self.effort_limit_nm
+        return np.minimum(np.maximum(torque_nm, -lim), lim)
 
     def friction_nm(self, dq_rad_s: np.ndarray) -> np.ndarray:
         return self.viscous * dq_rad_s + self.coulomb * np.tanh(dq_rad_s * self.inv_eps)
@@ -81,43 +84,52 @@ class MultiArmPlant:
     def external_torque_nm(self, q_rad: np.ndarray) -> np.ndarray:
         """J(q)^T w for each arm's tool wrench (world axes, applied at the tool origin)."""
         tau = np.zeros(self.model.nv)
-        if not self._has_wrench:
-            return tau
-        pin.computeJointJacobians(self.model, self.data, q_rad)
-        pin.updateFramePlacements(self.model, self.data)
-        for arm, frame_id in enumerate(self.arms.tool_frame_ids):
-            w = self.wrench_world[arm]
-            if np.any(w):
-                jac = pin.getFrameJacobian(self.model, self.data, frame_id, LOCAL_WORLD_ALIGNED)
-                tau += jac.T @ w
+        for frame_id, wrench in self._wrenches:
+            jac = pin.computeFrameJacobian(self.model, self.data, q_rad, frame_id,
+                                           LOCAL_WORLD_ALIGNED)
+            tau += wrench @ jac
         return tau
 
     def acceleration(self, q: np.ndarray, dq: np.ndarray, drive_nm: np.ndarray) -> np.ndarray:
-        """q'' for the actuator torque `drive_nm` = Pi * sat(tau) plus external torques."""
+        """q'' for the actuator torque `drive_nm` = Pi * sat(tau), with friction and wrenches."""
         if self._has_friction:
             drive_nm = drive_nm - self.friction_nm(dq)
+        if self._wrenches:
+            drive_nm = drive_nm + self.external_torque_nm(q)
         return pin.aba(self.model, self.data, q, dq, drive_nm)
 
     def step(self, torque_cmd_nm: np.ndarray, duration_s: float) -> None:
-        """Advance by `duration_s` holding the commanded torque (zero-order hold)."""
+        """Advance by `duration_s` holding the commanded torque (zero-order hold).
+
+        The loop inlines `acceleration`: numpy call overhead, not ABA, dominates here.
+        """
         n = max(1, int(round(duration_s / self.substep_s)))
         h = duration_s / n
-        drive = self.direction_gain * self.saturate(np.asarray(torque_cmd_nm, dtype=float))
+        drive = self.drive_torque_nm(np.asarray(torque_cmd_nm, dtype=float))
+        model, data, aba = self.model, self.data, pin.aba
+        fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
+        friction = self._has_friction
+        wrenches = self._wrenches
+        tanh = np.tanh
+
+        def acc(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+            tau = drive - fv * v - fc * tanh(v * inv_eps) if friction else drive
+            for frame_id, wrench in wrenches:
+                tau = tau + wrench @ pin.computeFrameJacobian(model, data, q, frame_id,
+                                                              LOCAL_WORLD_ALIGNED)
+            return aba(model, data, q, v, tau)
+
         q, v = self.q_rad, self.dq_rad_s
-        acc = self.acceleration
         half = 0.5 * h
         sixth = h / 6.0
         for _ in range(n):
-            # The wrench's joint torque J(q)^T w is held over one sub-step: the
-            # configuration moves < 1e-2 rad per ms, and it saves three Jacobians.
-            tau = drive + self.external_torque_nm(q) if self._has_wrench else drive
-            a1 = acc(q, v, tau)
+            a1 = acc(q, v)
             v2 = v + half * a1
-            a2 = acc(q + half * v, v2, tau)
+            a2 = acc(q + half * v, v2)
             v3 = v + half * a2
-            a3 = acc(q + half * v2, v3, tau)
+            a3 = acc(q + half * v2, v3)
             v4 = v + h * a3
-            a4 = acc(q + h * v3, v4, tau)
+            a4 = acc(q + h * v3, v4)
             q = q + sixth * (v + 2.0 * (v2 + v3) + v4)
             v = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
         self.q_rad, self.dq_rad_s = q, v

@@ -1,0 +1,141 @@
+"""Bad configuration gives an error naming the file, the phase and the field."""
+
+from __future__ import annotations
+
+import shutil
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from dualarm_controller.gains import load_controller_config
+from dualarm_msgs_util.config import ConfigError
+from dualarm_sim.model import build_model, load_description
+from dualarm_sim.scenario import load_timeline
+
+from .conftest import CONFIG
+
+JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
+ARMS = ["arm1", "arm2"]
+
+SCENARIO = """
+scenario:
+  ros__parameters:
+    duration_s: 20.0
+    reference: {{offset_deg: [90.0, 0.0, 0.0], amplitude_deg: [30.0], frequency_hz: [0.1]}}
+    phases:
+      first:
+        t_start_s: 0.0
+        t_end_s: 10.0
+      second:
+        t_start_s: {second_start}
+        t_end_s: 20.0
+{second_body}
+"""
+
+
+def _scenario(tmp_path: Path, second_start: str = "10.0", body: str = "") -> Path:
+    path = tmp_path / "scenario.yaml"
+    path.write_text(SCENARIO.format(second_start=second_start,
+                                    second_body=textwrap.indent(body, " " * 8)))
+    return path
+
+
+def _error(tmp_path: Path, **kwargs) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        load_timeline(_scenario(tmp_path, **kwargs), JOINTS, ARMS)
+    return info.value
+
+
+def test_the_shipped_scenarios_load():
+    for name in ("study_paper.yaml", "study_cumulative.yaml"):
+        timeline = load_timeline(CONFIG / name, JOINTS, ARMS)
+        assert [p.t_start_s for p in timeline.phases] == [0.0, 10.0, 20.0, 30.0]
+
+
+def test_unknown_joint_is_named(tmp_path):
+    err = _error(tmp_path, body="direction:\n  arm3_joint1: -1.0\n")
+    assert err.field == "phases.second.direction.arm3_joint1"
+    assert "unknown joint" in err.message and str(tmp_path) in str(err)
+
+
+def test_unknown_arm_in_a_wrench_is_named(tmp_path):
+    err = _error(tmp_path, body="wrench:\n  left: {force_n: [0.0, 0.0, 1.0]}\n")
+    assert err.field == "phases.second.wrench.left"
+
+
+def test_overlapping_phases_are_rejected(tmp_path):
+    err = _error(tmp_path, second_start="9.5")
+    assert err.field == "phases.second.t_start_s"
+    assert "overlaps phase 'first'" in err.message
+
+
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
+def test_non_finite_numbers_are_rejected(tmp_path, value):
+    err = _error(tmp_path, body=f"direction:\n  arm1_joint2: {value}\n")
+    assert err.field == "phases.second.direction.arm1_joint2"
+    assert "finite" in err.message
+
+
+def test_wrong_vector_length_is_named(tmp_path):
+    err = _error(tmp_path, body="wrench:\n  arm2: {force_n: [0.0, 10.0]}\n")
+    assert err.field == "phases.second.wrench.arm2.force_n"
+    assert "expected 3 numbers" in err.message
+
+
+def test_unknown_phase_field_is_named(tmp_path):
+    err = _error(tmp_path, body="directions:\n  arm1_joint1: -1.0\n")
+    assert err.field == "phases.second.directions"
+
+
+def test_missing_file_is_named(tmp_path):
+    missing = tmp_path / "nope.yaml"
+    with pytest.raises(ConfigError) as info:
+        load_timeline(missing, JOINTS, ARMS)
+    assert info.value.source == str(missing) and "not found" in info.value.message
+
+
+def test_yaml_syntax_error_names_the_line(tmp_path):
+    path = tmp_path / "broken.yaml"
+    path.write_text("scenario:\n  ros__parameters:\n    duration_s: [1.0\n")
+    with pytest.raises(ConfigError) as info:
+        load_timeline(path, JOINTS, ARMS)
+    assert info.value.field.startswith("line ")
+
+
+def test_unknown_gain_set_lists_the_known_ones():
+    with pytest.raises(ConfigError) as info:
+        load_controller_config(CONFIG / "controller.yaml", 2, 3, gain_set="fast")
+    assert info.value.field == "gains.fast" and "paper" in info.value.message
+
+
+def test_wrong_gain_count_is_named(tmp_path):
+    text = (CONFIG / "controller.yaml").read_text().replace(
+        "k: [3.0, 1.4, 0.8]", "k: [3.0, 1.4]", 1)
+    path = tmp_path / "controller.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_controller_config(path, 2, 3, gain_set="paper")
+    assert info.value.field == "gains.paper.k" and "1, 3 or 6" in info.value.message
+
+
+def _description_with_urdf(tmp_path: Path, urdf_text: str) -> Path:
+    shutil.copytree(CONFIG, tmp_path / "config")
+    (tmp_path / "urdf").mkdir()
+    (tmp_path / "urdf" / "rrr_arm.urdf").write_text(urdf_text)
+    return tmp_path / "config" / "dualarm.yaml"
+
+
+def test_malformed_urdf_is_named(tmp_path):
+    path = _description_with_urdf(tmp_path, "<robot name='x'><link name='a'>")
+    with pytest.raises(ConfigError) as info:
+        build_model(load_description(path))
+    assert info.value.source.endswith("rrr_arm.urdf") and "malformed URDF" in info.value.message
+
+
+def test_urdf_without_the_tool_frame_is_named(tmp_path):
+    text = (CONFIG.parent / "urdf" / "rrr_arm.urdf").read_text().replace("tool0", "flange")
+    path = _description_with_urdf(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        build_model(load_description(path))
+    assert info.value.field == "description.arm1.tool_frame"
