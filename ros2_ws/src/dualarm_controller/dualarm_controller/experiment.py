@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm_msgs_util.analysis.figures import write_figures
 from dualarm_msgs_util.analysis.metrics import PhaseSpan, RunSamples, run_metrics
 from dualarm_msgs_util.analysis.report import markdown_report
 from dualarm_msgs_util.config import resolve_path
@@ -77,6 +78,7 @@ def log_samples(log: StudyLog) -> RunSamples:
         n_arms=log.n_arms, nussbaum_gain=ints.get("nussbaum_gain"),
         eso_disturbance=ints.get("eso_disturbance") if "eso_disturbance" in ints else None,
         true_disturbance=log.true_disturbance, diverged_at_s=log.diverged_at_s,
+        q_rad=log.q_rad, q_d_rad=log.q_d_rad, joint_names=tuple(log.joint_names),
     )
 
 
@@ -122,8 +124,9 @@ def headless_study(
     controller_config: str | os.PathLike[str] | None = None,
     gain_set: str | None = None,
     progress: Callable[[str, float, float], None] | None = None,
+    figures: bool = True,
 ) -> dict:
-    """Run each controller, write `metrics.json` and `report.md` into out_dir, return metrics."""
+    """Run each controller; write `metrics.json`, `report.md` and figures into out_dir."""
     for name in controllers:
         if name not in LAWS:
             raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
@@ -131,6 +134,7 @@ def headless_study(
     arms = build_model(setup.description)
     started = time.perf_counter()
     metrics: dict = {}
+    samples: dict = {}
     config = None
     for name in controllers:
         config = load_controller_config(controller_config, arms.n_arms, arms.n_joints,
@@ -141,9 +145,12 @@ def headless_study(
                 progress(_name, t, setup.timeline.duration_s)
         log = run_controller(setup, name, config, tick)
         metrics[name] = controller_metrics(log, setup.timeline)
+        samples[name] = log_samples(log)
     assert config is not None
     metrics["meta"] = study_meta(setup, config, time.perf_counter() - started, controllers)
     write_outputs(metrics, out_dir)
+    if figures:
+        write_figures(samples, phase_spans(setup.timeline), out_dir)
     return metrics
 
 

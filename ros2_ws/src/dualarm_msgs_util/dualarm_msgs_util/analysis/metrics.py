@@ -37,6 +37,9 @@ class RunSamples:
     eso_disturbance: np.ndarray | None = None
     true_disturbance: np.ndarray | None = None
     diverged_at_s: float | None = None
+    q_rad: np.ndarray | None = None
+    q_d_rad: np.ndarray | None = None
+    joint_names: tuple[str, ...] = ()
 
 
 def _per_arm(values: np.ndarray, n_arms: int) -> list[list[float]]:
