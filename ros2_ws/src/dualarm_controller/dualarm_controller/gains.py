@@ -9,6 +9,8 @@ import numpy as np
 
 from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, per_joint, resolve_path
 
+from .direction import DIRECTION_MODES, DirectionConfig
+
 
 @dataclass(frozen=True)
 class Gains:
@@ -23,6 +25,7 @@ class Gains:
     ctc_kp: np.ndarray
     ctc_kd: np.ndarray
     zeta_limit: float = 26.0
+    direction: DirectionConfig = DirectionConfig()
 
 
 @dataclass(frozen=True)
@@ -83,5 +86,27 @@ def controller_config_from_parameters(
         ctc_kp=vec("ctc_kp", [100.0]),
         ctc_kd=vec("ctc_kd", [20.0]),
         zeta_limit=f.number("nussbaum_zeta_limit", 26.0, strictly_positive=True, high=26.6),
+        direction=direction_config(f),
     )
     return ControllerConfig(law_name, rate, set_name, gains, source)
+
+
+def direction_config(f: Fields) -> DirectionConfig:
+    """`direction_mode` and the `direction` block of the controller parameters."""
+    mode = f.string("direction_mode", DirectionConfig.mode)
+    if mode not in DIRECTION_MODES:
+        raise f.error("direction_mode", f"must be one of {', '.join(DIRECTION_MODES)}, "
+                                        f"got {mode!r}")
+    d = f.sub("direction")
+    base = DirectionConfig()
+    return DirectionConfig(
+        mode=mode,
+        disturbance_bandwidth_rad_s=d.number(
+            "disturbance_bandwidth_rad_s", base.disturbance_bandwidth_rad_s,
+            strictly_positive=True),
+        monitor_time_constant_s=d.number(
+            "monitor_time_constant_s", base.monitor_time_constant_s, strictly_positive=True),
+        switch_ratio=d.number("switch_ratio", base.switch_ratio, low=1.0),
+        switch_floor_nm=d.number("switch_floor_nm", base.switch_floor_nm, low=0.0),
+        min_dwell_s=d.number("min_dwell_s", base.min_dwell_s, low=0.0),
+    )

@@ -5,8 +5,10 @@
 - `ssmc`: the paper's eq. 27, the same without the ESO term
 - `ctc`: computed-torque PD, tau = M (ddq_d - Kd de - Kp e) + C dq + G
 
-Sliding-mode laws apply tau = sat(N(zeta) tau0) elementwise. A law sees only what a
-real controller has: measured q and dq, its own commands and the nominal model.
+Sliding-mode laws apply tau = sat(g tau0) elementwise, where the direction gain g is
+N(zeta) of the literal Nussbaum law (`direction_mode: paper`) or the sign estimate of
+a bank of per-arm predictors (`robust`, the default; direction.py). A law sees only
+what a real controller has: measured q and dq, its own commands and the nominal model.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import pinocchio as pin
 
 from dualarm_sim.model import MultiArmModel
 
+from .direction import DirectionEstimator
 from .eso import ExtendedStateObserver
 from .gains import Gains
 from .nussbaum import NussbaumGain
@@ -78,17 +81,44 @@ class SlidingModeLaw(ControlLaw):
         super().__init__(arms, gains, dt_s)
         self.eso = ExtendedStateObserver(self.nv, gains.omega0_rad_s, dt_s)
         self.nussbaum = NussbaumGain(self.nv, gains.sigma, dt_s, gains.zeta_limit)
+        # `paper`: the literal Nussbaum law; `robust`: the hypothesis-testing estimator.
+        self.direction: DirectionEstimator | None = None
+        if gains.direction.mode == "robust":
+            self.direction = DirectionEstimator(arms.n_arms, arms.n_joints, gains.direction,
+                                                dt_s)
 
     def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
         super().reset(q, dq)
         self.eso.reset(q, dq)
         self.nussbaum.reset()
+        if self.direction is not None:
+            self.direction.reset()
+
+    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
+        """Hand the new measurement to the direction estimator; on a switch, move the
+        ESO's disturbance estimate by what the new direction explains (else x3 would
+        keep the old direction's torque error and take ~3/omega0 to shed it)."""
+        if self.direction is None:
+            return
+        correction = self.direction.observe(dq, m, nle)
+        if self.use_eso and np.any(correction):
+            self.eso.x_hat[2] += correction
 
     def direction_gain(self, sv_s: np.ndarray, tau0: np.ndarray) -> np.ndarray:
-        """The gain multiplying tau0 this period (the literal Nussbaum law here)."""
-        return self.nussbaum.gain
+        """The gain multiplying tau0 this period: N(zeta) (paper) or the sign estimate."""
+        if self.direction is None:
+            return self.nussbaum.gain
+        return self.direction.gain
+
+    def modelled_drive(self, tau: np.ndarray) -> np.ndarray:
+        """The drive torque the ESO's model assumes: the command itself in `paper` mode
+        (paper.md), the command times the estimated direction in `robust` mode."""
+        return tau if self.direction is None else self.direction.drive(tau)
 
     def adapt(self, sv_s: np.ndarray, tau0: np.ndarray, applied: np.ndarray) -> None:
+        if self.direction is not None:
+            self.direction.record(applied)
+            return
         self.nussbaum.update(sv_s, tau0)
         if self.nussbaum.overflowed:
             self.failure = "Nussbaum gain overflow (|zeta| reached its limit)"
@@ -98,6 +128,7 @@ class SlidingModeLaw(ControlLaw):
         g = self.gains
         m, nle = self.dynamics.evaluate(q, dq)
         sv = self.surface.evaluate(q, dq, q_d, dq_d)
+        self.observe(dq, m, nle)
         accel = ddq_d - g.lam * sv.de
         if self.use_eso:
             accel = accel - self.eso.disturbance
@@ -106,8 +137,9 @@ class SlidingModeLaw(ControlLaw):
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
         tau = np.where(np.isfinite(tau), tau, 0.0)
-        # The ESO is fed the torque the drive was commanded after saturation (paper.md).
-        nominal_accel = np.linalg.solve(m, tau - nle)
+        # The ESO is fed the torque the drive was commanded after saturation (paper.md),
+        # times the estimated direction in `robust` mode.
+        nominal_accel = np.linalg.solve(m, self.modelled_drive(tau) - nle)
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
             "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,

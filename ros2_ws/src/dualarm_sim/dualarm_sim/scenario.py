@@ -37,7 +37,7 @@ class FaultState:
 
     def same_as(self, other: FaultState) -> bool:
         return all(
-            np.array_equal(getattr(self, k), getattr(other, k))
+            np.array_equal(getattr(self, k), getattr(other, k), equal_nan=True)
             for k in self.__dataclass_fields__
         )
 
@@ -125,8 +125,8 @@ def timeline_from_parameters(
     n = len(joint_names) // n_arms
     duration = root.number("duration_s", strictly_positive=True)
     reference = _reference(root.sub("reference", required=True), n, n_arms)
-    base = _healthy(len(joint_names), n_arms)
-    defaults = _faults(root.sub("defaults"), base, joint_names, arm_names)
+    base = healthy_faults(len(joint_names), n_arms)
+    defaults = apply_fault_fields(root.sub("defaults"), base, joint_names, arm_names)
 
     phases_f = root.sub("phases")
     phases = []
@@ -143,7 +143,7 @@ def timeline_from_parameters(
             if key not in allowed:
                 raise pf.error(key, f"unknown field (expected one of {', '.join(sorted(allowed))})")
         phases.append(Phase(name, t0, min(t1, duration),
-                            _faults(pf, defaults, joint_names, arm_names)))
+                            apply_fault_fields(pf, defaults, joint_names, arm_names)))
     phases.sort(key=lambda p: p.t_start_s)
     for prev, cur in zip(phases, phases[1:], strict=False):
         if cur.t_start_s < prev.t_end_s:
@@ -165,7 +165,8 @@ def _reference(f: Fields, n: int, n_arms: int) -> Reference:
     )
 
 
-def _healthy(nv: int, n_arms: int) -> FaultState:
+def healthy_faults(nv: int, n_arms: int) -> FaultState:
+    """No fault at all: healthy actuators, no friction, no wrench, description masses."""
     return FaultState(
         direction_gain=np.ones(nv),
         viscous_nm_s_rad=np.zeros(nv),
@@ -176,8 +177,9 @@ def _healthy(nv: int, n_arms: int) -> FaultState:
     )
 
 
-def _faults(f: Fields, base: FaultState, joints: list[str], arms: list[str]) -> FaultState:
-    """Apply the fault fields of one mapping (a phase or `defaults`) over `base`."""
+def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
+                       arms: list[str]) -> FaultState:
+    """Apply the fault fields of one mapping (a phase, `defaults`, a message) over `base`."""
     gain = base.direction_gain.copy()
     fv, fc, eps = base.viscous_nm_s_rad.copy(), base.coulomb_nm.copy(), base.epsilon_rad_s.copy()
     wrench = base.wrench_world.copy()
@@ -185,9 +187,10 @@ def _faults(f: Fields, base: FaultState, joints: list[str], arms: list[str]) -> 
 
     d = f.sub("direction")
     for joint in d.keys():
-        gain[_joint_index(d, joint, joints)] = d.number(joint, low=-1.0, high=1.0)
-        if gain[joints.index(joint)] == 0.0:
+        value = d.number(joint, low=-1.0, high=1.0)
+        if value == 0.0:
             raise d.error(joint, "a zero direction gain leaves the joint uncontrollable")
+        gain[_joint_index(d, joint, joints)] = value
 
     fr = f.sub("friction")
     for key in fr.keys():

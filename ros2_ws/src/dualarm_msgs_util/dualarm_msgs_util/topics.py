@@ -1,0 +1,88 @@
+"""The graph's topic contract: names, ROS 2 types and QoS, in one place.
+
+Every node, the recorder, the replayer and the report take names from here, so a
+rename cannot leave one of them behind. Types are common_interfaces only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .runtime.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    name: str
+    ros_type: str
+    qos: QoSProfile
+    doc: str
+
+
+#: Lockstep needs every sample: reliable and deep enough that nothing is dropped.
+QOS_STREAM = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST)
+#: The fault schedule: late joiners (a simulator started later, the recorder) get it all.
+QOS_FAULTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Our /clock writer is reliable so lockstep runs are deterministic; ROS 2 readers
+#: (best effort) still match it.
+QOS_CLOCK_WRITER = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: ros2_control's effort controllers use the system default: reliable, keep-last 1.
+QOS_ROS2_CONTROL = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QOS_CLOCK_WRITER,
+                  "simulation time, published by the simulator before each state")
+JOINT_STATES = TopicSpec(
+    "/joint_states", "sensor_msgs/msg/JointState", QOS_STREAM,
+    "q (rad), dq (rad/s), effort = torque commanded to the drive after saturation (N*m); "
+    "stamped with sim time")
+EFFORT_COMMANDS = TopicSpec(
+    "/effort_commands", "sensor_msgs/msg/JointState", QOS_STREAM,
+    "named effort commands (N*m); header.stamp = stamp of the joint state they answer")
+CONTROLLER_INTERNALS = TopicSpec(
+    "/controller/internals", "sensor_msgs/msg/JointState", QOS_STREAM,
+    "law internals packed as names '<signal>/<joint>' in `position`; same stamp as the state")
+FAULTS = TopicSpec(
+    "/scenario/faults", "std_msgs/msg/String", QOS_FAULTS,
+    "fault inputs as JSON: onset time, phase, direction gains, friction, wrenches, mass scale")
+GROUND_TRUTH = TopicSpec(
+    "/simulator/ground_truth", "sensor_msgs/msg/JointState", QOS_STREAM,
+    "simulator truth for analysis only (true acceleration, direction gains); "
+    "no controller subscribes to it")
+
+
+def ros2_control_topic(arm: str) -> TopicSpec:
+    """`/<arm>_effort_controller/commands`: Float64MultiArray in the `joints` order."""
+    return TopicSpec(f"/{arm}_effort_controller/commands", "std_msgs/msg/Float64MultiArray",
+                     QOS_ROS2_CONTROL, f"ros2_control effort commands for {arm}")
+
+
+GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, GROUND_TRUTH)
+
+SIGNAL_SEPARATOR = "/"
+
+
+def pack_signals(signals: dict[str, np.ndarray], joint_names: list[str]) -> tuple[list[str],
+                                                                                 list[float]]:
+    """Names '<signal>/<joint>' and their values, signal by signal in joint order."""
+    names, values = [], []
+    for signal, vec in signals.items():
+        names += [f"{signal}{SIGNAL_SEPARATOR}{j}" for j in joint_names]
+        values += [float(v) for v in np.asarray(vec, dtype=float).reshape(-1)]
+    return names, values
+
+
+def unpack_signals(names: list[str], values: list[float] | np.ndarray,
+                   joint_names: list[str]) -> dict[str, np.ndarray]:
+    """Inverse of pack_signals, by name: each signal comes back in `joint_names` order."""
+    index = {j: i for i, j in enumerate(joint_names)}
+    out: dict[str, np.ndarray] = {}
+    for name, value in zip(names, values, strict=True):
+        signal, _, joint = name.partition(SIGNAL_SEPARATOR)
+        if joint not in index or not signal:
+            continue
+        out.setdefault(signal, np.full(len(joint_names), np.nan))[index[joint]] = value
+    return out
