@@ -20,6 +20,9 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": ["dualarm = dualarm_controller.cli:main"],
+        "console_scripts": [
+            "controller = dualarm_controller.controller_node:main",
+            "dualarm = dualarm_controller.cli:main",
+        ],
     },
 )

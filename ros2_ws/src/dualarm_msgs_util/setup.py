@@ -21,6 +21,9 @@ setup(
     ),
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "recorder = dualarm_msgs_util.recorder_node:main",
+            "replayer = dualarm_msgs_util.replayer_node:main",
+        ],
     },
 )

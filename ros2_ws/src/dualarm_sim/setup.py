@@ -18,6 +18,9 @@ setup(
     description="Pinocchio dual-arm plant, simulator and scenario nodes.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "simulator = dualarm_sim.simulator_node:main",
+            "scenario = dualarm_sim.scenario_node:main",
+        ],
     },
 )

@@ -7,6 +7,7 @@ status 2 and one line naming the culprit, never a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from collections.abc import Sequence
@@ -15,6 +16,8 @@ from pathlib import Path
 from dualarm_msgs_util.config import ConfigError
 
 EXIT_USAGE = 2
+#: Modules adding verbs: each has `register(subparsers)` setting `func` on its parsers.
+VERB_MODULES: tuple[str, ...] = ()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -82,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--out", help="output folder (default runs/<timestamp>)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
     study.set_defaults(func=_cmd_study)
+    for module in VERB_MODULES:
+        importlib.import_module(module).register(sub)
     return parser
 
 
