@@ -53,6 +53,14 @@ GROUND_TRUTH = TopicSpec(
     "simulator truth for analysis only (true acceleration, direction gains); "
     "no controller subscribes to it")
 
+CONTROLLER_INFO = TopicSpec(
+    "/controller/info", "std_msgs/msg/String", QOS_FAULTS,
+    'latched JSON {"law", "joints", "n_arms", "gain_set", "rate_hz", "signals"}')
+STUDY_EVENTS = TopicSpec(
+    "/study/events", "std_msgs/msg/String", QOS_FAULTS,
+    'JSON events, e.g. {"event": "diverged", "t_s": 20.42, "reason": "..."} or '
+    '{"event": "controller_failure", ...}')
+
 
 def ros2_control_topic(arm: str) -> TopicSpec:
     """`/<arm>_effort_controller/commands`: Float64MultiArray in the `joints` order."""
@@ -60,7 +68,8 @@ def ros2_control_topic(arm: str) -> TopicSpec:
                      QOS_ROS2_CONTROL, f"ros2_control effort commands for {arm}")
 
 
-GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, GROUND_TRUTH)
+GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, GROUND_TRUTH,
+                CONTROLLER_INFO, STUDY_EVENTS)
 
 SIGNAL_SEPARATOR = "/"
 
