@@ -1,11 +1,16 @@
-"""Shared fixtures: the repository's own configuration files and models built from them."""
+"""Shared fixtures: the repository's configuration, models built from it, and a private
+DDS domain on 127.0.0.1 for every test that talks over the middleware."""
 
 from __future__ import annotations
 
+import fcntl
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from dualarm_msgs_util import runtime as rt
 from dualarm_sim.model import build_model, load_description
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,3 +30,67 @@ def nominal_arms(description):
 @pytest.fixture()
 def plant_arms(description):
     return build_model(description, plant=True)
+
+
+_LOCK_DIR = "/tmp/dualarm-test-domains"
+_counter = [0]
+
+
+def claim_domain_id() -> tuple[int, int]:
+    """Claim a domain id in 20..229 with an exclusive file lock, so parallel runs never cross."""
+    os.makedirs(_LOCK_DIR, exist_ok=True)
+    start = (os.getpid() * 13 + _counter[0]) % 210
+    _counter[0] += 1
+    for k in range(210):
+        did = 20 + (start + k) % 210
+        fd = os.open(f"{_LOCK_DIR}/{did}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        return did, fd
+    raise RuntimeError("no free DDS domain id for the test")
+
+
+def release_domain_id(fd: int) -> None:
+    """Give the domain id back."""
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
+@pytest.fixture(autouse=True)
+def _localhost_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests never widen discovery, whatever the caller's environment says."""
+    monkeypatch.delenv("DUALARM_DISCOVERY", raising=False)
+    monkeypatch.delenv("CYCLONEDDS_URI", raising=False)
+
+
+@pytest.fixture
+def domain_id() -> Iterator[int]:
+    """A claimed, unused domain id (not initialised)."""
+    did, fd = claim_domain_id()
+    try:
+        yield did
+    finally:
+        release_domain_id(fd)
+
+
+@pytest.fixture
+def runtime(domain_id: int) -> Iterator[int]:
+    """The runtime initialised on a private domain; shut down afterwards."""
+    rt.init(args=[], domain_id=domain_id)
+    try:
+        yield domain_id
+    finally:
+        rt.shutdown()
+
+
+@pytest.fixture
+def executor(runtime: int) -> Iterator[rt.Executor]:
+    """An executor on the test's runtime."""
+    ex = rt.Executor()
+    try:
+        yield ex
+    finally:
+        ex.shutdown(5.0)

@@ -47,20 +47,21 @@ def _progress_printer(stream=sys.stderr):
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from .experiment import headless_study
+    from .graph_study import graph_study
 
-    if not args.headless:
-        sys.stderr.write("dualarm: the node-graph study is not available yet; running "
-                         "--headless\n")
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
         raise ValueError("--controllers: give at least one controller name")
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
-    print(f"dualarm study: {', '.join(controllers)} -> {out}", file=sys.stderr)
-    metrics = headless_study(
-        controllers, out, scenario=args.scenario, description=args.description,
-        controller_config=args.config, gain_set=args.gain_set,
-        progress=None if args.quiet else _progress_printer(),
-    )
+    where = "headless" if args.headless else "over the node graph (lockstep)"
+    print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
+    common = dict(scenario=args.scenario, description=args.description,
+                  controller_config=args.config, gain_set=args.gain_set,
+                  progress=None if args.quiet else _progress_printer())
+    if args.headless:
+        metrics = headless_study(controllers, out, **common)
+    else:
+        metrics = graph_study(controllers, out, domain_id=args.domain_id, **common)
     print((out / "report.md").read_text())
     for name in controllers:
         rt = metrics[name].get("realtime_factor")
@@ -84,7 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--gain-set", help="gain set in the controller file (default: its gain_set)")
     study.add_argument("--out", help="output folder (default runs/<timestamp>)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
+    study.add_argument("--domain-id", type=int, default=None,
+                       help="DDS domain (default: ROS_DOMAIN_ID, else one per process)")
     study.set_defaults(func=_cmd_study)
+    from . import graph_cli
+
+    graph_cli.register(sub)
     for module in VERB_MODULES:
         importlib.import_module(module).register(sub)
     return parser
@@ -94,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, ValueError, OSError) as exc:
+    except (ConfigError, ValueError, OSError, RuntimeError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE

@@ -6,6 +6,7 @@ rename cannot leave one of them behind. Types are common_interfaces only.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,11 +88,25 @@ def pack_signals(signals: dict[str, np.ndarray], joint_names: list[str]) -> tupl
 def unpack_signals(names: list[str], values: list[float] | np.ndarray,
                    joint_names: list[str]) -> dict[str, np.ndarray]:
     """Inverse of pack_signals, by name: each signal comes back in `joint_names` order."""
-    index = {j: i for i, j in enumerate(joint_names)}
-    out: dict[str, np.ndarray] = {}
-    for name, value in zip(names, values, strict=True):
-        signal, _, joint = name.partition(SIGNAL_SEPARATOR)
-        if joint not in index or not signal:
-            continue
-        out.setdefault(signal, np.full(len(joint_names), np.nan))[index[joint]] = value
+    layout = _layout(tuple(names), tuple(joint_names))
+    vals = np.asarray(values, dtype=float)
+    out = {}
+    for signal, (positions, targets) in layout.items():
+        vec = np.full(len(joint_names), np.nan)
+        vec[targets] = vals[positions]
+        out[signal] = vec
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _layout(names: tuple[str, ...], joint_names: tuple[str, ...]) -> dict[str, tuple]:
+    """Where each signal's values sit in a packed message (messages repeat one layout)."""
+    index = {j: i for i, j in enumerate(joint_names)}
+    found: dict[str, tuple[list[int], list[int]]] = {}
+    for pos, name in enumerate(names):
+        signal, _, joint = name.partition(SIGNAL_SEPARATOR)
+        if joint in index and signal:
+            entry = found.setdefault(signal, ([], []))
+            entry[0].append(pos)
+            entry[1].append(index[joint])
+    return {k: (np.array(p), np.array(t)) for k, (p, t) in found.items()}

@@ -74,12 +74,13 @@ def run_study(
     """Run the timeline to its end or to divergence; never raises on a lost arm."""
     limits = limits or DivergenceLimits()
     dt = 1.0 / rate_hz
+    period_ns = period_ns_of(rate_hz)
     steps = int(round(timeline.duration_s * rate_hz))
     nv = plant.model.nv
     arrays = {k: np.full((steps, nv), np.nan) for k in
               ("q", "dq", "qd", "tau", "pi", "dist")}
     internals = {k: np.full((steps, nv), np.nan) for k in law.internal_names}
-    t_log = np.arange(steps) * dt
+    t_log = np.array([ns_to_s(k * period_ns) for k in range(steps)])
 
     q_d, _, _ = timeline.reference.evaluate(0.0)
     plant.reset(q_d)  # at rest at q_d(0), as in the paper
@@ -91,7 +92,7 @@ def run_study(
     report_every = max(1, steps // 100)
     done = steps
     for k in range(steps):
-        t = k * dt
+        t = ns_to_s(k * period_ns)
         current = timeline.phase_index(t)
         if current != phase:
             plant.apply_faults(timeline.faults_at(t))
@@ -112,13 +113,13 @@ def run_study(
             internals[name][k] = law.internals[name]
         nominal = law.internals.get("nominal_accel")
         if nominal is not None:
-            true_accel = plant.acceleration(q, dq, drive + plant.external_torque_nm(q))
+            true_accel = plant.acceleration(q, dq, drive)
             arrays["dist"][k] = true_accel - nominal
         plant.step(tau, dt)
         if progress is not None and k % report_every == 0:
             progress(t)
     if progress is not None:
-        progress(done * dt)
+        progress(ns_to_s(done * period_ns))
 
     def cut(a: np.ndarray) -> np.ndarray:
         return a[:done]
@@ -139,6 +140,22 @@ def run_study(
         divergence_reason=reason,
         wall_time_s=time.perf_counter() - started,
     )
+
+
+def period_ns_of(rate_hz: float) -> int:
+    """The control period in integer nanoseconds (ROS stamps are integers)."""
+    return int(round(1e9 / rate_hz))
+
+
+def ns_to_s(t_ns: int) -> float:
+    """Seconds from nanoseconds, computed the same way on every path (headless, nodes)."""
+    return t_ns / 1e9
+
+
+def lost_reason(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray,
+                limits: DivergenceLimits) -> str | None:
+    """Why the run counts as lost at this sample, or None: the same test on every path."""
+    return _lost(q, dq, q_d, np.deg2rad(limits.max_abs_error_deg), limits.max_abs_velocity_rad_s)
 
 
 def _lost(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, max_err_rad: float,

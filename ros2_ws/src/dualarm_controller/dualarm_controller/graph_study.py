@@ -1,0 +1,382 @@
+"""The study over the real node graph, in lockstep: scenario, controller and simulator
+nodes (in this process or each in its own), observed by a collector node.
+
+The collector rebuilds the run from the topics (analysis.assemble) and applies the
+headless runner's divergence test to every state, so a graph run and a headless
+run of the same configuration produce the same metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from dualarm_msgs_util import runtime as rt
+from dualarm_msgs_util import topics
+from dualarm_msgs_util.analysis.assemble import RunAssembler
+from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.joint_io import joint_state_to_arrays
+from dualarm_sim.model import build_model, load_description
+from dualarm_sim.scenario import load_timeline
+from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
+
+NS = 1_000_000_000
+STARTUP_TIMEOUT_S = 60.0
+#: A lockstep step that takes longer than this (wall) means a node died or hung.
+STALL_TIMEOUT_S = 20.0
+
+
+class GraphStudyError(RuntimeError):
+    """The graph did not come up or stopped answering; the message says which part."""
+
+
+@dataclass(frozen=True)
+class GraphStudyConfig:
+    law: str
+    scenario_file: str
+    description_file: str = "config/dualarm.yaml"
+    controller_file: str = "config/controller.yaml"
+    gain_set: str = ""
+    rate_hz: float = 100.0
+
+    def node_parameters(self) -> dict[str, dict]:
+        common = {"description_file": self.description_file}
+        return {
+            "scenario": {**common, "scenario_file": self.scenario_file, "use_sim_time": True},
+            "controller": {**common, "scenario_file": self.scenario_file, "law": self.law,
+                           "controller_file": self.controller_file,
+                           "gain_set": self.gain_set, "use_sim_time": True,
+                           # Lockstep runs on the named, stamped commands alone.
+                           "publish_ros2_control": False},
+            "simulator": {**common, "scenario_file": self.scenario_file, "mode": "lockstep",
+                          "rate_hz": self.rate_hz, "wait_for_scenario": True,
+                          "stop_after_s": self.duration_s()},
+        }
+
+    def duration_s(self) -> float:
+        return self._timeline().duration_s
+
+    def _timeline(self):
+        desc = load_description(self.description_file)
+        arms = build_model(desc)
+        return load_timeline(self.scenario_file, arms.joint_names, desc.arm_names)
+
+
+class StudyCollector:
+    """A node that watches the graph, feeds a RunAssembler and declares divergence."""
+
+    def __init__(self, config: GraphStudyConfig, limits: DivergenceLimits | None = None,
+                 extra_callback: Callable[[], None] | None = None) -> None:
+        desc = load_description(config.description_file)
+        arms = build_model(desc)
+        self.timeline = load_timeline(config.scenario_file, arms.joint_names, desc.arm_names)
+        self.joint_names = arms.joint_names
+        self.assembler = RunAssembler(self.joint_names, arms.n_arms)
+        self.limits = limits or DivergenceLimits()
+        self.expected = int(round(self.timeline.duration_s * config.rate_hz))
+        self.period_ns = period_ns_of(config.rate_hz)
+        self.node = rt.create_node("study_collector")
+        self.last_stamp_ns = -1
+        self.last_progress_wall = time.monotonic()
+        self._parts: dict[int, int] = {}
+        self.complete = 0
+        js = rt.message_type(topics.JOINT_STATES.ros_type)
+        string = rt.message_type("std_msgs/msg/String")
+        self.pub_events = self.node.create_publisher(string, topics.STUDY_EVENTS.name,
+                                                     topics.STUDY_EVENTS.qos)
+        self._string = string
+        sub = self.node.create_subscription
+        sub(js, topics.JOINT_STATES.name, self._on_state, topics.JOINT_STATES.qos)
+        sub(js, topics.EFFORT_COMMANDS.name, self._on_command, topics.EFFORT_COMMANDS.qos)
+        sub(js, topics.CONTROLLER_INTERNALS.name, self._on_internals,
+            topics.CONTROLLER_INTERNALS.qos)
+        sub(js, topics.GROUND_TRUTH.name, self._on_truth, topics.GROUND_TRUTH.qos)
+        sub(string, topics.FAULTS.name, lambda m: self.assembler.add_fault(m.data),
+            topics.FAULTS.qos)
+        sub(string, topics.STUDY_EVENTS.name, lambda m: self.assembler.add_event(m.data),
+            topics.STUDY_EVENTS.qos)
+
+    def _on_state(self, msg) -> None:
+        q, dq, _, stamp = joint_state_to_arrays(msg, self.joint_names)
+        if stamp in self.assembler.states:
+            return
+        self.assembler.add_state(stamp, q, dq)
+        self._count(stamp)
+        self.last_stamp_ns = max(self.last_stamp_ns, stamp)
+        self.last_progress_wall = time.monotonic()
+        if self.assembler.diverged_at_s is None:
+            q_d = self.timeline.reference.evaluate(stamp / NS)[0]
+            reason = lost_reason(q, dq, q_d, self.limits)
+            if reason is not None:
+                event = {"event": "diverged", "t_s": stamp / NS, "reason": reason}
+                self.assembler.add_event(json.dumps(event))
+                self.pub_events.publish(self._string(data=json.dumps(event)))
+
+    def _on_command(self, msg) -> None:
+        _, _, effort, stamp = joint_state_to_arrays(msg, self.joint_names,
+                                                    require=("effort",))
+        if stamp not in self.assembler.commands:
+            self.assembler.add_command(stamp, effort)
+            self._count(stamp)
+
+    def _on_internals(self, msg) -> None:
+        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        if stamp not in self.assembler.internals:
+            self.assembler.add_internals(stamp, topics.unpack_signals(
+                list(msg.name), msg.position, self.joint_names))
+            self._count(stamp)
+
+    def _count(self, stamp: int) -> None:
+        """State, command and internals of a stamp all in: one more complete sample."""
+        seen = self._parts.get(stamp, 0) + 1
+        self._parts[stamp] = seen
+        if seen == 3:
+            self.complete += 1
+
+    def _on_truth(self, msg) -> None:
+        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        self.assembler.add_truth(stamp, topics.unpack_signals(
+            list(msg.name), msg.position, self.joint_names))
+
+    @property
+    def sim_time_s(self) -> float:
+        return max(self.last_stamp_ns, 0) / NS
+
+    def finished(self) -> bool:
+        if self.assembler.diverged_at_s is not None:
+            t_div = int(round(self.assembler.diverged_at_s * NS))
+            before = [s for s in self.assembler.states if s < t_div]
+            return all(s in self.assembler.commands and s in self.assembler.internals
+                       for s in before)
+        return self.complete >= self.expected
+
+
+def _spin_collector(executor: rt.Executor, collector: StudyCollector,
+                    progress: Callable[[float], None] | None, what: str,
+                    alive: Callable[[], str | None] = lambda: None) -> None:
+    started = time.monotonic()
+    last_report = -1.0
+    while not collector.finished():
+        executor.spin_once(0.05)
+        now = time.monotonic()
+        problem = alive()
+        if problem:
+            raise GraphStudyError(problem)
+        if collector.last_stamp_ns < 0 and now - started > STARTUP_TIMEOUT_S:
+            raise GraphStudyError(f"{what}: no joint state within {STARTUP_TIMEOUT_S:g} s; "
+                                  "is the simulator running on this domain?")
+        if collector.last_stamp_ns >= 0 and now - collector.last_progress_wall > STALL_TIMEOUT_S:
+            raise GraphStudyError(f"{what}: the graph stopped at t = {collector.sim_time_s:.2f}"
+                                  f" s (no new state for {STALL_TIMEOUT_S:g} s)")
+        if progress is not None and collector.sim_time_s - last_report >= 0.5:
+            last_report = collector.sim_time_s
+            progress(collector.sim_time_s)
+    if progress is not None:
+        progress(collector.timeline.duration_s if collector.assembler.diverged_at_s is None
+                 else collector.assembler.diverged_at_s)
+
+
+def run_in_process(config: GraphStudyConfig, domain_id: int,
+                   progress: Callable[[float], None] | None = None,
+                   extra_nodes: Sequence[Callable[[], object]] = ()) -> StudyCollector:
+    """All nodes and the collector on one executor in this process (the integration path)."""
+    from dualarm_sim import scenario_node, simulator_node
+
+    from . import controller_node
+
+    rt.init(args=[], domain_id=domain_id)
+    executor = rt.Executor()
+    try:
+        params = config.node_parameters()
+        collector = StudyCollector(config)
+        executor.add_node(collector.node)
+        for make in extra_nodes:
+            executor.add_node(make().node)
+        wrappers = [scenario_node.build(params["scenario"]),
+                    controller_node.build(params["controller"]),
+                    simulator_node.build(params["simulator"])]
+        for w in wrappers:
+            executor.add_node(w.node)
+        _spin_collector(executor, collector, progress, f"in-process study ({config.law})")
+        return collector
+    finally:
+        executor.shutdown(5.0)
+        rt.shutdown()
+
+
+def _executable(module: str, script: str) -> list[str]:
+    """The node's console script next to this Python when installed, else `python -m`."""
+    candidate = Path(sys.executable).with_name(script)
+    return [str(candidate)] if candidate.exists() else [sys.executable, "-m", module]
+
+
+NODE_PROCESSES = (
+    ("scenario", "dualarm_sim.scenario_node", "scenario"),
+    ("controller", "dualarm_controller.controller_node", "controller"),
+    ("simulator", "dualarm_sim.simulator_node", "simulator"),
+)
+
+
+def ros_args(parameters: dict) -> list[str]:
+    args = ["--ros-args"]
+    for key, value in parameters.items():
+        if value == "":
+            continue  # the node's default; rcl cannot parse an empty `-p name:=`
+        text = json.dumps(value) if not isinstance(value, str) else value
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        args += ["-p", f"{key}:={text}"]
+    return args
+
+
+def start_node_processes(config: GraphStudyConfig, domain_id: int,
+                         log_dir: Path | None = None) -> list[tuple[str, subprocess.Popen]]:
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    params = config.node_parameters()
+    procs = []
+    for name, module, script in NODE_PROCESSES:
+        log = (log_dir / f"{name}.log").open("w") if log_dir else subprocess.DEVNULL
+        cmd = _executable(module, script) + ros_args(params[name])
+        procs.append((name, subprocess.Popen(cmd, env=env, stdout=log,
+                                             stderr=subprocess.STDOUT)))
+    return procs
+
+
+def stop_processes(procs: list[tuple[str, subprocess.Popen]], timeout_s: float = 10.0) -> None:
+    for _, proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    for _, proc in procs:
+        try:
+            proc.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run_multi_process(config: GraphStudyConfig, domain_id: int,
+                      progress: Callable[[float], None] | None = None,
+                      log_dir: Path | None = None,
+                      extra_nodes: Sequence[Callable[[], object]] = ()) -> StudyCollector:
+    """Each node in its own process (through its entry point); the collector here."""
+    rt.init(args=[], domain_id=domain_id)
+    executor = rt.Executor()
+    procs: list[tuple[str, subprocess.Popen]] = []
+    try:
+        collector = StudyCollector(config)
+        executor.add_node(collector.node)
+        for make in extra_nodes:
+            executor.add_node(make().node)
+        procs = start_node_processes(config, domain_id, log_dir)
+
+        def alive() -> str | None:
+            for name, proc in procs:
+                code = proc.poll()
+                if code is not None:
+                    hint = f" (see {log_dir / (name + '.log')})" if log_dir else ""
+                    return f"the {name} node exited with status {code}{hint}"
+            return None
+
+        _spin_collector(executor, collector, progress, f"study ({config.law})", alive)
+        return collector
+    finally:
+        stop_processes(procs)
+        executor.shutdown(5.0)
+        rt.shutdown()
+
+
+def default_domain_id() -> int:
+    """ROS_DOMAIN_ID if set, else one derived from the process id so runs do not cross."""
+    env = os.environ.get("ROS_DOMAIN_ID")
+    if env:
+        return int(env)
+    return 100 + os.getpid() % 100
+
+
+def config_for(law: str, scenario: str | None, description: str | None,
+               controller: str | None, gain_set: str | None) -> GraphStudyConfig:
+    return GraphStudyConfig(
+        law=law,
+        scenario_file=str(resolve_path(scenario or "config/study_paper.yaml")),
+        description_file=str(resolve_path(description or "config/dualarm.yaml")),
+        controller_file=str(resolve_path(controller or "config/controller.yaml")),
+        gain_set=gain_set or "",
+    )
+
+
+def graph_study(
+    controllers: Sequence[str],
+    out_dir: str | os.PathLike[str],
+    scenario: str | None = None,
+    description: str | None = None,
+    controller_config: str | None = None,
+    gain_set: str | None = None,
+    progress: Callable[[str, float, float], None] | None = None,
+    domain_id: int | None = None,
+    in_process: bool = False,
+    figures: bool = True,
+) -> dict:
+    """`dualarm study` over the graph: one lockstep run per controller, then the same
+    outputs as the headless study (metrics.json, report.md, figures)."""
+    from dualarm_msgs_util.analysis.figures import write_figures
+    from dualarm_msgs_util.analysis.metrics import run_metrics
+
+    from .experiment import load_setup, study_meta, write_outputs
+    from .gains import load_controller_config
+    from .laws import LAWS
+
+    for name in controllers:
+        if name not in LAWS:
+            raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    domain = default_domain_id() if domain_id is None else domain_id
+    setup = load_setup(scenario, description)
+    arms = build_model(setup.description)
+    metrics: dict = {}
+    samples: dict = {}
+    phases = None
+    started = time.perf_counter()
+    config = None
+    for name in controllers:
+        config = load_controller_config(controller_config, arms.n_arms, arms.n_joints,
+                                        gain_set=gain_set, law=name)
+        study = config_for(name, scenario, description, controller_config, gain_set)
+        study = GraphStudyConfig(**{**study.__dict__, "rate_hz": config.rate_hz})
+        tick = None
+        if progress is not None:
+            def tick(t: float, _name: str = name) -> None:
+                progress(_name, t, setup.timeline.duration_s)
+        t0 = time.perf_counter()
+        if in_process:
+            collector = run_in_process(study, domain, tick)
+        else:
+            log_dir = out / "logs" / name
+            log_dir.mkdir(parents=True, exist_ok=True)
+            collector = run_multi_process(study, domain, tick, log_dir)
+        wall = time.perf_counter() - t0
+        run = collector.assembler.samples()
+        phases = collector.assembler.phases(setup.timeline.duration_s)
+        result = run_metrics(run, phases)
+        result["divergence_reason"] = collector.assembler.divergence_reason
+        result["wall_time_s"] = wall
+        simulated = len(run.t_s) / config.rate_hz
+        result["realtime_factor"] = simulated / wall if wall > 0 else None
+        metrics[name] = result
+        samples[name] = run
+    assert config is not None and phases is not None
+    metrics["meta"] = study_meta(setup, config, time.perf_counter() - started, controllers)
+    metrics["meta"]["graph"] = {"backend": rt.backend_name(), "domain_id": domain,
+                                "processes": "in-process" if in_process else "one per node"}
+    write_outputs(metrics, out)
+    if figures:
+        write_figures(samples, phases, out)
+    return metrics

@@ -1,0 +1,130 @@
+"""Rebuild a run from the graph's messages, keyed by stamp.
+
+The live study collector and the bag reader both feed decoded messages in here,
+so a run read back from a bag and the run observed live become the same arrays
+(and therefore the same metrics) by construction of one code path.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import PhaseSpan, RunSamples
+
+NS = 1_000_000_000
+GAP_PREFIX = "after_"  # see dualarm_sim.faults.schedule_messages
+
+
+@dataclass
+class RunAssembler:
+    """Accumulate one controller's run; arrays come out in stamp order."""
+
+    joint_names: list[str]
+    n_arms: int
+    states: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    commands: dict[int, np.ndarray] = field(default_factory=dict)
+    internals: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+    truth: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+    fault_messages: list[dict] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)
+
+    def add_state(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
+        self.states[stamp_ns] = (np.asarray(q, float), np.asarray(dq, float))
+
+    def add_command(self, stamp_ns: int, torque_nm: np.ndarray) -> None:
+        self.commands[stamp_ns] = np.asarray(torque_nm, float)
+
+    def add_internals(self, stamp_ns: int, signals: dict[str, np.ndarray]) -> None:
+        self.internals[stamp_ns] = signals
+
+    def add_truth(self, stamp_ns: int, signals: dict[str, np.ndarray]) -> None:
+        self.truth[stamp_ns] = signals
+
+    def add_fault(self, text: str) -> None:
+        self.fault_messages.append(json.loads(text))
+
+    def add_event(self, text: str) -> None:
+        self.events.append(json.loads(text))
+
+    @property
+    def diverged_at_s(self) -> float | None:
+        times = [float(e["t_s"]) for e in self.events
+                 if e.get("event") in ("diverged", "controller_failure")]
+        return min(times) if times else None
+
+    @property
+    def divergence_reason(self) -> str | None:
+        t = self.diverged_at_s
+        for e in self.events:
+            if t is not None and float(e.get("t_s", -1.0)) == t:
+                return str(e.get("reason", e.get("event")))
+        return None
+
+    def complete_stamps(self) -> list[int]:
+        """Stamps with a state, its command and the controller's internals, before divergence."""
+        stamps = sorted(s for s in self.states if s in self.commands and s in self.internals)
+        t_div = self.diverged_at_s
+        if t_div is not None:
+            stamps = [s for s in stamps if s / NS < t_div - 1e-12]
+        return stamps
+
+    def samples(self) -> RunSamples:
+        stamps = self.complete_stamps()
+        nv = len(self.joint_names)
+
+        def stack(rows: list[np.ndarray]) -> np.ndarray:
+            return np.array(rows, dtype=float).reshape(len(stamps), nv)
+
+        def signal(name: str, source: dict[int, dict[str, np.ndarray]]) -> np.ndarray | None:
+            if not stamps or any(name not in source.get(s, {}) for s in stamps):
+                return None
+            return stack([source[s][name] for s in stamps])
+
+        q = stack([self.states[s][0] for s in stamps])
+        q_d = signal("q_d", self.internals)
+        if q_d is None:
+            q_d = np.full_like(q, np.nan)
+        nominal = signal("nominal_accel", self.internals)
+        true_accel = signal("true_accel", self.truth)
+        true_dist = (true_accel - nominal
+                     if true_accel is not None and nominal is not None else None)
+        e_s = signal("e_s", self.internals)
+        return RunSamples(
+            t_s=np.array([s / NS for s in stamps]),
+            e_rad=q - q_d,
+            e_s_rad=e_s if e_s is not None else np.full_like(q, np.nan),
+            torque_nm=stack([self.commands[s] for s in stamps]),
+            n_arms=self.n_arms,
+            nussbaum_gain=signal("nussbaum_gain", self.internals),
+            eso_disturbance=signal("eso_disturbance", self.internals),
+            true_disturbance=true_dist,
+            diverged_at_s=self.diverged_at_s,
+            q_rad=q,
+            q_d_rad=q_d,
+            joint_names=tuple(self.joint_names),
+        )
+
+    def phases(self, end_s: float) -> list[PhaseSpan]:
+        """Phases from the scenario's fault messages: onsets, names, direction changes."""
+        scheduled = sorted((m for m in self.fault_messages if m.get("source") == "scenario"),
+                           key=lambda m: (m["onset_s"], m.get("index", 0)))
+        unique: dict[float, dict] = {}
+        for m in scheduled:
+            unique[float(m["onset_s"])] = m
+        ordered = [unique[t] for t in sorted(unique)]
+        spans = []
+        previous_gains = None
+        for i, m in enumerate(ordered):
+            start = float(m["onset_s"])
+            stop = float(ordered[i + 1]["onset_s"]) if i + 1 < len(ordered) else end_s
+            gains = {j: float(m.get("direction", {}).get(j, 1.0)) for j in self.joint_names}
+            changed = previous_gains is not None and gains != previous_gains and start > 0
+            previous_gains = gains
+            name = str(m.get("phase", ""))
+            if name == "defaults" or name.startswith(GAP_PREFIX):
+                continue  # the time between phases: not a phase of the study
+            spans.append(PhaseSpan(name or f"phase{i}", start, stop, changed))
+        return spans

@@ -1,0 +1,72 @@
+"""The study over the real node graph (real DDS on 127.0.0.1, private domain per test)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dualarm_controller import experiment
+from dualarm_controller.gains import load_controller_config
+from dualarm_controller.graph_study import GraphStudyConfig, run_in_process, run_multi_process
+from dualarm_msgs_util.analysis.metrics import run_metrics
+
+from .scenarios import short_scenario
+
+
+def _headless(law: str, scenario):
+    setup = experiment.load_setup(scenario)
+    config = load_controller_config(None, 2, 3, law=law)
+    log = experiment.run_controller(setup, law, config)
+    return experiment.log_samples(log), experiment.phase_spans(setup.timeline)
+
+
+def _assert_same_metrics(a: dict, b: dict, tol: float = 1e-9) -> None:
+    def walk(x, y, path):
+        if isinstance(x, dict):
+            assert set(x) == set(y), path
+            for k in x:
+                walk(x[k], y[k], f"{path}.{k}")
+        elif isinstance(x, list):
+            assert len(x) == len(y), path
+            for i, (u, v) in enumerate(zip(x, y, strict=True)):
+                walk(u, v, f"{path}[{i}]")
+        elif isinstance(x, float) and isinstance(y, float):
+            assert math.isclose(x, y, rel_tol=tol, abs_tol=tol), f"{path}: {x} != {y}"
+        else:
+            assert x == y, f"{path}: {x!r} != {y!r}"
+
+    walk(a, b, "metrics")
+
+
+@pytest.mark.parametrize("law", ["proposed", "ssmc"])
+def test_lockstep_in_process_reproduces_the_headless_run(tmp_path, domain_id, law):
+    scenario = short_scenario(tmp_path)
+    collector = run_in_process(GraphStudyConfig(law=law, scenario_file=str(scenario)),
+                               domain_id)
+    graph = collector.assembler.samples()
+    headless, spans = _headless(law, scenario)
+    assert len(graph.t_s) == len(headless.t_s) == 600
+    np.testing.assert_allclose(graph.q_rad, headless.q_rad, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(graph.torque_nm, headless.torque_nm, rtol=0, atol=1e-9)
+    phases = collector.assembler.phases(6.0)
+    assert [(p.name, p.t_start_s, p.direction_change) for p in phases] == [
+        (p.name, p.t_start_s, p.direction_change) for p in spans]
+    _assert_same_metrics(run_metrics(graph, phases), run_metrics(headless, spans))
+
+
+def test_each_node_in_its_own_process(tmp_path, domain_id):
+    """simulator, controller and scenario started through their entry points."""
+    scenario = short_scenario(tmp_path, duration_s=3.0)
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    collector = run_multi_process(GraphStudyConfig(law="proposed", scenario_file=str(scenario)),
+                                  domain_id, log_dir=logs)
+    graph = collector.assembler.samples()
+    headless, spans = _headless("proposed", scenario)
+    _assert_same_metrics(run_metrics(graph, collector.assembler.phases(3.0)),
+                         run_metrics(headless, spans))
+    assert "lockstep" in (logs / "simulator.log").read_text()
+    json.dumps(run_metrics(graph, spans), allow_nan=False)
