@@ -31,6 +31,8 @@ NS = 1_000_000_000
 STARTUP_TIMEOUT_S = 60.0
 #: A lockstep step that takes longer than this (wall) means a node died or hung.
 STALL_TIMEOUT_S = 20.0
+#: Messages that make one sample: state, command, controller internals, ground truth.
+SAMPLE_PARTS = 4
 
 
 class GraphStudyError(RuntimeError):
@@ -134,16 +136,18 @@ class StudyCollector:
             self._count(stamp)
 
     def _count(self, stamp: int) -> None:
-        """State, command and internals of a stamp all in: one more complete sample."""
+        """State, command, internals and truth of a stamp all in: one more complete sample."""
         seen = self._parts.get(stamp, 0) + 1
         self._parts[stamp] = seen
-        if seen == 3:
+        if seen == SAMPLE_PARTS:
             self.complete += 1
 
     def _on_truth(self, msg) -> None:
         stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
-        self.assembler.add_truth(stamp, topics.unpack_signals(
-            list(msg.name), msg.position, self.joint_names))
+        if stamp not in self.assembler.truth:
+            self.assembler.add_truth(stamp, topics.unpack_signals(
+                list(msg.name), msg.position, self.joint_names))
+            self._count(stamp)
 
     @property
     def sim_time_s(self) -> float:
@@ -153,8 +157,7 @@ class StudyCollector:
         if self.assembler.diverged_at_s is not None:
             t_div = int(round(self.assembler.diverged_at_s * NS))
             before = [s for s in self.assembler.states if s < t_div]
-            return all(s in self.assembler.commands and s in self.assembler.internals
-                       for s in before)
+            return all(self._parts.get(s, 0) >= SAMPLE_PARTS for s in before)
         return self.complete >= self.expected
 
 
