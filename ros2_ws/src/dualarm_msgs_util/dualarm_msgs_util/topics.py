@@ -78,11 +78,14 @@ SIGNAL_SEPARATOR = "/"
 def pack_signals(signals: dict[str, np.ndarray], joint_names: list[str]) -> tuple[list[str],
                                                                                  list[float]]:
     """Names '<signal>/<joint>' and their values, signal by signal in joint order."""
-    names, values = [], []
-    for signal, vec in signals.items():
-        names += [f"{signal}{SIGNAL_SEPARATOR}{j}" for j in joint_names]
-        values += [float(v) for v in np.asarray(vec, dtype=float).reshape(-1)]
-    return names, values
+    names = _packed_names(tuple(signals), tuple(joint_names))
+    values = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in signals.values()])
+    return list(names), values.tolist()
+
+
+@functools.lru_cache(maxsize=64)
+def _packed_names(signals: tuple[str, ...], joint_names: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(f"{s}{SIGNAL_SEPARATOR}{j}" for s in signals for j in joint_names)
 
 
 def unpack_signals(names: list[str], values: list[float] | np.ndarray,
