@@ -177,9 +177,9 @@ class SimulatorNode:
 
     def _advance(self) -> None:
         result = self.core.step()
-        self._publish_truth(result)
         if not self._done():
-            self.publish_state()
+            self.publish_state()  # first: the controller can work while we write the truth
+        self._publish_truth(result)
 
     # -- timing modes ------------------------------------------------------------------------
     def _lockstep_watch(self) -> None:
