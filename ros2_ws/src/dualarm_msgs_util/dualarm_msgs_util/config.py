@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import math
 import os
+import site
+import sys
+import sysconfig
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,15 +32,41 @@ class ConfigError(ValueError):
         super().__init__(f"{where}: {message}")
 
 
+SHARE_PACKAGE = "dualarm_sim"
+
+
+def _is_share(folder: Path) -> bool:
+    return (folder / "config" / "dualarm.yaml").is_file() and (folder / "urdf").is_dir()
+
+
+def _installed_shares() -> list[Path]:
+    """Where an install put dualarm_sim's share: ament_index first (colcon), then the
+    data folder of a pip install (`<prefix>/share/dualarm_sim`, from setup.py data_files)."""
+    found: list[Path] = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        found.append(Path(get_package_share_directory(SHARE_PACKAGE)))
+    except (ImportError, LookupError, ValueError):  # no ROS, or package not in the index
+        pass
+    prefixes = [sysconfig.get_path("data"), sys.prefix, sys.base_prefix, site.USER_BASE]
+    found += [Path(p) / "share" / SHARE_PACKAGE for p in prefixes if p]
+    return found
+
+
 def share_root() -> Path:
-    """Folder holding `config/` and `urdf/`: $DUALARM_SHARE, else the source checkout."""
+    """Folder holding `config/` and `urdf/`, so relative paths work from any directory.
+
+    Order: $DUALARM_SHARE; the source checkout this module lives in; dualarm_sim's
+    ament_index share (colcon install); the installed data of a pip wheel.
+    """
     env = os.environ.get(SHARE_ENV)
     if env:
         return Path(env)
     here = Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / "config" / "dualarm.yaml").is_file() and (parent / "urdf").is_dir():
-            return parent
+    for folder in [*here.parents, *_installed_shares()]:
+        if _is_share(folder):
+            return folder
     raise ConfigError(SHARE_ENV, "", "cannot find the dualarm share folder; set DUALARM_SHARE")
 
 

@@ -13,8 +13,9 @@ Samples are written as ready CDR bytes with ``ddspy_write`` (fast codec for hot
 types, cyclonedds' own serialiser otherwise).
 
 Discovery is localhost-only unless ``DUALARM_DISCOVERY`` says otherwise (see
-``discovery_config``). ``ros_discovery_info`` is not announced yet: see
-``set_graph_hook`` for the place to plug it in.
+``discovery_config``). Nodes are announced on ``ros_discovery_info`` (so that
+``ros2 node list`` sees them) by ``discovery_info.Announcer``, installed as the graph
+hook at import (see ``set_graph_hook``).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
-from . import cdr, names, typesys
+from . import cdr, discovery_info, names, typesys
 from .params import (
     Override,
     Parameter,
@@ -301,7 +302,8 @@ class _Context:
         self.domain_id = domain_id
         config = discovery_config()
         self.domain = Domain(domain_id, config) if config is not None else None
-        self.participant = DomainParticipant(domain_id)
+        # USER_DATA "enclave=/;" as rmw_cyclonedds_cpp sets it (ROS 2 graph cache reads it)
+        self.participant = DomainParticipant(domain_id, qos=discovery_info.participant_qos())
         self.topics: dict[str, tuple[Topic, str]] = {}
         self.nodes: list[Node] = []
         self.lock = threading.RLock()
@@ -348,6 +350,8 @@ class _Context:
             g.set(True)
         for node in list(self.nodes):
             node.destroy_node()
+        if _GRAPH_HOOK is not None:  # last word (no nodes): the announcer frees its writer
+            _GRAPH_HOOK(self, self.snapshot())
         for topic, _ in self.topics.values():
             _dds_delete(topic)
         self.topics.clear()
@@ -950,3 +954,7 @@ def spin(node: Node, executor: Executor | None = None) -> None:
         ex.shutdown()
         node.destroy_node()
         shutdown()
+
+
+# `ros2 node list` sees our nodes: announce them on ros_discovery_info.
+discovery_info.install()

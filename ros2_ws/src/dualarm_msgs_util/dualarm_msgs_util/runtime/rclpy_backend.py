@@ -2,12 +2,15 @@
 
 Only what differs is adapted: our QoSProfile -> ``rclpy.qos.QoSProfile``, our
 ParameterType -> ``Parameter.Type``, rclpy's parameter/argument exceptions ->
-``ParameterError``. Argument parsing, parameter files, sim time, timers and
-executors are rclpy's own (Jazzy API).
+``ParameterError`` (still instances of the rclpy exception, so rclpy's internals that
+catch them keep working). Argument parsing, parameter files, sim time, timers and
+executors are rclpy's own (Jazzy API; checked by tests/packaging/test_rclpy_api.py
+against signatures recorded from the rclpy sources).
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 import threading
 import time
@@ -26,15 +29,32 @@ from .qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
 try:  # rclpy raises these; names are stable across Humble..Jazzy
     from rclpy.exceptions import (
         InvalidParameterTypeException,
+        InvalidParameterValueException,
         ParameterAlreadyDeclaredException,
         ParameterNotDeclaredException,
         ParameterUninitializedException,
     )
     _PARAM_EXC: tuple[type[BaseException], ...] = (
-        InvalidParameterTypeException, ParameterAlreadyDeclaredException,
-        ParameterNotDeclaredException, ParameterUninitializedException)
+        InvalidParameterTypeException, InvalidParameterValueException,
+        ParameterAlreadyDeclaredException, ParameterNotDeclaredException,
+        ParameterUninitializedException)
 except ImportError:  # pragma: no cover - very old rclpy
     _PARAM_EXC = ()
+
+
+@functools.cache
+def _error_class(rclpy_exc: type[BaseException]) -> type[ParameterError]:
+    """A ParameterError that is also ``rclpy_exc``: our callers catch ParameterError, and
+    rclpy's own ``except`` clauses keep working (its parameter services catch
+    ParameterNotDeclaredException from ``node.get_parameter`` for ``ros2 param get``)."""
+    return type(rclpy_exc.__name__, (ParameterError, rclpy_exc), {})
+
+
+def _param_error(message: str, exc: BaseException) -> ParameterError:
+    """ParameterError(message), of the dual class when ``exc`` is an rclpy parameter error."""
+    if isinstance(exc, _PARAM_EXC):
+        return _error_class(type(exc))(message)
+    return ParameterError(message)
 
 
 def to_rclpy_qos(qos: QoSProfile | int) -> rclpy.qos.QoSProfile:
@@ -102,48 +122,48 @@ class Node(rclpy.node.Node):
             qos_profile = to_rclpy_qos(qos_profile)
         return super().create_subscription(msg_type, topic, callback, qos_profile, **kwargs)
 
+    # rclpy's declare_parameter delegates to self.declare_parameters('', [(name, value,
+    # descriptor)], ignore_override), so conversion lives in declare_parameters and
+    # declare_parameter only maps errors (calling back into declare_parameter from
+    # declare_parameters would recurse forever).
     def declare_parameter(self, name: str, value: Any = None, descriptor: Any = None,
                           ignore_override: bool = False) -> Any:
         """rclpy declare_parameter; ParameterType accepted; rclpy errors -> ParameterError."""
-        if isinstance(value, ParameterType):
-            value = RclpyParameter.Type(int(value))
-        elif isinstance(value, tuple):
-            value = list(value)
         try:
-            return super().declare_parameter(name, value, descriptor, ignore_override)
-        except _PARAM_EXC as exc:
-            raise ParameterError(f"parameter '{name}' of node "
-                                 f"'{self.get_fully_qualified_name()}': {exc}") from exc
+            return super().declare_parameter(name, _to_rclpy_value(value), descriptor,
+                                             ignore_override)
+        except (*_PARAM_EXC, ValueError, TypeError) as exc:
+            raise _param_error(f"parameter '{name}' of node "
+                               f"'{self.get_fully_qualified_name()}': {exc}", exc) from exc
 
     def declare_parameters(self, namespace: str, parameters: Iterable[Any],
                            ignore_override: bool = False) -> list[Any]:
-        """Declare ``(name, default)`` pairs through our declare_parameter."""
-        out = []
-        for entry in parameters:
-            pname = f"{namespace}.{entry[0]}" if namespace else entry[0]
-            out.append(self.declare_parameter(pname, entry[1] if len(entry) > 1 else None,
-                                              ignore_override=ignore_override))
-        return out
+        """rclpy declare_parameters with our ParameterType / tuple defaults converted."""
+        entries = [(e[0], _to_rclpy_value(e[1]), *e[2:]) if len(e) > 1 else tuple(e)
+                   for e in parameters]
+        return super().declare_parameters(namespace, entries, ignore_override)
 
     def get_parameter(self, name: str) -> Any:
         """rclpy get_parameter; undeclared/uninitialised -> ParameterError."""
         try:
-            param = super().get_parameter(name)
-            if param.type_ == RclpyParameter.Type.NOT_SET and self.has_parameter(name):
-                desc = self.describe_parameter(name)
-                if desc.type not in (0, None):
-                    raise ParameterError(
-                        f"parameter '{name}' of node '{self.get_fully_qualified_name()}' "
-                        "is declared without a default and no value was given")
-            return param
+            return super().get_parameter(name)
         except _PARAM_EXC as exc:
-            raise ParameterError(f"parameter '{name}' of node "
-                                 f"'{self.get_fully_qualified_name()}': {exc}") from exc
+            raise _param_error(f"parameter '{name}' of node "
+                               f"'{self.get_fully_qualified_name()}': {exc}", exc) from exc
 
     def undeclared_overrides(self) -> list[str]:
         """Overrides given for this node that it never declared (likely typos)."""
         overrides = getattr(self, "_parameter_overrides", {}) or {}
         return sorted(n for n in overrides if not self.has_parameter(n))
+
+
+def _to_rclpy_value(value: Any) -> Any:
+    """Our ParameterType -> rclpy's Parameter.Type (same numbers); tuples -> lists."""
+    if isinstance(value, ParameterType):
+        return RclpyParameter.Type(int(value))
+    if isinstance(value, tuple):
+        return list(value)
+    return value
 
 
 def create_node(name: str, namespace: str = "", parameter_overrides: Any = None,
@@ -158,7 +178,7 @@ def create_node(name: str, namespace: str = "", parameter_overrides: Any = None,
         return Node(name, namespace=namespace or None, parameter_overrides=overrides,
                     cli_args=list(args) if args is not None else None)
     except _PARAM_EXC as exc:
-        raise ParameterError(f"node '{name}': {exc}") from exc
+        raise _param_error(f"node '{name}': {exc}", exc) from exc
     except Exception as exc:  # noqa: BLE001
         if _is_rcl_error(exc):
             raise ParameterError(f"node '{name}': invalid ROS arguments: {exc}") from exc
@@ -186,8 +206,12 @@ class Executor:
         return list(self._ex.get_nodes())
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
-        """rclpy spin_once (runs at most one callback)."""
-        self._ex.spin_once(timeout_sec=timeout_sec)
+        """rclpy spin_once (runs at most one callback); returns quietly once the context is
+        shut down (Jazzy's SingleThreadedExecutor raises ExternalShutdownException then)."""
+        try:
+            self._ex.spin_once(timeout_sec=timeout_sec)
+        except rclpy.executors.ExternalShutdownException:
+            pass
 
     def spin_until(self, predicate: Callable[[], bool], timeout_sec: float | None = None) -> bool:
         """Spin until ``predicate()`` is true (True) or the timeout passes (False)."""
@@ -196,13 +220,13 @@ class Executor:
             left = 0.1 if deadline is None else min(0.1, deadline - time.monotonic())
             if left <= 0:
                 break
-            self._ex.spin_once(timeout_sec=left)
+            self.spin_once(left)
         return predicate()
 
     def spin(self) -> None:
         """Spin until shutdown."""
         while rclpy.ok() and not self._stop.is_set():
-            self._ex.spin_once(timeout_sec=0.5)
+            self.spin_once(0.5)
 
     def spin_in_background(self) -> threading.Thread:
         """Spin on a daemon thread (tests); stop with shutdown()."""

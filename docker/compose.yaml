@@ -1,0 +1,62 @@
+# The dualarm graph as four containers on ROS 2 Jazzy (rclpy + rmw_cyclonedds_cpp).
+#   docker compose -f docker/compose.yaml up --build        # Ctrl-C or `down` ends the run
+#   LAW=ssmc MODE=realtime docker compose -f docker/compose.yaml up
+#   docker compose -f docker/compose.yaml run --rm tests    # the tests with rclpy
+# Host networking + localhost discovery: the containers (and ROS 2 tools on the host
+# with the same ROS_DOMAIN_ID) see each other, nothing leaves the machine.
+name: dualarm
+
+x-node: &node
+  image: dualarm:jazzy
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  network_mode: host
+  ipc: host
+  environment:
+    RMW_IMPLEMENTATION: rmw_cyclonedds_cpp
+    ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-0}
+    ROS_AUTOMATIC_DISCOVERY_RANGE: ${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+    DUALARM_BACKEND: rclpy
+  init: true
+  stop_grace_period: 20s
+
+services:
+  simulator:
+    <<: *node
+    command: ["ros2", "run", "dualarm_sim", "simulator", "--ros-args",
+              "-p", "mode:=${MODE:-lockstep}",
+              "-p", "scenario_file:=${SCENARIO:-config/study_paper.yaml}"]
+
+  controller:
+    <<: *node
+    depends_on: [simulator]
+    command: ["ros2", "run", "dualarm_controller", "controller", "--ros-args",
+              "-p", "law:=${LAW:-proposed}", "-p", "use_sim_time:=true",
+              "-p", "scenario_file:=${SCENARIO:-config/study_paper.yaml}"]
+
+  scenario:
+    <<: *node
+    depends_on: [simulator]
+    command: ["ros2", "run", "dualarm_sim", "scenario", "--ros-args",
+              "-p", "use_sim_time:=true",
+              "-p", "scenario_file:=${SCENARIO:-config/study_paper.yaml}"]
+
+  recorder:
+    <<: *node
+    # Started first so the bag holds the whole run; SIGTERM finalises the bag.
+    command: ["ros2", "run", "dualarm_msgs_util", "recorder",
+              "--out", "/bags/${BAG:-study}", "--storage", "${STORAGE:-mcap}"]
+    volumes:
+      - bags:/bags
+
+  tests:
+    <<: *node
+    profiles: [test]
+    working_dir: /dualarm
+    command: ["python3", "-m", "pytest", "-q", "tests"]
+
+volumes:
+  # `docker compose -f docker/compose.yaml cp recorder:/bags ./runs/` copies the bags out,
+  # or replace with a bind mount such as `../runs/bags:/bags`.
+  bags:

@@ -1,0 +1,83 @@
+"""The dual-arm study graph: simulator, controller, scenario and (optionally) the recorder.
+
+    ros2 launch dualarm_sim study.launch.py law:=ssmc mode:=lockstep record:=true \
+        bag:=runs/ssmc_bag scenario_file:=config/study_cumulative.yaml
+
+Relative file paths are resolved by the nodes against the working directory, then
+against dualarm_sim's share folder (where colcon installs `config/` and `urdf/`), so
+the defaults below work from any directory. Only executables declared in the
+packages' setup.py entry points are started (tests/packaging checks this).
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+SHARE = FindPackageShare("dualarm_sim")
+
+ARGUMENTS = [
+    ("law", "proposed", "control law: proposed, ssmc or ctc"),
+    ("mode", "lockstep", "simulator timing: realtime (wall clock) or lockstep (deterministic)"),
+    ("scenario_file", PathJoinSubstitution([SHARE, "config", "study_paper.yaml"]),
+     "scenario timeline (reference, friction, fault phases)"),
+    ("description_file", PathJoinSubstitution([SHARE, "config", "dualarm.yaml"]),
+     "dual-arm description (arms, bases, plant scaling)"),
+    ("controller_file", PathJoinSubstitution([SHARE, "config", "controller.yaml"]),
+     "controller gains"),
+    ("rate_hz", "100.0", "control rate of the simulator (Hz)"),
+    ("substep_s", "0.001", "physics sub-step inside a control period (s)"),
+    ("use_sim_time", "true", "controller and scenario follow the simulator's /clock"),
+    ("with_controller", "true", "start our controller (false: drive the plant yourself)"),
+    ("record", "false", "record the graph topics to a rosbag2 bag"),
+    ("bag", "dualarm_bag", "bag folder written by the recorder"),
+    ("storage", "mcap", "bag storage: mcap (Jazzy default) or sqlite3"),
+]
+
+
+def arg(name: str, value_type: type = str) -> ParameterValue:
+    """A launch argument as a parameter of a fixed type (never YAML-guessed)."""
+    return ParameterValue(LaunchConfiguration(name), value_type=value_type)
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Declare the arguments, then the four nodes."""
+    declared = [DeclareLaunchArgument(name, default_value=default, description=doc)
+                for name, default, doc in ARGUMENTS]
+    simulator = Node(
+        package="dualarm_sim", executable="simulator", name="simulator", output="screen",
+        parameters=[{
+            "description_file": arg("description_file"),
+            "scenario_file": arg("scenario_file"),
+            "mode": arg("mode"),
+            "rate_hz": arg("rate_hz", float),
+            "substep_s": arg("substep_s", float),
+        }])
+    controller = Node(
+        package="dualarm_controller", executable="controller", name="controller",
+        output="screen", condition=IfCondition(LaunchConfiguration("with_controller")),
+        parameters=[{
+            "law": arg("law"),
+            "description_file": arg("description_file"),
+            "controller_file": arg("controller_file"),
+            "scenario_file": arg("scenario_file"),
+            "use_sim_time": arg("use_sim_time", bool),
+        }])
+    scenario = Node(
+        package="dualarm_sim", executable="scenario", name="scenario", output="screen",
+        parameters=[{
+            "scenario_file": arg("scenario_file"),
+            "description_file": arg("description_file"),
+            "use_sim_time": arg("use_sim_time", bool),
+        }])
+    # The recorder takes command-line options (it is also `dualarm record`), not parameters.
+    recorder = Node(
+        package="dualarm_msgs_util", executable="recorder", name="recorder", output="screen",
+        condition=IfCondition(LaunchConfiguration("record")),
+        arguments=["--out", LaunchConfiguration("bag"),
+                   "--storage", LaunchConfiguration("storage"),
+                   "--description", LaunchConfiguration("description_file")])
+    return LaunchDescription([*declared, simulator, controller, scenario, recorder])

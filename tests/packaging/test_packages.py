@@ -1,0 +1,240 @@
+"""The three ament_python packages install where colcon/ament and pip expect things.
+
+Builds each package from a copy of its folder (symlinks dereferenced, as an sdist
+would), as a wheel and with the `setup.py install` colcon runs, and checks entry points,
+the scripts dir from setup.cfg, and the data files (launch, urdf, config, package.xml,
+the ament resource marker). Also: share_root() lookup order, package.xml keys, and that
+the launch files start only executables the packages declare.
+"""
+
+from __future__ import annotations
+
+import ast
+import configparser
+import os
+import shutil
+import subprocess
+import sys
+import types
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from dualarm_msgs_util import config as da_config
+
+REPO = Path(__file__).resolve().parents[2]
+SRC = REPO / "ros2_ws" / "src"
+PACKAGES = ["dualarm_msgs_util", "dualarm_sim", "dualarm_controller"]
+SHARE_PKG = "dualarm_sim"
+LAUNCH_DIR = SRC / SHARE_PKG / "launch"
+PIP_ONLY = {"pin", "example-robot-data", "example_robot_data", "rosbags", "cyclonedds"}
+#: Parameters each node takes from a launch file (the node modules declare them).
+NODE_PARAMS = {
+    "simulator": {"description_file", "scenario_file", "mode", "rate_hz", "substep_s"},
+    "controller": {"law", "description_file", "controller_file", "scenario_file", "use_sim_time"},
+    "scenario": {"scenario_file", "description_file", "use_sim_time"},
+    "recorder": set(),  # takes options (--out, --storage, ...), checked against argparse
+}
+
+
+def setup_tree(pkg: str) -> ast.Module:
+    return ast.parse((SRC / pkg / "setup.py").read_text())
+
+
+def console_scripts(pkg: str) -> dict[str, str]:
+    """name -> module:function from the console_scripts in setup.py (parsed, not run)."""
+    for node in ast.walk(setup_tree(pkg)):
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values, strict=True):
+                if isinstance(key, ast.Constant) and key.value == "console_scripts":
+                    entries = [e.value for e in value.elts]  # type: ignore[attr-defined]
+                    return dict(tuple(p.strip() for p in e.split("=", 1)) for e in entries)
+    return {}
+
+
+def share_files(pkg: str) -> set[str]:
+    """Paths below share/ that the package must install."""
+    out = {f"ament_index/resource_index/packages/{pkg}", f"{pkg}/package.xml"}
+    if pkg == SHARE_PKG:
+        for folder in ("launch", "urdf", "config"):
+            root = SRC / pkg / folder
+            out |= {f"{pkg}/{p.relative_to(SRC / pkg)}" for p in root.rglob("*")
+                    if p.is_file() and "__pycache__" not in p.parts}
+    return out
+
+
+def copy_package(pkg: str, dest: Path) -> Path:
+    """The package folder as an sdist/colcon sees it: symlinks followed, no build junk."""
+    target = dest / pkg
+    shutil.copytree(SRC / pkg, target, symlinks=False,
+                    ignore=shutil.ignore_patterns("*.egg-info", "build", "__pycache__"))
+    return target
+
+
+def run(cmd: list[str], cwd: Path) -> None:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_wheel_has_entry_points_and_data_files(pkg: str, tmp_path: Path) -> None:
+    src = copy_package(pkg, tmp_path)
+    run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+         str(src), "-w", str(tmp_path / "dist")], tmp_path)
+    (wheel,) = (tmp_path / "dist").glob(f"{pkg}-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        names = set(zf.namelist())
+        ep_name = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+        eps = configparser.ConfigParser()
+        eps.read_string(zf.read(ep_name).decode())
+    data = {n.split(".data/data/share/", 1)[1] for n in names if ".data/data/share/" in n}
+    assert share_files(pkg) <= data
+    assert dict(eps["console_scripts"]) == console_scripts(pkg)
+    assert any(n.startswith(f"{pkg}/") and n.endswith("__init__.py") for n in names)
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_colcon_style_install_layout(pkg: str, tmp_path: Path) -> None:
+    """What colcon's ament_python build runs: scripts in lib/<pkg> (setup.cfg), share/."""
+    cfg = configparser.ConfigParser()
+    cfg.read(SRC / pkg / "setup.cfg")
+    assert cfg["develop"]["script_dir"] == f"$base/lib/{pkg}"
+    assert cfg["install"]["install_scripts"] == f"$base/lib/{pkg}"
+    src = copy_package(pkg, tmp_path)
+    prefix, build = tmp_path / "install", tmp_path / "build"
+    build.mkdir()
+    run([sys.executable, "setup.py", "-q", "egg_info", "--egg-base", str(build),
+         "build", "--build-base", str(build / "b"), "install", "--prefix", str(prefix),
+         "--record", str(tmp_path / "record.txt"), "--single-version-externally-managed"], src)
+    for script in console_scripts(pkg):
+        assert (prefix / "lib" / pkg / script).is_file(), script
+    installed = {str(p.relative_to(prefix / "share")) for p in (prefix / "share").rglob("*")
+                 if p.is_file()}
+    assert share_files(pkg) <= installed
+    assert list((prefix / "lib").glob(f"python3*/site-packages/{pkg}/__init__.py"))
+
+
+def test_editable_build_works_from_the_source_folder(tmp_path: Path) -> None:
+    """`make` installs with `pip install -e` (PEP 660; built here from a copy so the source
+    tree stays untouched). setuptools' editable wheels carry no data_files: there
+    share_root() finds the source checkout instead, which test_share_root_* covers."""
+    src = copy_package(SHARE_PKG, tmp_path)
+    code = ("import sys; from setuptools import build_meta as b; "
+            "print(b.build_editable(sys.argv[1]))")
+    run([sys.executable, "-c", code, str(tmp_path / "ed")], src)
+    (wheel,) = (tmp_path / "ed").glob("*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        eps = next(n for n in zf.namelist() if n.endswith(".dist-info/entry_points.txt"))
+        assert "simulator = dualarm_sim.simulator_node:main" in zf.read(eps).decode()
+
+
+def test_share_folders_are_links_to_the_repository_folders() -> None:
+    for folder in ("urdf", "config"):
+        link = SRC / SHARE_PKG / folder
+        assert link.is_symlink() and os.readlink(link) == f"../../../{folder}"
+        assert link.resolve() == (REPO / folder).resolve()
+
+
+def test_setup_py_avoids_options_current_setuptools_rejects() -> None:
+    for pkg in PACKAGES:
+        keywords = {k.arg for n in ast.walk(setup_tree(pkg)) if isinstance(n, ast.Call)
+                    for k in n.keywords}
+        assert not keywords & {"tests_require", "setup_requires", "use_2to3"}, pkg
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_xml_is_rosdep_clean(pkg: str) -> None:
+    root = ET.parse(SRC / pkg / "package.xml").getroot()
+    assert root.get("format") == "3" and root.findtext("name") == pkg
+    assert root.findtext("export/build_type") == "ament_python"
+    deps = {e.text for e in root if e.tag.endswith("depend")}
+    assert not deps & PIP_ONLY, "pip-only packages have no rosdep key"
+    assert {"rclpy", "python3-numpy"} <= deps
+    if pkg == SHARE_PKG:
+        assert {"launch", "launch_ros", "ament_index_python", "rosgraph_msgs"} <= deps
+
+
+# ------------------------------------------------------------------ share_root() order
+
+
+def test_share_root_env_then_source_checkout(monkeypatch: pytest.MonkeyPatch,
+                                             tmp_path: Path) -> None:
+    monkeypatch.setenv("DUALARM_SHARE", str(tmp_path))
+    assert da_config.share_root() == tmp_path
+    monkeypatch.delenv("DUALARM_SHARE")
+    assert da_config.share_root() == REPO
+
+
+def _fake_share(root: Path) -> Path:
+    (root / "config").mkdir(parents=True)
+    (root / "urdf").mkdir()
+    (root / "config" / "dualarm.yaml").write_text("{}\n")
+    return root
+
+
+def test_share_root_installed_ament_index_then_pip_data(monkeypatch: pytest.MonkeyPatch,
+                                                        tmp_path: Path) -> None:
+    monkeypatch.delenv("DUALARM_SHARE", raising=False)
+    outside = tmp_path / "site-packages" / "dualarm_msgs_util" / "config.py"
+    monkeypatch.setattr(da_config, "__file__", str(outside))  # not in a checkout
+    pip_prefix = tmp_path / "venv"
+    _fake_share(pip_prefix / "share" / SHARE_PKG)
+    monkeypatch.setattr(da_config.sysconfig, "get_path", lambda name: str(pip_prefix))
+    assert da_config.share_root() == pip_prefix / "share" / SHARE_PKG
+
+    ament = _fake_share(tmp_path / "install" / "share" / SHARE_PKG)
+    fake = types.ModuleType("ament_index_python.packages")
+    fake.get_package_share_directory = lambda name: str(ament)  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "ament_index_python", types.ModuleType("ament_index_python"))
+    monkeypatch.setitem(sys.modules, "ament_index_python.packages", fake)
+    assert da_config.share_root() == ament
+
+
+# ------------------------------------------------------------------ launch files
+
+
+def launch_nodes(path: Path) -> list[dict[str, object]]:
+    """The keyword arguments (constants, plus parameter names) of every Node(...) call."""
+    out = []
+    for call in ast.walk(ast.parse(path.read_text())):
+        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "Node":
+            kw = {k.arg: k.value for k in call.keywords}
+            entry: dict[str, object] = {
+                k: v.value for k, v in kw.items() if isinstance(v, ast.Constant)}
+            params: set[str] = set()
+            if isinstance(kw.get("parameters"), ast.List):
+                for d in kw["parameters"].elts:  # type: ignore[attr-defined]
+                    params |= {k.value for k in getattr(d, "keys", []) if k is not None}
+            entry["params"] = params
+            entry["flags"] = {a.value for a in getattr(kw.get("arguments"), "elts", [])
+                              if isinstance(a, ast.Constant) and str(a.value).startswith("--")}
+            out.append(entry)
+    return out
+
+
+def cli_flags(entry_point: str) -> set[str]:
+    """The --options a console script's module declares with argparse add_argument."""
+    module = entry_point.split(":")[0].split(".")
+    path = SRC / module[0] / Path(*module).with_suffix(".py")
+    return {a.value for call in ast.walk(ast.parse(path.read_text()))
+            if isinstance(call, ast.Call) and getattr(call.func, "attr", "") == "add_argument"
+            for a in call.args if isinstance(a, ast.Constant) and str(a.value).startswith("--")}
+
+
+def test_launch_files_compile_and_use_declared_executables() -> None:
+    files = sorted(LAUNCH_DIR.glob("*.launch.py"))
+    assert [f.name for f in files][:1] and (LAUNCH_DIR / "study.launch.py") in files
+    for path in files:
+        compile(path.read_text(), str(path), "exec")
+        nodes = launch_nodes(path)
+        assert nodes, path
+        for node in nodes:
+            pkg, exe = node["package"], node["executable"]
+            assert pkg in PACKAGES and exe in console_scripts(str(pkg)), (path.name, pkg, exe)
+            name = str(node.get("name", exe))
+            assert node["params"] <= NODE_PARAMS[name], (path.name, name, node["params"])
+            assert node["flags"] <= cli_flags(console_scripts(str(pkg))[str(exe)]), node
+    study = {n["name"] for n in launch_nodes(LAUNCH_DIR / "study.launch.py")}
+    assert study == set(NODE_PARAMS)
