@@ -17,7 +17,7 @@ from dualarm_msgs_util.config import ConfigError
 
 EXIT_USAGE = 2
 #: Modules adding verbs: each has `register(subparsers)` setting `func` on its parsers.
-VERB_MODULES: tuple[str, ...] = ()
+VERB_MODULES: tuple[str, ...] = ("dualarm_msgs_util.bag_cli",)
 
 
 class _Parser(argparse.ArgumentParser):

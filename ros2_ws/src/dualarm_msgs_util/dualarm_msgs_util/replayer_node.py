@@ -1,0 +1,264 @@
+"""`replayer` / `dualarm replay`: publish a bag's topics onto the graph.
+
+Timed: each message at its recorded (sim) timestamp, scaled by `--rate` (1.0 real
+time; 0 or inf as fast as possible). `--lockstep`: per recorded state, publish the
+/clock sample and the /joint_states sample of that stamp, then wait for the
+/effort_commands answering that stamp before the next one, so a controller sees
+exactly the recorded inputs whatever its speed. Bytes go out as recorded.
+
+Publishers offer the topic contract's reliability and durability (the bag's offered
+QoS for topics outside the contract) with keep-all history: a slow reader applies
+back-pressure instead of losing samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from . import runtime as rt
+from . import topics as tp
+from .bag import NS_PER_S, BagContents, read_bag, stamp_reader, topic_spec
+from .config import ConfigError
+from .recorder_node import split_ros_args
+from .runtime.qos import HistoryPolicy, QoSProfile
+
+NODE_NAME = "replayer"
+SPIN_S = 0.05
+DEFAULT_TIMEOUT_S = 10.0
+DEFAULT_WAIT_S = 5.0
+#: How long to wait for the last samples to be acknowledged before leaving.
+FLUSH_TIMEOUT_S = 5.0
+#: Within one stamp: /clock first, /joint_states last (it is what a controller answers).
+_FIRST, _MIDDLE, _LAST = 0, 1, 2
+LOCKSTEP_TOPICS = (tp.CLOCK.name, tp.JOINT_STATES.name)
+
+
+class ReplayError(TimeoutError):
+    """The replay cannot go on: no subscriber or no answer in time (an OSError, so the
+    command line reports it in one line with status 2)."""
+
+
+def _order(topic: str) -> int:
+    if topic == tp.CLOCK.name:
+        return _FIRST
+    return _LAST if topic == tp.JOINT_STATES.name else _MIDDLE
+
+
+def _known_spec(name: str) -> tp.TopicSpec | None:
+    try:
+        return topic_spec(name)
+    except ValueError:
+        return None
+
+
+def _flush(pub: Any, timeout_s: float) -> None:
+    """Wait until matched reliable readers acknowledged everything (Cyclone backend)."""
+    writer = getattr(pub, "_writer", None)
+    if writer is not None and hasattr(writer, "wait_for_acks"):
+        writer.wait_for_acks(int(timeout_s * NS_PER_S))
+
+
+class Replayer:
+    """Publishers for a bag's topics on `node` (spun by the caller's executor)."""
+
+    def __init__(self, node: Any, contents: BagContents,
+                 topics: Sequence[str] | None = None, lockstep: bool = False) -> None:
+        if topics is None:
+            topics = [t for t in LOCKSTEP_TOPICS if t in contents.topics] if lockstep \
+                else list(contents.topics)
+        missing = [t for t in topics if t not in contents.topics]
+        if missing:
+            raise ValueError(f"{contents.path}: no topic {missing[0]} in the bag (it has: "
+                             f"{', '.join(sorted(contents.topics))})")
+        if lockstep:
+            for need in (tp.JOINT_STATES.name,):
+                if need not in topics:
+                    raise ValueError(f"--lockstep replays {need}: add it to --topics")
+            if tp.EFFORT_COMMANDS.name in topics:
+                raise ValueError(f"--lockstep waits for the controller's "
+                                 f"{tp.EFFORT_COMMANDS.name}; do not replay it")
+        self.contents = contents
+        self.topics = list(topics)
+        self.lockstep = lockstep
+        self.node = node
+        self.published: dict[str, int] = dict.fromkeys(self.topics, 0)
+        self.publishers: dict[str, Any] = {}
+        for name in self.topics:
+            info = contents.topics[name]
+            spec = _known_spec(name)
+            qos = spec.qos if spec is not None and spec.ros_type == info.ros_type else \
+                (info.qos or QoSProfile())
+            self.publishers[name] = node.create_publisher(
+                rt.message_type(info.ros_type), name, qos.with_(history=HistoryPolicy.KEEP_ALL))
+        wanted = set(self.topics)
+        self.messages = sorted(((n, t, d) for n, t, d in contents.messages if n in wanted),
+                               key=lambda m: (m[1], _order(m[0])))
+        self._answered: set[int] = set()
+        self._answer_stamp = stamp_reader(tp.EFFORT_COMMANDS.ros_type)
+        self._answers = node.create_subscription(
+            rt.message_type(tp.EFFORT_COMMANDS.ros_type), tp.EFFORT_COMMANDS.name,
+            self._on_answer, tp.EFFORT_COMMANDS.qos, raw=True) if lockstep else None
+
+    def _on_answer(self, data: bytes) -> None:
+        assert self._answer_stamp is not None
+        self._answered.add(self._answer_stamp(data))
+
+    def subscribers_ready(self) -> bool:
+        """Timed: every replayed topic has a subscriber. Lockstep: /joint_states has one
+        and someone publishes /effort_commands (a controller may ignore /clock)."""
+        if self._answers is not None:
+            return (self.publishers[tp.JOINT_STATES.name].get_subscription_count() > 0
+                    and self._answers.get_publisher_count() > 0)
+        return all(p.get_subscription_count() > 0 for p in self.publishers.values())
+
+    def wait_for_subscribers(self, executor: Any, timeout_s: float) -> bool:
+        """Spin until subscribers_ready() or the timeout; returns whether they are."""
+        return bool(executor.spin_until(self.subscribers_ready, timeout_s))
+
+    def _publish(self, name: str, data: bytes) -> None:
+        self.publishers[name].publish(data)
+        self.published[name] += 1
+
+    def play(self, executor: Any, rate: float = 1.0,
+             stop: Callable[[], bool] = lambda: False) -> dict[str, int]:
+        """Timed replay (rate 0 or inf: as fast as possible); returns counts published."""
+        if rate < 0 or math.isnan(rate):
+            raise ValueError(f"--rate must be >= 0 (0 or inf: as fast as possible), got {rate}")
+        fastest = rate == 0 or math.isinf(rate)
+        if not self.messages:
+            return self.published
+        t0_ns = self.messages[0][1]
+        start = time.monotonic()
+        for name, t_ns, data in self.messages:
+            if stop():
+                break
+            if not fastest:
+                due = start + (t_ns - t0_ns) / NS_PER_S / rate
+                while (left := due - time.monotonic()) > 0 and not stop():
+                    executor.spin_once(min(left, SPIN_S))
+            self._publish(name, data)
+        self.flush()
+        return self.published
+
+    def play_lockstep(self, executor: Any, timeout_s: float = DEFAULT_TIMEOUT_S,
+                      stop: Callable[[], bool] = lambda: False) -> dict[str, int]:
+        """Publish each stamp's inputs and wait for the command answering it."""
+        for name, t_ns, data in self.messages:
+            if stop():
+                break
+            self._publish(name, data)
+            if name != tp.JOINT_STATES.name:
+                continue
+            if not executor.spin_until(lambda t=t_ns: t in self._answered or stop(),
+                                       timeout_s) and not stop():
+                raise ReplayError(
+                    f"no {tp.EFFORT_COMMANDS.name} answered the {tp.JOINT_STATES.name} "
+                    f"stamped {t_ns / NS_PER_S:.3f} s within {timeout_s:g} s "
+                    f"({self.published[name]} states replayed); is a controller running?")
+        self.flush()
+        return self.published
+
+    @property
+    def answered(self) -> set[int]:
+        """Stamps (ns) of the /effort_commands received in lockstep."""
+        return set(self._answered)
+
+    def flush(self, timeout_s: float = FLUSH_TIMEOUT_S) -> None:
+        """Let reliable readers acknowledge the last samples."""
+        for pub in self.publishers.values():
+            _flush(pub, timeout_s)
+
+
+def parse_rate(text: str) -> float:
+    """--rate: a factor >= 0; 0 and inf mean as fast as possible."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or inf, got {text!r}") from None
+    if value < 0 or math.isnan(value):
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", help="bag folder (or its .mcap/.db3 file)")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC",
+                        help="topics to publish (default: all; --lockstep: /clock and "
+                             "/joint_states)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--rate", type=parse_rate, default=1.0,
+                      help="time scale (default 1.0; 0 or inf: as fast as possible)")
+    mode.add_argument("--lockstep", action="store_true",
+                      help="one /clock + /joint_states pair at a time, waiting for the "
+                           "/effort_commands answering it")
+    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
+                        help=f"lockstep: wait this long for each answer "
+                             f"(default {DEFAULT_TIMEOUT_S:g} s)")
+    parser.add_argument("--wait", type=float, default=DEFAULT_WAIT_S, metavar="S",
+                        help="wait this long for subscribers before starting "
+                             f"(default {DEFAULT_WAIT_S:g} s)")
+    parser.add_argument("--domain-id", type=int, help="ROS domain id (default ROS_DOMAIN_ID)")
+
+
+def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
+    """Replay a bag until its end, SIGINT/SIGTERM or a lockstep timeout."""
+    contents = read_bag(args.bag, args.topics)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
+    executor = None
+    try:
+        node = rt.create_node(NODE_NAME)
+        replayer = Replayer(node, contents, args.topics, args.lockstep)
+        executor = rt.Executor()
+        executor.add_node(node)
+        if not replayer.wait_for_subscribers(executor, args.wait):
+            if args.lockstep:
+                raise ReplayError(f"no controller answering on {tp.JOINT_STATES.name} -> "
+                                  f"{tp.EFFORT_COMMANDS.name} after {args.wait:g} s")
+            print(f"replayer: not every topic has a subscriber after {args.wait:g} s; "
+                  "replaying anyway", file=sys.stderr)
+        print(f"replaying {Path(contents.path)}: {len(replayer.messages)} messages on "
+              f"{len(replayer.topics)} topics", file=sys.stderr, flush=True)
+        if args.lockstep:
+            counts = replayer.play_lockstep(executor, args.timeout, stop.is_set)
+        else:
+            counts = replayer.play(executor, args.rate, stop.is_set)
+        print("published " + ", ".join(f"{k} {v}" for k, v in counts.items()),
+              file=sys.stderr, flush=True)
+    finally:
+        if executor is not None:
+            executor.shutdown(SPIN_S * 10)
+        rt.shutdown()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point `replayer`."""
+    ours, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="replayer", description=__doc__.splitlines()[0])
+    add_replay_arguments(parser)
+    args = parser.parse_args(ours)
+    try:
+        return run_replay(args, ros_args)
+    except (ConfigError, ValueError, OSError) as exc:
+        sys.stderr.write(f"replayer: error: {str(exc).splitlines()[0]}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""The recorder: every message written as received, in a bag Jazzy and rosbags read."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+
+from dualarm_msgs_util import runtime as rt
+from dualarm_msgs_util import topics as tp
+from dualarm_msgs_util.bag import Recorder, read_bag
+from dualarm_msgs_util.runtime import typesys
+
+from .conftest import cdr, clock, joint_state, wait_for_acks
+
+JOINTS = ["arm1_joint1", "arm1_joint2", "arm1_joint3", "arm2_joint1", "arm2_joint2",
+          "arm2_joint3"]
+PERIOD_NS = 10_000_000
+N_STATES, N_FAULTS = 50, 3
+RECORDED = [tp.CLOCK, tp.JOINT_STATES, tp.FAULTS]
+WAIT_S = 20.0
+
+
+def _publish_run(executor: rt.Executor, node: object, pubs: dict, n: int,
+                 faults: list[bytes]) -> dict[str, list[tuple[int, bytes]]]:
+    """Publish faults up front, then n (clock, state) pairs; returns what was sent."""
+    sent: dict[str, list[tuple[int, bytes]]] = {s.name: [] for s in RECORDED}
+    for data in faults:
+        pubs[tp.FAULTS.name].publish(data)
+        sent[tp.FAULTS.name].append((0, data))
+    for i in range(n):
+        for spec, msg in ((tp.CLOCK, clock(i, PERIOD_NS)),
+                          (tp.JOINT_STATES, joint_state(i, JOINTS, PERIOD_NS))):
+            data = cdr(msg, spec.ros_type)
+            pubs[spec.name].publish(data)
+            sent[spec.name].append((i * PERIOD_NS, data))
+    for pub in pubs.values():
+        wait_for_acks(pub)
+    return sent
+
+
+def _publishers(node: object) -> dict:
+    return {s.name: node.create_publisher(rt.message_type(s.ros_type), s.name, s.qos)
+            for s in RECORDED}
+
+
+def _fault_texts() -> list[bytes]:
+    string = rt.message_type("std_msgs/msg/String")
+    return [cdr(string(data=f'{{"onset_s": {10.0 * k}, "source": "scenario", '
+                       f'"phase": "p{k}"}}'), "std_msgs/msg/String") for k in range(N_FAULTS)]
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_in_process_recording_keeps_every_message_byte_for_byte(
+        executor: rt.Executor, tmp_path: Path, storage: str) -> None:
+    talker = rt.create_node("talker")
+    pubs = _publishers(talker)
+    faults = _fault_texts()
+    for data in faults:  # before the recorder exists: transient-local must still reach it
+        pubs[tp.FAULTS.name].publish(data)
+    rec_node = rt.create_node("recorder")
+    bag_dir = tmp_path / "run"
+    recorder = Recorder(rec_node, bag_dir, RECORDED, storage)
+    executor.add_node(talker)
+    executor.add_node(rec_node)
+    # the latched schedule is taken before any /clock: recorded at sim time 0
+    assert executor.spin_until(lambda: recorder.counts[tp.FAULTS.name] == N_FAULTS, WAIT_S)
+    assert executor.spin_until(lambda: all(
+        p.get_subscription_count() for p in pubs.values()), WAIT_S)
+    sent = _publish_run(executor, talker, pubs, N_STATES, [])
+    sent[tp.FAULTS.name] = [(0, d) for d in faults]
+    assert executor.spin_until(lambda: recorder.counts[tp.JOINT_STATES.name] == N_STATES,
+                               WAIT_S)
+    recorder.close()
+    assert recorder.counts == {tp.CLOCK.name: N_STATES, tp.JOINT_STATES.name: N_STATES,
+                               tp.FAULTS.name: N_FAULTS}
+
+    with Reader(bag_dir) as reader:  # rosbags' own reader, independent of read_bag
+        got: dict[str, list[tuple[int, bytes]]] = {s.name: [] for s in RECORDED}
+        for conn, t_ns, data in reader.messages():
+            got[conn.topic].append((t_ns, bytes(data)))
+        types = {c.topic: c.msgtype for c in reader.connections}
+    assert types == {s.name: s.ros_type for s in RECORDED}
+    for name in got:
+        assert sorted(got[name]) == sorted(sent[name]), name  # stamps and bytes
+    assert [t for t, _ in sorted(got[tp.JOINT_STATES.name])] == [
+        i * PERIOD_NS for i in range(N_STATES)]
+    contents = read_bag(bag_dir)
+    assert {n: t.count for n, t in contents.topics.items()} == recorder.counts
+    msg = typesys.typestore().deserialize_cdr(contents.of(tp.JOINT_STATES.name)[-1][1],
+                                              tp.JOINT_STATES.ros_type)
+    assert list(msg.name) == JOINTS
+
+
+def test_metadata_is_what_jazzy_reads(executor: rt.Executor, tmp_path: Path) -> None:
+    """Version 9, QoS as a YAML list with string enums, RIHS01 hashes, cdr; mcap schemas
+    hold the .msg definitions and channels the QoS and topic_type_hash."""
+    node = rt.create_node("recorder")
+    Recorder(node, tmp_path / "b", RECORDED).close()
+    meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    topics = {t["topic_metadata"]["name"]: t["topic_metadata"]
+              for t in info["topics_with_message_count"]}
+    faults = topics[tp.FAULTS.name]
+    assert faults["serialization_format"] == "cdr"
+    assert faults["type_description_hash"] == typesys.type_hash(tp.FAULTS.ros_type)
+    (qos,) = faults["offered_qos_profiles"]
+    assert (qos["history"], qos["depth"], qos["reliability"], qos["durability"],
+            qos["liveliness"]) == ("keep_last", 100, "reliable", "transient_local", "automatic")
+    mcap = next((tmp_path / "b").glob("*.mcap"))
+    with Reader(mcap) as reader:  # the mcap file alone: schemas and channel metadata
+        conns = {c.topic: c for c in reader.connections}
+    js = conns[tp.JOINT_STATES.name]
+    assert "float64[] position" in js.msgdef.data  # the .msg text...
+    assert "MSG: std_msgs/Header" in js.msgdef.data  # ...with its dependencies
+    assert js.ext.offered_qos_profiles[0].depth == tp.JOINT_STATES.qos.depth
+    raw = mcap.read_bytes()
+    assert b"topic_type_hash" in raw and typesys.type_hash(tp.CLOCK.ros_type).encode() in raw
+
+
+@pytest.mark.parametrize(("sig", "storage"), [(signal.SIGINT, "mcap"),
+                                              (signal.SIGTERM, "sqlite3")],
+                         ids=["sigint-mcap", "sigterm-sqlite3"])
+def test_signal_mid_recording_leaves_a_readable_bag(executor: rt.Executor, runtime: int,
+                                                    tmp_path: Path, sig: int,
+                                                    storage: str) -> None:
+    bag_dir = tmp_path / "sig"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dualarm_msgs_util.recorder_node", "--out", str(bag_dir),
+         "--domain-id", str(runtime), "--storage", storage, "--topics",
+         *[s.name for s in RECORDED]], env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        talker = rt.create_node("talker")
+        pubs = _publishers(talker)
+        executor.add_node(talker)
+        assert executor.spin_until(lambda: all(
+            p.get_subscription_count() for p in pubs.values()), WAIT_S), "recorder not found"
+        sent = _publish_run(executor, talker, pubs, N_STATES, _fault_texts())
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    contents = read_bag(bag_dir)
+    for name, msgs in sent.items():
+        if name == tp.FAULTS.name:  # header-less: stamped with the /clock taken before it
+            assert [d for _, d in contents.of(name)] == [d for _, d in msgs]
+        else:
+            assert sorted(contents.of(name)) == sorted(msgs), name
