@@ -32,3 +32,36 @@ controller:
     # Above this |zeta| the Nussbaum gain exp(zeta^2) is declared overflowed
     # instead of returning inf (exp(26^2) ~ 1e293 is still finite).
     nussbaum_zeta_limit: 26.0
+    # How the sliding-mode laws find the actuator direction (docs/direction-faults.md).
+    #   robust: per-joint estimate b of the actuator gain (sign and efficiency) from
+    #           the torque the measured motion implies; tau = sat(tau0 / b). Default:
+    #           at 100 Hz the literal law loses the arm after a reversal.
+    #   paper:  the literal Nussbaum law tau = N(zeta) tau0, zeta' = sigma s tau0.
+    direction_mode: robust
+    direction:
+      # A sample opens an "event" when the unexplained torque jumps by more than
+      # step_nm (N*m) and by more than step_gate x |dtau|: above the ~0.3 N*m
+      # per-sample model noise and above what a +-50 % mass error explains.
+      step_nm: 1.0
+      step_gate: 0.5
+      # Per-sample noise floor (N*m) of the event test: measured p99 of the
+      # unexplained torque change in fault-free runs is 0.05-0.3 N*m.
+      noise_nm: 0.3
+      # "Gain change" must fit the event this many times better than "disturbance
+      # step" (scale-independent hysteresis), and within event_samples samples.
+      evidence_ratio: 4.0
+      event_samples: 5
+      # Relative change of b acted on; smaller changes are left to the ESO.
+      update_threshold: 0.2
+      # |b| is kept in [min_gain, max_gain]: the applied gain 1/b never exceeds 5.
+      min_gain: 0.2
+      max_gain: 2.0
+      # After a change of b, s decays at >= reaching_rate_s (1/s) on that arm for
+      # boost_time_s: the paper's K gives M_jj/K_j ~ 0.3 s, too slow for 0.6 s
+      # recovery; 20/s was best of 20 and 40 in the sweep (40 rings at 100 Hz).
+      reaching_rate_s: 20.0
+      boost_time_s: 0.3
+      # Slow magnitude tracking between events (sign kept): RLS memory (s) and
+      # ridge (N*m^2) towards "no change" so that weak excitation moves nothing.
+      rls_time_s: 0.1
+      ridge_nm2: 1.0

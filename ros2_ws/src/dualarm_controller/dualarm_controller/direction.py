@@ -1,26 +1,35 @@
-"""Control-direction estimation by hypothesis testing: a bank of one-step predictors.
+"""Control-direction (and efficiency) estimation from the controller's own signals.
 
 The literal Nussbaum law integrates zeta' = sigma s tau0; at 100 Hz zeta overshoots
-N's first negative lobe and N grows without bound (shared/spec/paper.md). This module
-replaces that integrator, in the `robust` direction mode, by a finite set of
-candidate models: per arm, every sign vector D in {+1, -1}^n of its joints. Each
-candidate h predicts the next measured velocity from the commanded torque,
+N's first negative lobe and N grows without bound (shared/spec/paper.md). In the
+`robust` direction mode this module replaces that integrator by an estimate b_j of
+each joint's actuator gain (Pi_j, sign and efficiency, times any mass error the joint
+sees), and the law applies tau = sat(tau0 / b).
 
-    dq[k+1] = dq[k] + dt (M^-1 (D_h tau[k] - C dq - G) + d_h[k]),
+Per joint, in torque units (so the arm's inertia coupling drops out), the torque the
+plant actually received over one period is measured as
 
-with its own disturbance estimate d_h (first-order filter on its innovation, so
-every candidate is treated alike: a force onset or a mass error hits all of them
-the same way). The mismatch torque M nu_h is averaged into a monitor mu_h with
-exponential forgetting, and the arm switches to the best candidate only when the
-current one is worse by a factor (scale-independent hysteresis) plus a floor.
+    r[k] = M(q[k]) (dq[k+1] - dq[k]) / dt + C dq + G      ~  b tau[k] + w[k]
 
-Information used: q, dq, the controller's own saturated command and the nominal
-model. Never Pi, the true masses or the true disturbance.
+with w the unknown disturbance (friction, external force, mass error). A jump of
+the unexplained torque eps = r - b tau opens an *event* on that joint (the ESO's x3,
+not yet affected, is kept). Over the event's next samples "a disturbance step"
+(e = D) is compared with "a change of gain" (e = beta tau, from 3 samples also
+e = beta tau + D): a force onset fits the first (the plant keeps obeying the torque
+changes that follow), a reversal the second. b changes only when the second fits
+`evidence_ratio` times better plus a noise floor; then x3 returns to the kept value
+and the arm's reaching gain is raised for a while. Between events a slow recursive
+least squares on the differences dr, dtau tracks |b| (never its sign), so a constant
+or slowly varying w carries no weight, whatever its size.
+
+b only ever takes values in [-max_gain, -min_gain] u [min_gain, max_gain] and
+changes only on evidence of a relative change above `update_threshold`: nothing
+integrates without bound. Information used: q, dq, the controller's own saturated
+command and the nominal model - never Pi, the true masses or the true disturbance.
 """
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,93 +39,170 @@ DIRECTION_MODES = ("robust", "paper")
 
 @dataclass(frozen=True)
 class DirectionConfig:
-    """Parameters of the direction estimator (config/controller.yaml explains each)."""
+    """Parameters of the robust estimator (config/controller.yaml explains each)."""
 
     mode: str = "robust"
-    disturbance_bandwidth_rad_s: float = 30.0
-    monitor_time_constant_s: float = 0.05
-    switch_ratio: float = 2.0
-    switch_floor_nm: float = 0.5
-    min_dwell_s: float = 0.1
-
-
-def sign_hypotheses(n: int) -> np.ndarray:
-    """All 2^n sign vectors, (2^n, n), the all-positive (healthy) one first."""
-    return np.array(list(itertools.product((1.0, -1.0), repeat=n)))
+    step_nm: float = 1.0
+    step_gate: float = 0.5
+    noise_nm: float = 0.3
+    evidence_ratio: float = 4.0
+    event_samples: float = 5.0
+    update_threshold: float = 0.2
+    min_gain: float = 0.2
+    max_gain: float = 2.0
+    reaching_rate_s: float = 20.0
+    boost_time_s: float = 0.3
+    rls_time_s: float = 0.1
+    ridge_nm2: float = 1.0
 
 
 class DirectionEstimator:
-    """Per-arm multi-model direction estimate; `gain` is the sign vector to apply."""
+    """Per-joint actuator-gain estimate b; `gain` = 1 / b is what the law applies."""
 
     def __init__(self, n_arms: int, n_joints: int, config: DirectionConfig, dt_s: float) -> None:
-        if config.switch_ratio <= 1.0:
-            raise ValueError("switch_ratio must be > 1 (it is the hysteresis)")
+        if not 0.0 < config.min_gain < 1.0 <= config.max_gain:
+            raise ValueError("need 0 < min_gain < 1 <= max_gain")
         self.n_arms = int(n_arms)
         self.n = int(n_joints)
+        self.nv = self.n_arms * self.n
         self.config = config
         self.dt_s = float(dt_s)
-        self.hyps = sign_hypotheses(self.n)
-        self.gamma = 1.0 - np.exp(-config.disturbance_bandwidth_rad_s * self.dt_s)
-        self.rho = np.exp(-self.dt_s / config.monitor_time_constant_s)
-        self.floor = config.switch_floor_nm**2
-        self.dwell_steps = int(round(config.min_dwell_s / self.dt_s))
+        self.boost_steps = int(round(config.boost_time_s / self.dt_s))
+        self.max_event = max(2, int(config.event_samples))
+        self.forget = float(np.exp(-self.dt_s / config.rls_time_s))
         self.reset()
 
     def reset(self) -> None:
-        nh = len(self.hyps)
-        self.current = np.zeros(self.n_arms, dtype=int)
-        self.d_hat = np.zeros((self.n_arms, nh, self.n))
-        self.mu = np.zeros((self.n_arms, nh))
-        self.since_switch = np.full(self.n_arms, self.dwell_steps)
-        self.switches = np.zeros(self.n_arms, dtype=int)
+        nv = self.nv
+        self.b = np.ones(nv)
+        self.since_change = np.full(nv, self.boost_steps)
+        self.switches = np.zeros(nv, dtype=int)
+        self.changed = np.zeros(nv, dtype=bool)
+        self.opened = np.zeros(nv, dtype=bool)
+        # Open events: per joint the samples (tau, level innovation e) since a step.
+        self.event_len = np.zeros(nv, dtype=int)
+        self.event_tau = np.zeros((nv, self.max_event))
+        self.event_e = np.zeros((nv, self.max_event))
+        self.baseline = np.zeros(nv)
+        self.sxx = np.zeros(nv)
+        self.sxz = np.zeros(nv)
+        self._x3_at_event = np.zeros(nv)
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._tau: np.ndarray | None = None
-        self.last_correction = np.zeros(self.n_arms * self.n)
+        self._eps_prev: np.ndarray | None = None
+        self._tau_prev: np.ndarray | None = None
 
     @property
     def gain(self) -> np.ndarray:
-        """The estimated direction sign per joint, stacked arm1-then-arm2."""
-        return self.hyps[self.current].reshape(-1)
+        """The gain multiplying tau0: the inverse of the estimated actuator gain."""
+        return 1.0 / self.b
+
+    @property
+    def reaching_rate(self) -> np.ndarray:
+        """Minimum s-decay rate (1/s) per joint: `reaching_rate_s` on every joint of an
+        arm shortly after its b changed, else 0 (the law's own K applies)."""
+        recent = (self.since_change < self.boost_steps).reshape(self.n_arms, self.n)
+        return np.where(np.repeat(recent.any(axis=1), self.n), self.config.reaching_rate_s, 0.0)
 
     def drive(self, tau: np.ndarray) -> np.ndarray:
-        """The drive torque the current estimate predicts for the command `tau`."""
-        return self.gain * tau
-
-    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> np.ndarray:
-        """Take the newly measured velocity; returns, per joint, the change of the
-        disturbance estimate implied by any switch (zero when nothing switched)."""
-        correction = np.zeros(self.n_arms * self.n)
-        if self._prev is not None and self._tau is not None:
-            dq0, m0, nle0 = self._prev
-            accel = (dq - dq0) / self.dt_s
-            for a in range(self.n_arms):
-                sl = slice(a * self.n, (a + 1) * self.n)
-                correction[sl] = self._update_arm(a, accel[sl], m0[sl, sl], nle0[sl],
-                                                  self._tau[sl])
-        self._prev = (dq.copy(), m.copy(), nle.copy())
-        self.last_correction = correction
-        return correction
+        """The drive torque the estimate predicts for the command `tau`."""
+        return self.b * tau
 
     def record(self, tau: np.ndarray) -> None:
         """The saturated command sent to the drives this period."""
         self._tau = np.array(tau, dtype=float)
 
-    def _update_arm(self, a: int, accel: np.ndarray, m: np.ndarray, nle: np.ndarray,
-                    tau: np.ndarray) -> np.ndarray:
-        # Predicted accelerations of every candidate: (nh, n).
-        drives = self.hyps * tau
-        model = np.linalg.solve(m, (drives - nle).T).T
-        nu = accel - model - self.d_hat[a]
-        self.d_hat[a] += self.gamma * nu
-        mismatch = nu @ m  # M nu (M symmetric): torque the candidate fails to explain
-        self.mu[a] = self.rho * self.mu[a] + (1.0 - self.rho) * np.sum(mismatch**2, axis=1)
-        self.since_switch[a] += 1
-        cur = self.current[a]
-        best = int(np.argmin(self.mu[a]))
-        if (best != cur and self.since_switch[a] >= self.dwell_steps
-                and self.mu[a, cur] > self.config.switch_ratio * self.mu[a, best] + self.floor):
-            self.current[a] = best
-            self.since_switch[a] = 0
-            self.switches[a] += 1
-            return self.d_hat[a, best] - self.d_hat[a, cur]
-        return np.zeros(self.n)
+    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
+        """Take the newly measured velocity (and M, C dq + G at it) and update b."""
+        self.changed[:] = False
+        self.opened[:] = False
+        self.since_change += 1
+        if self._prev is not None and self._tau is not None:
+            dq0, m0, nle0 = self._prev
+            r = m0 @ ((dq - dq0) / self.dt_s) + nle0  # torque the plant really got
+            self._update(r, self._tau)
+        self._prev = (dq.copy(), m.copy(), nle.copy())
+
+    def _update(self, r: np.ndarray, tau: np.ndarray) -> None:
+        cfg = self.config
+        eps = r - self.b * tau  # unexplained torque under the current estimate
+        if self._eps_prev is not None and self._tau_prev is not None:
+            z = eps - self._eps_prev
+            dtau = tau - self._tau_prev
+            idle = self.event_len == 0
+            step = (idle & (np.abs(z) > cfg.step_nm)
+                    & (np.abs(z) > cfg.step_gate * np.abs(dtau)))
+            self.baseline = np.where(step, self._eps_prev, self.baseline)
+            self.opened = step
+            self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau))
+            active = ~idle | step
+            for j in np.flatnonzero(active):
+                n = self.event_len[j]
+                self.event_tau[j, n] = tau[j]
+                self.event_e[j, n] = eps[j] - self.baseline[j]
+                self.event_len[j] = n + 1
+                self._decide(j)
+        self._eps_prev = r - self.b * tau
+        self._tau_prev = tau
+
+    def _track(self, z: np.ndarray, dtau: np.ndarray) -> None:
+        """Slow magnitude tracking, sign kept: recursive least squares of z on dtau
+        with forgetting and a ridge towards "no change" (steps are left out)."""
+        cfg = self.config
+        self.sxx = self.forget * self.sxx + dtau * dtau
+        self.sxz = self.forget * self.sxz + dtau * z
+        beta = self.sxz / (self.sxx + cfg.ridge_nm2)
+        act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.event_len == 0)
+        if not np.any(act):
+            return
+        new = np.copysign(np.clip(np.abs(self.b + beta), cfg.min_gain, cfg.max_gain), self.b)
+        self.sxz = np.where(act, self.sxz - (new - self.b) * self.sxx, self.sxz)
+        self.b = np.where(act, new, self.b)
+
+    def _decide(self, j: int) -> None:
+        """Compare, over the event's samples, "a step in the disturbance" (e = D) with
+        "a change of gain" (e = beta tau, and from 3 samples e = beta tau + D)."""
+        cfg = self.config
+        n = self.event_len[j]
+        x, e = self.event_tau[j, :n], self.event_e[j, :n]
+        if n < 2:
+            return
+        ssr0 = float(np.sum((e - e.mean()) ** 2))
+        sxx = float(x @ x)
+        beta1 = float(x @ e) / sxx if sxx > 0 else 0.0
+        ssr1 = float(np.sum((e - beta1 * x) ** 2))
+        best_beta, best_ssr = beta1, ssr1
+        if n >= 3:
+            xc, ec = x - x.mean(), e - e.mean()
+            sxc = float(xc @ xc)
+            if sxc > 0:
+                beta2 = float(xc @ ec) / sxc
+                ssr2 = float(np.sum((ec - beta2 * xc) ** 2))
+                if ssr2 * cfg.evidence_ratio < ssr1:
+                    best_beta, best_ssr = beta2, ssr2
+        noise = cfg.noise_nm**2 * n
+        new = self.b[j] + best_beta
+        if (ssr0 > cfg.evidence_ratio * best_ssr + noise
+                and abs(best_beta) > cfg.update_threshold * abs(self.b[j])):
+            # The fit is biased towards 0 by the inertia error the arm's own
+            # acceleration adds: keep its sign, bound its size.
+            new = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
+            self.switches[j] += int(np.sign(new) != np.sign(self.b[j]))
+            self.b[j] = new
+            self.sxx[j] = self.sxz[j] = 0.0
+            self.since_change[j] = 0
+            self.changed[j] = True
+            self.event_len[j] = 0
+        elif n >= self.max_event:
+            self.event_len[j] = 0  # a disturbance step (or nothing decisive): keep b
+
+    def repair_disturbance(self, x3: np.ndarray) -> np.ndarray:
+        """x3 to use from now on. When a step is seen the ESO has not yet taken in its
+        effect (it was last updated with the state before it): keep that x3, and return
+        to it if the step turns out to be a change of b, since x3 has absorbed the old
+        gain's torque error in between."""
+        per_arm = (self.n_arms, self.n)
+        opened = np.repeat(self.opened.reshape(per_arm).any(axis=1), self.n)
+        self._x3_at_event = np.where(opened, x3, self._x3_at_event)
+        arm = np.repeat(self.changed.reshape(per_arm).any(axis=1), self.n)
+        return np.where(arm, self._x3_at_event, x3)

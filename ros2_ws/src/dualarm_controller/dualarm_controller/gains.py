@@ -92,21 +92,20 @@ def controller_config_from_parameters(
 
 
 def direction_config(f: Fields) -> DirectionConfig:
-    """`direction_mode` and the `direction` block of the controller parameters."""
+    """`direction_mode` and the `direction` block of the controller parameters; every
+    numeric field of DirectionConfig may be set there and must be > 0."""
     mode = f.string("direction_mode", DirectionConfig.mode)
     if mode not in DIRECTION_MODES:
         raise f.error("direction_mode", f"must be one of {', '.join(DIRECTION_MODES)}, "
                                         f"got {mode!r}")
     d = f.sub("direction")
-    base = DirectionConfig()
-    return DirectionConfig(
-        mode=mode,
-        disturbance_bandwidth_rad_s=d.number(
-            "disturbance_bandwidth_rad_s", base.disturbance_bandwidth_rad_s,
-            strictly_positive=True),
-        monitor_time_constant_s=d.number(
-            "monitor_time_constant_s", base.monitor_time_constant_s, strictly_positive=True),
-        switch_ratio=d.number("switch_ratio", base.switch_ratio, low=1.0),
-        switch_floor_nm=d.number("switch_floor_nm", base.switch_floor_nm, low=0.0),
-        min_dwell_s=d.number("min_dwell_s", base.min_dwell_s, low=0.0),
-    )
+    defaults = DirectionConfig()
+    names = [k for k in DirectionConfig.__dataclass_fields__ if k != "mode"]
+    for key in d.keys():
+        if key not in names:
+            raise d.error(key, f"unknown field (expected one of {', '.join(names)})")
+    values = {k: d.number(k, getattr(defaults, k), strictly_positive=True) for k in names}
+    try:
+        return DirectionConfig(mode=mode, **values)
+    except ValueError as exc:
+        raise d.error("", str(exc)) from None

@@ -95,14 +95,21 @@ class SlidingModeLaw(ControlLaw):
             self.direction.reset()
 
     def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
-        """Hand the new measurement to the direction estimator; on a switch, move the
-        ESO's disturbance estimate by what the new direction explains (else x3 would
-        keep the old direction's torque error and take ~3/omega0 to shed it)."""
+        """Hand the new measurement to the direction estimator; on a switch it also
+        repairs the ESO's disturbance estimate (else x3 would keep the old direction's
+        torque error and take ~3/omega0 to shed it)."""
         if self.direction is None:
             return
-        correction = self.direction.observe(dq, m, nle)
-        if self.use_eso and np.any(correction):
-            self.eso.x_hat[2] += correction
+        self.direction.observe(dq, m, nle)
+        if self.use_eso:
+            self.eso.x_hat[2] = self.direction.repair_disturbance(self.eso.x_hat[2])
+
+    def reaching_gain(self, m: np.ndarray) -> np.ndarray:
+        """K; for a short while after a direction change at least M_jj times the
+        estimator's reaching rate, so that s decays in ~1/rate instead of ~M_jj/K_j."""
+        if self.direction is None:
+            return self.gains.k
+        return np.maximum(self.gains.k, self.direction.reaching_rate * np.diag(m))
 
     def direction_gain(self, sv_s: np.ndarray, tau0: np.ndarray) -> np.ndarray:
         """The gain multiplying tau0 this period: N(zeta) (paper) or the sign estimate."""
@@ -132,7 +139,7 @@ class SlidingModeLaw(ControlLaw):
         accel = ddq_d - g.lam * sv.de
         if self.use_eso:
             accel = accel - self.eso.disturbance
-        tau0 = m @ accel + nle - g.k * sv.s - g.eta * np.sign(sv.s)
+        tau0 = m @ accel + nle - self.reaching_gain(m) * sv.s - g.eta * np.sign(sv.s)
         gain = self.direction_gain(sv.s, tau0)
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)

@@ -14,6 +14,10 @@ import numpy as np
 
 RECOVERY_BAND_DEG = 1.0
 RECOVERY_HOLD_S = 1.0
+# The paper's effort limit, used when a run does not state its own.
+DEFAULT_EFFORT_LIMIT_NM = 100.0
+# A torque within this fraction of the limit counts as saturated.
+SATURATION_FRACTION = 0.999
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,29 @@ class RunSamples:
     q_rad: np.ndarray | None = None
     q_d_rad: np.ndarray | None = None
     joint_names: tuple[str, ...] = ()
+    effort_limit_nm: np.ndarray | float | None = None
+
+
+def longest_saturation_s(t_s: np.ndarray, torque_nm: np.ndarray,
+                         limit_nm: np.ndarray | float) -> float:
+    """Longest run of consecutive samples with a joint at its effort limit (s)."""
+    if t_s.size == 0:
+        return 0.0
+    dt = float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0
+    at_limit = np.abs(torque_nm) >= SATURATION_FRACTION * np.asarray(limit_nm)
+    best = 0
+    for column in at_limit.T:
+        run = 0
+        for hit in column:
+            run = run + 1 if hit else 0
+            best = max(best, run)
+    return best * dt
+
+
+def direction_switches(gain: np.ndarray) -> int:
+    """How many times the sign of the applied direction gain changed, over all joints."""
+    signs = np.sign(gain[np.all(np.isfinite(gain), axis=1)])
+    return int(np.sum(signs[1:] != signs[:-1])) if len(signs) > 1 else 0
 
 
 def _per_arm(values: np.ndarray, n_arms: int) -> list[list[float]]:
@@ -81,7 +108,8 @@ def phase_metrics(run: RunSamples, phase: PhaseSpan) -> dict:
     if not mask.any():
         out.update({k: None for k in ("rms_error_deg", "max_abs_error_deg", "rms_sync_error_deg",
                                       "peak_torque_nm", "recovery_s", "chattering_nm",
-                                      "nussbaum_gain_end", "eso_rms_error")})
+                                      "nussbaum_gain_end", "eso_rms_error",
+                                      "saturation_max_s", "direction_switches")})
         return out
     e = np.rad2deg(run.e_rad[mask])
     es = np.rad2deg(run.e_s_rad[mask])
@@ -96,7 +124,13 @@ def phase_metrics(run: RunSamples, phase: PhaseSpan) -> dict:
     out["peak_torque_nm"] = _per_arm(np.max(np.abs(tau), axis=0), n_arms)
     out["recovery_s"] = (recovery_time_s(run.t_s, run.e_rad, phase.t_start_s, end)
                          if phase.direction_change else None)
+    limit = DEFAULT_EFFORT_LIMIT_NM if run.effort_limit_nm is None else run.effort_limit_nm
+    out["saturation_max_s"] = longest_saturation_s(run.t_s[mask], tau, limit)
     first = np.argmax(mask)
+    # Sign changes inside the phase and at its start (the sample before it included).
+    out["direction_switches"] = (direction_switches(
+        run.nussbaum_gain[max(first - 1, 0): first + int(mask.sum())])
+        if run.nussbaum_gain is not None else None)
     prev = run.torque_nm[max(first - 1, 0): first + int(mask.sum())]
     out["chattering_nm"] = float(np.mean(np.abs(np.diff(prev, axis=0)))) if len(prev) > 1 else 0.0
     if run.nussbaum_gain is not None and np.all(np.isfinite(run.nussbaum_gain[mask][-1])):

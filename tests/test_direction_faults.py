@@ -1,0 +1,120 @@
+"""Direction faults at 100 Hz: the robust estimator (default) and the literal `paper` law."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dualarm_controller.direction import DirectionConfig, DirectionEstimator
+from dualarm_controller.gains import load_controller_config
+from dualarm_controller.laws import make_law
+from dualarm_controller.nussbaum import NussbaumGain
+
+BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_direction_sweep.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_direction_sweep", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
+    """One joint m q'' = b u + w, b: +1 -> -1 at 1 s, a force step at 0.5 s; u = -k(q, dq)/b_hat."""
+    dt, m, sub = 0.01, 0.5, 10
+    est = DirectionEstimator(1, 1, DirectionConfig(), dt)
+    q, dq, b, w = 0.1, 0.0, 1.0, 0.0
+    gains, dithers = [], 0.5
+    for k in range(300):
+        t = k * dt
+        b = -1.0 if t >= 1.0 else 1.0
+        w = 2.0 if t >= 0.5 else 0.0
+        est.observe(np.array([dq]), np.array([[m]]), np.zeros(1))
+        tau0 = -m * (40.0 * q + 12.0 * dq) - dithers * np.sign(dq + 5.0 * q)
+        tau = float(np.clip(est.gain[0] * tau0, -100.0, 100.0))
+        est.record(np.array([tau]))
+        for _ in range(sub):
+            ddq = (b * tau + w) / m
+            q, dq = q + dt / sub * dq, dq + dt / sub * ddq
+        gains.append(est.gain[0])
+    gains = np.array(gains)
+    assert np.all(gains[:100] > 0), "no switch before the reversal (the force step is no flip)"
+    first_negative = int(np.argmax(gains < 0))
+    assert 100 <= first_negative <= 103, "reversal found within 3 samples"
+    assert np.all(gains[first_negative:] < 0)
+    assert np.all(np.abs(gains) <= 1.0 / DirectionConfig().min_gain + 1e-12)
+    assert abs(q) < 0.15, "settles at the PD's offset under the force (0.1 rad), no runaway"
+
+
+def test_paper_mode_is_the_literal_nussbaum_law(description):
+    """`paper` uses exactly NussbaumGain: on the toy where it works, zeta moves and N < 0."""
+    from dualarm_sim.model import build_model
+
+    arms = build_model(description)
+    cfg = load_controller_config(None, arms.n_arms, arms.n_joints)
+    gains = dataclasses.replace(cfg.gains, direction=DirectionConfig(mode="paper"))
+    law = make_law("proposed", arms, gains, cfg.dt_s)
+    assert law.direction is None and isinstance(law.nussbaum, NussbaumGain)
+    tau = np.linspace(-1.0, 1.0, law.nv)
+    np.testing.assert_array_equal(law.modelled_drive(tau), tau)
+    np.testing.assert_array_equal(law.reaching_gain(np.eye(law.nv)), gains.k)
+    # The toy of test_observer_and_nussbaum, driven through the law's own hooks.
+    toy = NussbaumGain(1, sigma=1.0, dt_s=1e-3)
+    law.nussbaum = toy
+    x = np.array([0.5])
+    for _ in range(20000):
+        u0 = -2.0 * x
+        u = law.direction_gain(x, u0)[:1] * u0
+        law.adapt(x, u0, u)
+        x = x + 1e-3 * -1.0 * u
+    assert np.ptp(toy.zeta) >= 0 and abs(toy.zeta[0]) > 0.5
+    assert toy.gain[0] < 0.0 and abs(x[0]) < 1e-2
+
+
+def test_robust_mode_is_the_default():
+    cfg = load_controller_config(None, 2, 3)
+    assert cfg.gains.direction.mode == "robust"
+
+
+def test_seeded_sweep_of_reversals_recovers_within_goals():
+    """Reversals (gain -1) of 1-3 joints, either arm, random times, restored, swapped or
+    cumulative, half with 5-30 N tool forces and half with +-50 % mass errors."""
+    bench = _bench()
+    rng = np.random.default_rng(11)
+    cases = [bench.make_case(rng, i, (-1.0,)) for i in range(12)]
+    for case in cases:
+        r = bench.evaluate(case)
+        assert r["diverged_at_s"] is None, case
+        assert r["saturation_max_s"] <= bench.GOAL_SATURATION_S, case
+        for ev in r["events"]:
+            assert ev["recovery_s"] is not None and ev["recovery_s"] <= bench.GOAL_RECOVERY_S, \
+                (case, ev)
+            assert ev["peak_deg"] < bench.GOAL_PEAK_DEG, (case, ev)
+
+
+@pytest.mark.parametrize("force", [[0.0, 0.0, 30.0], [30.0, 0.0, 0.0], [0.0, 30.0, 0.0],
+                                   [0.0, 0.0, -30.0]])
+@pytest.mark.parametrize("mass", [None, [0.5, 1.5], [1.5, 0.5]])
+def test_no_false_switch_under_forces_and_mass_errors(force, mass):
+    bench = _bench()
+    case = {"id": 0, "kind": "none", "mass": mass, "t1": 4.0, "t2": 6.0, "s1": {}, "s2": {},
+            "wrench": {"arm": 0, "force_n": force, "t_s": 1.0}}
+    r = bench.evaluate(case)
+    assert r["diverged_at_s"] is None and r["false_switches"] == 0
+
+
+@pytest.mark.slow
+def test_large_sweep_including_weak_actuators():
+    """200 cases with gains in {-1, -0.3, +0.3}: never lost, goals met in most (see docs)."""
+    bench = _bench()
+    rng = np.random.default_rng(7)
+    results = bench.sweep([bench.make_case(rng, i) for i in range(200)], "robust", 2)
+    s = bench.summary(results)
+    assert s["diverged"] == 0
+    assert s["passed"] >= 0.85 * s["cases"]
