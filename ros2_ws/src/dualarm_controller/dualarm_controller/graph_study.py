@@ -47,6 +47,9 @@ class GraphStudyConfig:
     controller_file: str = "config/controller.yaml"
     gain_set: str = ""
     rate_hz: float = 100.0
+    #: Readers of /joint_states the simulator waits for before its first state:
+    #: controller and collector (plus a recorder when there is one).
+    state_subscribers: int = 2
 
     def node_parameters(self) -> dict[str, dict]:
         common = {"description_file": self.description_file}
@@ -59,7 +62,8 @@ class GraphStudyConfig:
                            "publish_ros2_control": False},
             "simulator": {**common, "scenario_file": self.scenario_file, "mode": "lockstep",
                           "rate_hz": self.rate_hz, "wait_for_scenario": True,
-                          "stop_after_s": self.duration_s()},
+                          "stop_after_s": self.duration_s(),
+                          "min_state_subscribers": self.state_subscribers},
         }
 
     def duration_s(self) -> float:
@@ -104,6 +108,9 @@ class StudyCollector:
             topics.FAULTS.qos)
         sub(string, topics.STUDY_EVENTS.name, lambda m: self.assembler.add_event(m.data),
             topics.STUDY_EVENTS.qos)
+        # Latched, so a recorder's bag knows the study's length even if it ends early.
+        self.pub_events.publish(string(data=json.dumps(
+            {"event": "started", "t_s": 0.0, "duration_s": self.timeline.duration_s})))
 
     def _on_state(self, msg) -> None:
         q, dq, _, stamp = joint_state_to_arrays(msg, self.joint_names)
@@ -186,9 +193,19 @@ def _spin_collector(executor: rt.Executor, collector: StudyCollector,
                  else collector.assembler.diverged_at_s)
 
 
+def _start_recorder(executor: rt.Executor, bag_dir: Path | None):
+    if bag_dir is None:
+        return None
+    from dualarm_msgs_util.bag import Recorder
+
+    node = rt.create_node("recorder")
+    executor.add_node(node)
+    return Recorder(node, bag_dir)
+
+
 def run_in_process(config: GraphStudyConfig, domain_id: int,
                    progress: Callable[[float], None] | None = None,
-                   extra_nodes: Sequence[Callable[[], object]] = ()) -> StudyCollector:
+                   bag_dir: Path | None = None) -> StudyCollector:
     """All nodes and the collector on one executor in this process (the integration path)."""
     from dualarm_sim import scenario_node, simulator_node
 
@@ -196,22 +213,41 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
 
     rt.init(args=[], domain_id=domain_id)
     executor = rt.Executor()
+    recorder = None
     try:
+        config = _with_subscribers(config, bag_dir)
         params = config.node_parameters()
         collector = StudyCollector(config)
         executor.add_node(collector.node)
-        for make in extra_nodes:
-            executor.add_node(make().node)
+        recorder = _start_recorder(executor, bag_dir)
         wrappers = [scenario_node.build(params["scenario"]),
                     controller_node.build(params["controller"]),
                     simulator_node.build(params["simulator"])]
         for w in wrappers:
             executor.add_node(w.node)
         _spin_collector(executor, collector, progress, f"in-process study ({config.law})")
+        _drain(executor, recorder, collector)
         return collector
     finally:
+        if recorder is not None:
+            recorder.close()
         executor.shutdown(5.0)
         rt.shutdown()
+
+
+def _with_subscribers(config: GraphStudyConfig, bag_dir: Path | None) -> GraphStudyConfig:
+    return GraphStudyConfig(**{**config.__dict__,
+                               "state_subscribers": 3 if bag_dir is not None else 2})
+
+
+def _drain(executor: rt.Executor, recorder, collector: StudyCollector) -> None:
+    """Let the recorder take what the collector has seen before the bag is closed."""
+    if recorder is None:
+        return
+    wanted = len(collector.assembler.states)
+    executor.spin_until(lambda: recorder.counts.get(topics.JOINT_STATES.name, 0) >= wanted
+                        and recorder.counts.get(topics.GROUND_TRUTH.name, 0)
+                        >= len(collector.assembler.truth), 10.0)
 
 
 def _executable(module: str, script: str) -> list[str]:
@@ -268,16 +304,17 @@ def stop_processes(procs: list[tuple[str, subprocess.Popen]], timeout_s: float =
 def run_multi_process(config: GraphStudyConfig, domain_id: int,
                       progress: Callable[[float], None] | None = None,
                       log_dir: Path | None = None,
-                      extra_nodes: Sequence[Callable[[], object]] = ()) -> StudyCollector:
-    """Each node in its own process (through its entry point); the collector here."""
+                      bag_dir: Path | None = None) -> StudyCollector:
+    """Each node in its own process (through its entry point); collector and recorder here."""
     rt.init(args=[], domain_id=domain_id)
     executor = rt.Executor()
     procs: list[tuple[str, subprocess.Popen]] = []
+    recorder = None
     try:
+        config = _with_subscribers(config, bag_dir)
         collector = StudyCollector(config)
         executor.add_node(collector.node)
-        for make in extra_nodes:
-            executor.add_node(make().node)
+        recorder = _start_recorder(executor, bag_dir)
         procs = start_node_processes(config, domain_id, log_dir)
 
         def alive() -> str | None:
@@ -289,9 +326,12 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
             return None
 
         _spin_collector(executor, collector, progress, f"study ({config.law})", alive)
+        _drain(executor, recorder, collector)
         return collector
     finally:
         stop_processes(procs)
+        if recorder is not None:
+            recorder.close()
         executor.shutdown(5.0)
         rt.shutdown()
 
@@ -326,6 +366,7 @@ def graph_study(
     domain_id: int | None = None,
     in_process: bool = False,
     figures: bool = True,
+    record: bool = True,
 ) -> dict:
     """`dualarm study` over the graph: one lockstep run per controller, then the same
     outputs as the headless study (metrics.json, report.md, figures)."""
@@ -358,13 +399,18 @@ def graph_study(
         if progress is not None:
             def tick(t: float, _name: str = name) -> None:
                 progress(_name, t, setup.timeline.duration_s)
+        bag_dir = out / "bags" / name if record else None
+        if bag_dir is not None:
+            bag_dir.parent.mkdir(parents=True, exist_ok=True)
+            if bag_dir.exists():
+                raise FileExistsError(f"{bag_dir}: a bag is already there; choose another --out")
         t0 = time.perf_counter()
         if in_process:
-            collector = run_in_process(study, domain, tick)
+            collector = run_in_process(study, domain, tick, bag_dir)
         else:
             log_dir = out / "logs" / name
             log_dir.mkdir(parents=True, exist_ok=True)
-            collector = run_multi_process(study, domain, tick, log_dir)
+            collector = run_multi_process(study, domain, tick, log_dir, bag_dir)
         wall = time.perf_counter() - t0
         run = collector.assembler.samples()
         phases = collector.assembler.phases(setup.timeline.duration_s)
@@ -373,6 +419,8 @@ def graph_study(
         result["wall_time_s"] = wall
         simulated = len(run.t_s) / config.rate_hz
         result["realtime_factor"] = simulated / wall if wall > 0 else None
+        if bag_dir is not None:
+            result["bag"] = str(bag_dir)
         metrics[name] = result
         samples[name] = run
     assert config is not None and phases is not None

@@ -51,6 +51,7 @@ class SimulatorNode:
             ("command_timeout_s", 0.1),
             ("safe_damping_nm_s_rad", 5.0),
             ("wait_for_scenario", False),
+            ("min_state_subscribers", 1),
             ("stop_after_s", 0.0),
             ("republish_period_s", 0.5),
         )}
@@ -188,6 +189,8 @@ class SimulatorNode:
             return
         if self._published_ns is None:
             if self.params["wait_for_scenario"] and not self.core.schedule_complete:
+                return
+            if self.pub_state.get_subscription_count() < self.params["min_state_subscribers"]:
                 return
             self.publish_state()
         elif time.monotonic() - self._last_publish_wall > self.params["republish_period_s"]:
