@@ -19,8 +19,10 @@ $(STAMP): requirements.txt $(SETUPS)
 	$(BIN)/python -m pip install --quiet --no-deps $(foreach p,$(PACKAGES),-e $(p))
 	touch $(STAMP)
 
+# The paper's 40 s study over the node graph (one process per node, lockstep), one bag
+# per controller, then the comparison report: everything under runs/<timestamp>/.
 demo: $(STAMP)
-	$(BIN)/dualarm study --headless --controllers proposed,ssmc
+	$(BIN)/dualarm study --controllers proposed,ssmc --out runs/$$(date +%Y%m%d-%H%M%S)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
@@ -30,6 +32,10 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_headless_study.py
+	$(BIN)/python bench/bench_graph.py lockstep
+	$(BIN)/python bench/bench_graph.py realtime
+	$(BIN)/python bench/bench_recorder.py
+	$(BIN)/python bench/bench_direction_sweep.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -57,6 +57,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
     common = dict(scenario=args.scenario, description=args.description,
                   controller_config=args.config, gain_set=args.gain_set,
+                  direction_mode=args.direction_mode,
                   progress=None if args.quiet else _progress_printer())
     if args.headless:
         metrics = headless_study(controllers, out, **common)
@@ -83,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
     study.add_argument("--config", help="controller parameters (default config/controller.yaml)")
     study.add_argument("--gain-set", help="gain set in the controller file (default: its gain_set)")
+    study.add_argument("--direction-mode", choices=("robust", "paper"), default=None,
+                       help="direction adaptation: robust (default) or the paper's literal "
+                            "Nussbaum law")
     study.add_argument("--out", help="output folder (default runs/<timestamp>)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
     study.add_argument("--domain-id", type=int, default=None,

@@ -33,6 +33,7 @@ class ControllerNode:
         p = {name: node.declare_parameter(name, default).value for name, default in (
             ("law", ""),
             ("gain_set", ""),
+            ("direction_mode", ""),
             ("controller_file", "config/controller.yaml"),
             ("description_file", "config/dualarm.yaml"),
             ("scenario_file", "config/study_paper.yaml"),
@@ -44,7 +45,8 @@ class ControllerNode:
         description = load_description(p["description_file"])
         arms = build_model(description)
         config = load_controller_config(p["controller_file"], arms.n_arms, arms.n_joints,
-                                        gain_set=p["gain_set"] or None, law=p["law"] or None)
+                                        gain_set=p["gain_set"] or None, law=p["law"] or None,
+                                        direction_mode=p["direction_mode"] or None)
         if config.law not in LAWS:
             raise rt.ParameterError(f"controller: law {config.law!r} from "
                                     f"{config.source} is not one of {', '.join(LAWS)}")

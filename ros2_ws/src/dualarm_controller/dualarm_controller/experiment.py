@@ -100,6 +100,7 @@ def study_meta(setup: StudySetup, config: ControllerConfig, wall_s: float,
         "scenario": str(setup.scenario_path),
         "controllers": list(controllers),
         "gain_set": config.gain_set,
+        "direction_mode": g.direction.mode,
         "rate_hz": config.rate_hz,
         "parameters": {
             "alpha": g.alpha.tolist(), "sigma": g.sigma.tolist(), "lambda": g.lam.tolist(),
@@ -125,6 +126,7 @@ def headless_study(
     gain_set: str | None = None,
     progress: Callable[[str, float, float], None] | None = None,
     figures: bool = True,
+    direction_mode: str | None = None,
 ) -> dict:
     """Run each controller; write `metrics.json`, `report.md` and figures into out_dir."""
     for name in controllers:
@@ -138,7 +140,8 @@ def headless_study(
     config = None
     for name in controllers:
         config = load_controller_config(controller_config, arms.n_arms, arms.n_joints,
-                                        gain_set=gain_set, law=name)
+                                        gain_set=gain_set, law=name,
+                                        direction_mode=direction_mode)
         tick = None
         if progress is not None:
             def tick(t: float, _name: str = name) -> None:

@@ -47,10 +47,13 @@ def load_controller_config(
     n_joints: int,
     gain_set: str | None = None,
     law: str | None = None,
+    direction_mode: str | None = None,
 ) -> ControllerConfig:
-    """Read the `controller` node's parameters; `gain_set`/`law` override the file."""
+    """Read the `controller` node's parameters; the keyword arguments override the file."""
     path = resolve_path(path or "config/controller.yaml")
     params = node_parameters(path, "controller")
+    if direction_mode:
+        params["direction_mode"] = direction_mode
     return controller_config_from_parameters(params, str(path), n_arms, n_joints, gain_set, law)
 
 

@@ -46,6 +46,7 @@ class GraphStudyConfig:
     description_file: str = "config/dualarm.yaml"
     controller_file: str = "config/controller.yaml"
     gain_set: str = ""
+    direction_mode: str = ""
     rate_hz: float = 100.0
     #: Readers of /joint_states the simulator waits for before its first state:
     #: controller and collector (plus a recorder when there is one).
@@ -58,6 +59,7 @@ class GraphStudyConfig:
             "controller": {**common, "scenario_file": self.scenario_file, "law": self.law,
                            "controller_file": self.controller_file,
                            "gain_set": self.gain_set, "use_sim_time": True,
+                           "direction_mode": self.direction_mode,
                            # Lockstep runs on the named, stamped commands alone.
                            "publish_ros2_control": False},
             "simulator": {**common, "scenario_file": self.scenario_file, "mode": "lockstep",
@@ -367,6 +369,7 @@ def graph_study(
     in_process: bool = False,
     figures: bool = True,
     record: bool = True,
+    direction_mode: str | None = None,
 ) -> dict:
     """`dualarm study` over the graph: one lockstep run per controller, then the same
     outputs as the headless study (metrics.json, report.md, figures)."""
@@ -392,9 +395,11 @@ def graph_study(
     config = None
     for name in controllers:
         config = load_controller_config(controller_config, arms.n_arms, arms.n_joints,
-                                        gain_set=gain_set, law=name)
+                                        gain_set=gain_set, law=name,
+                                        direction_mode=direction_mode)
         study = config_for(name, scenario, description, controller_config, gain_set)
-        study = GraphStudyConfig(**{**study.__dict__, "rate_hz": config.rate_hz})
+        study = GraphStudyConfig(**{**study.__dict__, "rate_hz": config.rate_hz,
+                                    "direction_mode": direction_mode or ""})
         tick = None
         if progress is not None:
             def tick(t: float, _name: str = name) -> None:

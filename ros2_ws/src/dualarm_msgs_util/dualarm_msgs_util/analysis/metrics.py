@@ -104,7 +104,8 @@ def phase_metrics(run: RunSamples, phase: PhaseSpan) -> dict:
     mask = (run.t_s >= phase.t_start_s - 1e-12) & (run.t_s < end - 1e-12)
     out: dict = {"name": phase.name, "t_start": phase.t_start_s, "t_end": phase.t_end_s,
                  "samples": int(mask.sum()),
-                 "reached": bool(mask.any())}
+                 "reached": bool(mask.any()),
+                 "direction_change": phase.direction_change}
     if not mask.any():
         out.update({k: None for k in ("rms_error_deg", "max_abs_error_deg", "rms_sync_error_deg",
                                       "peak_torque_nm", "recovery_s", "chattering_nm",

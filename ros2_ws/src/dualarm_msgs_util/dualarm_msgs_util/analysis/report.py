@@ -19,7 +19,7 @@ def markdown_report(metrics: dict, title: str = "dualarm study") -> str:
                   f" controller rate {meta.get('rate_hz', '?')} Hz.", ""]
     lines += [
         "| controller | phase | RMS e (deg) | max abs e (deg) | RMS e_s (deg) | peak tau (N·m)"
-        " | recovery (s) | chattering (N·m) | N(zeta) end |",
+        " | recovery (s) | chattering (N·m) | direction gain at end |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in controllers:
@@ -27,12 +27,15 @@ def markdown_report(metrics: dict, title: str = "dualarm study") -> str:
             gains = p.get("nussbaum_gain_end")
             n_end = "—" if gains is None else ", ".join(
                 f"{g:.3g}" for arm in gains for g in arm)
+            recovery = _fmt(p["recovery_s"])
+            if p.get("direction_change") and p["recovery_s"] is None and p.get("reached"):
+                recovery = "not within phase"
             lines.append(
                 f"| {name} | {p['name']} | {_fmt(worst(p['rms_error_deg']))}"
                 f" | {_fmt(worst(p['max_abs_error_deg']))}"
                 f" | {_fmt(worst(p['rms_sync_error_deg']))}"
                 f" | {_fmt(worst(p['peak_torque_nm']), 1)}"
-                f" | {_fmt(p['recovery_s'])} | {_fmt(p['chattering_nm'], 3)} | {n_end} |"
+                f" | {recovery} | {_fmt(p['chattering_nm'], 3)} | {n_end} |"
             )
     lines.append("")
     for name in controllers:
@@ -41,5 +44,6 @@ def markdown_report(metrics: dict, title: str = "dualarm study") -> str:
             why = metrics[name].get("divergence_reason") or "diverged"
             lines.append(f"- **{name} diverged at t = {t:.2f} s** ({why}); metrics stop there.")
     lines += ["", "Errors are worst joint over all arms; `—` means not applicable or not reached.",
-              ""]
+              "Recovery: time from a direction change until every |e| < 1 deg for 1 s. The last",
+              "column is the gain the law applies to tau0 (N(zeta) in `paper` mode).", ""]
     return "\n".join(lines)
