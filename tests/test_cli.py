@@ -82,3 +82,13 @@ def test_short_study_writes_metrics_and_report(tmp_path):
     assert [p["name"] for p in phases][:2] == ["p1_nominal", "p2_external_force"]
     assert (out / "report.md").read_text().count("| proposed |") == len(phases)
     assert str(out / "report.md") in result.stdout
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--direction", "arm1_joint1"], "--direction 'arm1_joint1'"),
+    (["--wrench", "arm2=0,0"], "--wrench arm2"),
+    (["--mass-scale", "arm2=big"], "values must be numbers"),
+    ([], "give at least one of"),
+])
+def test_fault_arguments_are_checked_before_any_traffic(args, needle):
+    _one_line_error(_dualarm("fault", *args), needle)
