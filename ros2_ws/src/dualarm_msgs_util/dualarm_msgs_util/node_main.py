@@ -1,11 +1,13 @@
-"""The one `main` every node entry point shares: init, build, spin, clean errors.
+"""The `main`s every entry point shares: init, build, spin, clean errors.
 
-A bad parameter or configuration file stops the node at start-up with exit status 2
-and one line naming the parameter or file, like the `dualarm` command line.
+Nodes (`run_node`) and option-driven tools like the recorder (`run_tool`) alike: a
+bad parameter, option or file stops them at start-up with exit status 2 and one
+line naming the culprit, like the `dualarm` command line.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -14,6 +16,7 @@ from . import runtime as rt
 from .config import ConfigError
 
 EXIT_CONFIG = 2
+ROS_ARGS = "--ros-args"
 
 
 def run_node(build: Callable[[], Any], args: Sequence[str] | None = None) -> None:
@@ -29,3 +32,28 @@ def run_node(build: Callable[[], Any], args: Sequence[str] | None = None) -> Non
         rt.shutdown()
         sys.exit(130)
     rt.spin(wrapper.node)
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(our arguments, ROS arguments from `--ros-args` on)."""
+    argv = list(argv)
+    if ROS_ARGS in argv:
+        i = argv.index(ROS_ARGS)
+        return argv[:i], argv[i:]
+    return argv, []
+
+
+def run_tool(prog: str, description: str,
+             add_arguments: Callable[[argparse.ArgumentParser], None],
+             run: Callable[[argparse.Namespace, list[str]], int],
+             argv: Sequence[str] | None = None) -> int:
+    """Parse a tool's own options (ROS arguments pass through) and run it."""
+    ours, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    add_arguments(parser)
+    args = parser.parse_args(ours)
+    try:
+        return run(args, ros_args)
+    except (ConfigError, ValueError, OSError) as exc:
+        sys.stderr.write(f"{prog}: error: {str(exc).splitlines()[0]}\n")
+        return EXIT_CONFIG

@@ -21,24 +21,13 @@ from . import runtime as rt
 from . import topics as tp
 from .bag import DEFAULT_STORAGE, STORAGES, Recorder, topic_spec
 from .config import ConfigError, node_parameters, resolve_path
+from .node_main import run_tool
 
 NODE_NAME = "recorder"
 DEFAULT_DESCRIPTION = "config/dualarm.yaml"
 SPIN_S = 0.1
 #: After a stop, keep taking samples until one poll of this length brings none.
 DRAIN_POLL_S = 0.2
-ROS_ARGS = "--ros-args"
-
-
-def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
-    """(our arguments, ROS arguments from `--ros-args` on)."""
-    argv = list(argv)
-    if ROS_ARGS in argv:
-        i = argv.index(ROS_ARGS)
-        return argv[:i], argv[i:]
-    return argv, []
-
-
 def description_arms(path: str | os.PathLike[str] | None) -> list[str]:
     """Arm names of the description (for the ros2_control topics); [] if there is none."""
     try:
@@ -126,15 +115,7 @@ def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point `recorder`."""
-    ours, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="recorder", description=__doc__.splitlines()[0])
-    add_record_arguments(parser)
-    args = parser.parse_args(ours)
-    try:
-        return run_record(args, ros_args)
-    except (ConfigError, ValueError, OSError) as exc:
-        sys.stderr.write(f"recorder: error: {str(exc).splitlines()[0]}\n")
-        return 2
+    return run_tool("recorder", __doc__.splitlines()[0], add_record_arguments, run_record, argv)
 
 
 if __name__ == "__main__":

@@ -26,8 +26,7 @@ from typing import Any
 from . import runtime as rt
 from . import topics as tp
 from .bag import NS_PER_S, BagContents, read_bag, stamp_reader, topic_spec
-from .config import ConfigError
-from .recorder_node import split_ros_args
+from .node_main import run_tool
 from .runtime.qos import HistoryPolicy, QoSProfile
 
 NODE_NAME = "replayer"
@@ -249,15 +248,7 @@ def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point `replayer`."""
-    ours, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="replayer", description=__doc__.splitlines()[0])
-    add_replay_arguments(parser)
-    args = parser.parse_args(ours)
-    try:
-        return run_replay(args, ros_args)
-    except (ConfigError, ValueError, OSError) as exc:
-        sys.stderr.write(f"replayer: error: {str(exc).splitlines()[0]}\n")
-        return 2
+    return run_tool("replayer", __doc__.splitlines()[0], add_replay_arguments, run_replay, argv)
 
 
 if __name__ == "__main__":

@@ -14,8 +14,9 @@ joints and arms named exactly as in a scenario file's phase:
 `complete: true` (the scenario node's phases) states the whole fault state: it
 replaces the current one. `complete: false` (a fault injected by hand) changes
 only the fields it names, resolved against the fault state when it is received;
-the next scheduled phase replaces it like any other state. The scenario node publishes its whole schedule up
-front (`index`/`count` tell a simulator when it has all of it), so a lockstep
+the next scheduled phase replaces it like any other state. The scenario node
+publishes its whole schedule up front (`index`/`count` tell a simulator when it
+has all of it), so a lockstep
 run applies every fault at exactly its onset step. Messages are validated on
 receipt with the scenario file's own rules.
 """
