@@ -58,6 +58,7 @@ def _per_joint_figure(
     series: Callable[[RunSamples], np.ndarray | None],
     reference: Callable[[RunSamples], np.ndarray | None] | None = None,
     symlog: bool = False,
+    reference_label: str = "reference",
 ) -> Path | None:
     first = next(iter(runs.values()))
     if all(series(r) is None for r in runs.values()):
@@ -70,7 +71,7 @@ def _per_joint_figure(
             idx = arm * n + j
             if reference is not None and reference(first) is not None:
                 ax.plot(first.t_s, reference(first)[:, idx], color="k", lw=1.0, ls="--",
-                        label="reference")
+                        label=reference_label)
             for c, (name, run) in enumerate(runs.items()):
                 data = series(run)
                 if data is not None and len(run.t_s):
@@ -137,7 +138,8 @@ def _disturbance_figures(runs: Mapping[str, RunSamples], phases: Sequence[PhaseS
         path = _per_joint_figure(
             {f"{name} estimate": run}, phases, out / f"fig_disturbance_{name}.png",
             f"Lumped disturbance and its ESO estimate ({name})", "rad/s²",
-            lambda r: r.eso_disturbance, lambda r: r.true_disturbance)
+            lambda r: r.eso_disturbance, lambda r: r.true_disturbance,
+            reference_label="true lumped disturbance")
         if path is not None:
             written.append(path)
     return written
