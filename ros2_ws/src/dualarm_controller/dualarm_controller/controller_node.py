@@ -14,7 +14,11 @@ from collections.abc import Sequence
 
 from dualarm_msgs_util import runtime as rt
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.joint_io import JointNameError, arrays_to_joint_state, joint_state_to_arrays
+from dualarm_msgs_util.joint_io import (
+    JointNameError,
+    arrays_to_joint_state_bytes,
+    joint_state_bytes_to_arrays,
+)
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 
@@ -81,30 +85,30 @@ class ControllerNode:
             "arms": description.arm_names,
             "signals": list(self.law.internal_names) + ["q_d"]})))
         self._index = {n: i for i, n in enumerate(self.joint_names)}
+        # raw: states are read and commands written as CDR bytes (the lockstep hot path)
         node.create_subscription(self._js, topics.JOINT_STATES.name, self._on_state,
-                                 topics.JOINT_STATES.qos)
+                                 topics.JOINT_STATES.qos, raw=True)
         node.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "
                                f"{len(self.joint_names)} joints")
 
-    def _on_state(self, msg) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            q, dq, _, stamp_ns = joint_state_to_arrays(msg, self.joint_names)
+            q, dq, _, stamp_ns = joint_state_bytes_to_arrays(data, self.joint_names)
         except JointNameError as exc:
             self.rejected += 1
             self.node.get_logger().warning(f"ignored joint state: {exc}",
                                            throttle_duration_sec=1.0)
             return
         out = self.core.on_state(q, dq, stamp_ns)
-        self.pub_cmd.publish(arrays_to_joint_state(self._js, self.joint_names, None, None,
-                                                   out.torque_nm, stamp_ns))
+        self.pub_cmd.publish(arrays_to_joint_state_bytes(self.joint_names, None, None,
+                                                         out.torque_nm, stamp_ns))
         for arm, pub in self.pub_arms.items():
             pub.publish(self._array(data=[float(out.torque_nm[self._index[j]])
                                           for j in self.arm_joints[arm]]))
         if out.repeated:
             return
-        names, values = topics.pack_signals(out.signals, self.joint_names)
-        self.pub_internals.publish(arrays_to_joint_state(self._js, names, values,
-                                                         stamp_ns=stamp_ns))
+        names, values = topics.pack_signal_array(out.signals, self.joint_names)
+        self.pub_internals.publish(arrays_to_joint_state_bytes(names, values, stamp_ns=stamp_ns))
         if self.core.failure and not self.core.failure_reported:
             self.core.failure_reported = True
             t_s = stamp_ns / NS

@@ -22,7 +22,8 @@ from dualarm_msgs_util import runtime as rt
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import resolve_path
-from dualarm_msgs_util.joint_io import joint_state_to_arrays
+from dualarm_msgs_util.joint_io import joint_state_bytes_to_arrays
+from dualarm_msgs_util.runtime import cdr
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
@@ -33,6 +34,11 @@ STARTUP_TIMEOUT_S = 60.0
 STALL_TIMEOUT_S = 20.0
 #: Messages that make one sample: state, command, controller internals, ground truth.
 SAMPLE_PARTS = 4
+#: With the nodes in other processes the collector only observes: it takes what queued
+#: up every this many seconds instead of waking for each of the 4 messages of a step,
+#: leaving the cores to the lockstep loop. Far below what the readers' depth
+#: (QOS_STREAM: 100 samples) holds. Never used when this executor spins the nodes too.
+COLLECT_BATCH_S = 0.001
 
 
 class GraphStudyError(RuntimeError):
@@ -101,11 +107,14 @@ class StudyCollector:
                                                      topics.STUDY_EVENTS.qos)
         self._string = string
         sub = self.node.create_subscription
-        sub(js, topics.JOINT_STATES.name, self._on_state, topics.JOINT_STATES.qos)
-        sub(js, topics.EFFORT_COMMANDS.name, self._on_command, topics.EFFORT_COMMANDS.qos)
+        # JointStates come raw and are read straight into arrays: the collector shares the
+        # machine with the nodes, so its CPU time slows the lockstep loop down.
+        sub(js, topics.JOINT_STATES.name, self._on_state, topics.JOINT_STATES.qos, raw=True)
+        sub(js, topics.EFFORT_COMMANDS.name, self._on_command, topics.EFFORT_COMMANDS.qos,
+            raw=True)
         sub(js, topics.CONTROLLER_INTERNALS.name, self._on_internals,
-            topics.CONTROLLER_INTERNALS.qos)
-        sub(js, topics.GROUND_TRUTH.name, self._on_truth, topics.GROUND_TRUTH.qos)
+            topics.CONTROLLER_INTERNALS.qos, raw=True)
+        sub(js, topics.GROUND_TRUTH.name, self._on_truth, topics.GROUND_TRUTH.qos, raw=True)
         sub(string, topics.FAULTS.name, lambda m: self.assembler.add_fault(m.data),
             topics.FAULTS.qos)
         sub(string, topics.STUDY_EVENTS.name, lambda m: self.assembler.add_event(m.data),
@@ -114,8 +123,8 @@ class StudyCollector:
         self.pub_events.publish(string(data=json.dumps(
             {"event": "started", "t_s": 0.0, "duration_s": self.timeline.duration_s})))
 
-    def _on_state(self, msg) -> None:
-        q, dq, _, stamp = joint_state_to_arrays(msg, self.joint_names)
+    def _on_state(self, data: bytes) -> None:
+        q, dq, _, stamp = joint_state_bytes_to_arrays(data, self.joint_names)
         if stamp in self.assembler.states:
             return
         self.assembler.add_state(stamp, q, dq)
@@ -130,18 +139,18 @@ class StudyCollector:
                 self.assembler.add_event(json.dumps(event))
                 self.pub_events.publish(self._string(data=json.dumps(event)))
 
-    def _on_command(self, msg) -> None:
-        _, _, effort, stamp = joint_state_to_arrays(msg, self.joint_names,
-                                                    require=("effort",))
+    def _on_command(self, data: bytes) -> None:
+        _, _, effort, stamp = joint_state_bytes_to_arrays(data, self.joint_names,
+                                                          require=("effort",))
         if stamp not in self.assembler.commands:
             self.assembler.add_command(stamp, effort)
             self._count(stamp)
 
-    def _on_internals(self, msg) -> None:
-        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    def _on_internals(self, data: bytes) -> None:
+        names, position, _, _, stamp, _ = cdr.decode_joint_state_arrays(data)
         if stamp not in self.assembler.internals:
             self.assembler.add_internals(stamp, topics.unpack_signals(
-                list(msg.name), msg.position, self.joint_names))
+                names, position, self.joint_names))
             self._count(stamp)
 
     def _count(self, stamp: int) -> None:
@@ -151,11 +160,11 @@ class StudyCollector:
         if seen == SAMPLE_PARTS:
             self.complete += 1
 
-    def _on_truth(self, msg) -> None:
-        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    def _on_truth(self, data: bytes) -> None:
+        names, position, _, _, stamp, _ = cdr.decode_joint_state_arrays(data)
         if stamp not in self.assembler.truth:
             self.assembler.add_truth(stamp, topics.unpack_signals(
-                list(msg.name), msg.position, self.joint_names))
+                names, position, self.joint_names))
             self._count(stamp)
 
     @property
@@ -172,11 +181,14 @@ class StudyCollector:
 
 def _spin_collector(executor: rt.Executor, collector: StudyCollector,
                     progress: Callable[[float], None] | None, what: str,
-                    alive: Callable[[], str | None] = lambda: None) -> None:
+                    alive: Callable[[], str | None] = lambda: None,
+                    batch_s: float = 0.0) -> None:
     started = time.monotonic()
     last_report = -1.0
     while not collector.finished():
         executor.spin_once(0.05)
+        if batch_s:
+            time.sleep(batch_s)
         now = time.monotonic()
         problem = alive()
         if problem:
@@ -327,7 +339,8 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
                     return f"the {name} node exited with status {code}{hint}"
             return None
 
-        _spin_collector(executor, collector, progress, f"study ({config.law})", alive)
+        _spin_collector(executor, collector, progress, f"study ({config.law})", alive,
+                        COLLECT_BATCH_S)
         _drain(executor, recorder, collector)
         return collector
     finally:

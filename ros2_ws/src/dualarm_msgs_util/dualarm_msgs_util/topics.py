@@ -7,6 +7,7 @@ rename cannot leave one of them behind. Types are common_interfaces only.
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,9 +79,16 @@ SIGNAL_SEPARATOR = "/"
 def pack_signals(signals: dict[str, np.ndarray], joint_names: list[str]) -> tuple[list[str],
                                                                                  list[float]]:
     """Names '<signal>/<joint>' and their values, signal by signal in joint order."""
-    names = _packed_names(tuple(signals), tuple(joint_names))
-    values = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in signals.values()])
+    names, values = pack_signal_array(signals, joint_names)
     return list(names), values.tolist()
+
+
+def pack_signal_array(signals: dict[str, np.ndarray],
+                      joint_names: Sequence[str]) -> tuple[tuple[str, ...], np.ndarray]:
+    """``pack_signals`` as (cached names tuple, float64 array): no list round trip."""
+    names = _packed_names(tuple(signals), tuple(joint_names))
+    return names, np.concatenate([np.asarray(v, dtype=float).reshape(-1)
+                                  for v in signals.values()])
 
 
 @functools.lru_cache(maxsize=64)
@@ -88,7 +96,7 @@ def _packed_names(signals: tuple[str, ...], joint_names: tuple[str, ...]) -> tup
     return tuple(f"{s}{SIGNAL_SEPARATOR}{j}" for s in signals for j in joint_names)
 
 
-def unpack_signals(names: list[str], values: list[float] | np.ndarray,
+def unpack_signals(names: Sequence[str], values: Sequence[float] | np.ndarray,
                    joint_names: list[str]) -> dict[str, np.ndarray]:
     """Inverse of pack_signals, by name: each signal comes back in `joint_names` order."""
     layout = _layout(tuple(names), tuple(joint_names))

@@ -22,7 +22,8 @@ import numpy as np
 from dualarm_msgs_util import runtime as rt
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import ConfigError
-from dualarm_msgs_util.joint_io import arrays_to_joint_state
+from dualarm_msgs_util.joint_io import arrays_to_joint_state_bytes
+from dualarm_msgs_util.runtime import cdr
 
 from .faults import decode as decode_fault
 from .model import build_model, load_description
@@ -84,8 +85,9 @@ class SimulatorNode:
                                                topics.JOINT_STATES.qos)
         self.pub_truth = node.create_publisher(self._js_type, topics.GROUND_TRUTH.name,
                                                topics.GROUND_TRUTH.qos)
+        # raw: the command is read straight from its CDR bytes (the lockstep hot path)
         node.create_subscription(self._js_type, topics.EFFORT_COMMANDS.name, self._on_command,
-                                 topics.EFFORT_COMMANDS.qos)
+                                 topics.EFFORT_COMMANDS.qos, raw=True)
         array_type = rt.message_type("std_msgs/msg/Float64MultiArray")
         if not self.lockstep:  # ros2_control commands carry no stamp to lock onto
             for arm in description.arm_names:
@@ -111,10 +113,15 @@ class SimulatorNode:
             f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
 
     # -- inputs ------------------------------------------------------------------------------
-    def _on_command(self, msg) -> None:
-        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    def _on_command(self, data: bytes) -> None:
         try:
-            self.core.offer_command(list(msg.name), list(msg.effort), stamp)
+            names, _, _, effort, stamp, _ = cdr.decode_joint_state_arrays(data)
+        except cdr.CdrError as exc:
+            self.core.rejected[f"malformed command: {exc}"] += 1
+            self._warn_rejected(f"malformed command: {exc}")
+            return
+        try:
+            self.core.offer_command(list(names), effort, stamp)
         except CommandRejected as exc:
             self._warn_rejected(str(exc))
             return
@@ -150,22 +157,19 @@ class SimulatorNode:
     def publish_state(self) -> None:
         core = self.core
         t_ns = core.t_ns
-        clock = self._clock_type()
-        clock.clock.sec, clock.clock.nanosec = divmod(t_ns, NS)
-        self.pub_clock.publish(clock)
+        # ready CDR bytes on both backends: the same bytes as the messages, built faster
+        self.pub_clock.publish(cdr.encode_clock_ns(t_ns))
         plant = core.plant
-        self.pub_state.publish(arrays_to_joint_state(
-            self._js_type, core.joint_names, plant.q_rad, plant.dq_rad_s,
-            core.reported_effort_nm(), t_ns))
+        self.pub_state.publish(arrays_to_joint_state_bytes(
+            core.joint_names, plant.q_rad, plant.dq_rad_s, core.reported_effort_nm(), t_ns))
         self._published_ns = t_ns
         self._last_publish_wall = time.monotonic()
 
     def _publish_truth(self, result) -> None:
-        names, values = topics.pack_signals(
+        names, values = topics.pack_signal_array(
             {"true_accel": result.true_accel, "direction_gain": result.direction_gain},
             self.core.joint_names)
-        self.pub_truth.publish(arrays_to_joint_state(self._js_type, names, values,
-                                                     stamp_ns=result.t_ns))
+        self.pub_truth.publish(arrays_to_joint_state_bytes(names, values, stamp_ns=result.t_ns))
 
     def _done(self) -> bool:
         stop = self.params["stop_after_s"]

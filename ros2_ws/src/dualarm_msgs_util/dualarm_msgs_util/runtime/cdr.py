@@ -20,6 +20,8 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
+
 HEADER_LE = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<iI")
@@ -290,3 +292,110 @@ def decoder_for(ros_name: str) -> Decoder | None:
 def fast_types() -> tuple[str, ...]:
     """Types that have a hand-written codec."""
     return tuple(_CODECS)
+
+
+# ------------------------------------------------------------------ JointState <-> arrays
+# The hot loop (simulator, controller, study collector) moves JointStates as numpy
+# vectors: going through message objects and float lists costs more than the rest of
+# the codec. These functions produce and read exactly the bytes of encode_joint_state /
+# decode_joint_state (see tests), straight from and into arrays.
+
+_PREFIX_CACHE: dict[tuple[str, tuple[str, ...]], tuple[bytes, int]] = {}
+
+
+def _joint_state_prefix(frame_id: str, names: tuple[str, ...]) -> tuple[bytes, int]:
+    """Encoded ``frame_id`` + ``name[]`` (they follow the stamp) and the payload position
+    after them; cached because both repeat message after message."""
+    key = (frame_id, names)
+    hit = _PREFIX_CACHE.get(key)
+    if hit is None:
+        parts: list[bytes] = []
+        pos = _put_str(parts, 8, frame_id)
+        block, size = _names_block(names, pos)
+        parts.append(block)
+        if len(_PREFIX_CACHE) > 256:
+            _PREFIX_CACHE.clear()
+        hit = _PREFIX_CACHE[key] = (b"".join(parts), pos + size)
+    return hit
+
+
+def encode_joint_state_arrays(names: tuple[str, ...], stamp_ns: int, position: Any,
+                              velocity: Any, effort: Any, frame_id: str = "") -> bytes:
+    """JointState CDR bytes from a stamp and float64 vectors (empty ones allowed).
+
+    Byte-identical to ``encode_joint_state`` of the same message; ``stamp_ns >= 0``.
+    """
+    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    prefix, pos = _joint_state_prefix(frame_id, names)
+    parts = [HEADER_LE, _TIME.pack(sec, nsec), prefix]
+    pos = _put_f64_seq(parts, pos, position)
+    pos = _put_f64_seq(parts, pos, velocity)
+    _put_f64_seq(parts, pos, effort)
+    return b"".join(parts)
+
+
+#: Recent (frame_id + names bytes, names, frame_id, payload end position), newest first:
+#: a few topics with different name lists share one process.
+_RECENT_PREFIXES: list[tuple[bytes, tuple[str, ...], str, int]] = []
+_RECENT_MAX = 8
+
+
+def _f64_array(buf: bytes, pos: int, end: int) -> tuple[np.ndarray, int]:
+    """A ``float64[]`` at payload position ``pos`` as a read-only numpy view."""
+    pos += -pos & 3
+    if pos + 4 > end:
+        raise CdrError(f"truncated CDR data: need 4 bytes at offset {pos}")
+    (n,) = _U32.unpack_from(buf, 4 + pos)
+    pos += 4
+    if not n:
+        return np.empty(0), pos
+    pos += -pos & 7
+    if pos + 8 * n > end:
+        raise CdrError(f"truncated CDR data: need {8 * n} bytes at offset {pos}")
+    return np.frombuffer(buf, "<f8", n, 4 + pos), pos + 8 * n
+
+
+def decode_joint_state_arrays(data: bytes | memoryview) -> tuple[
+        tuple[str, ...], np.ndarray, np.ndarray, np.ndarray, int, str]:
+    """JointState CDR bytes -> ``(names, position, velocity, effort, stamp_ns, frame_id)``.
+
+    The vectors are read-only float64 views of ``data`` (copy before writing); values
+    equal ``decode_joint_state``'s. The frame id and names block of the previous
+    messages are remembered: when the same bytes come again they are not parsed again.
+    """
+    buf = data if isinstance(data, bytes) else bytes(data)
+    if len(buf) < 12 or buf[:2] != b"\x00\x01":
+        if len(buf) >= 4 and buf[:2] == b"\x00\x01":
+            raise CdrError("truncated CDR data: need 8 bytes at offset 0")
+        raise CdrError("not XCDR1 little-endian data (encapsulation header is not 00 01)")
+    sec, nsec = _TIME.unpack_from(buf, 4)
+    end = len(buf) - 4
+    for entry in _RECENT_PREFIXES:
+        if buf.startswith(entry[0], 12):
+            _, names, frame_id, pos = entry
+            break
+    else:
+        r = _Reader(buf)
+        r.pos = 8
+        frame_id = r.string()
+        names = tuple(_strings(r))
+        pos = r.pos
+        _RECENT_PREFIXES.insert(0, (buf[12:4 + pos], names, frame_id, pos))
+        del _RECENT_PREFIXES[_RECENT_MAX:]
+    position, pos = _f64_array(buf, pos, end)
+    velocity, pos = _f64_array(buf, pos, end)
+    effort, _ = _f64_array(buf, pos, end)
+    return names, position, velocity, effort, sec * 1_000_000_000 + nsec, frame_id
+
+
+def encode_clock_ns(t_ns: int) -> bytes:
+    """rosgraph_msgs/Clock CDR bytes for ``t_ns`` >= 0 (``encode_clock`` without a message)."""
+    return HEADER_LE + _TIME.pack(*divmod(t_ns, 1_000_000_000))
+
+
+def decode_clock_ns(data: bytes | memoryview) -> int:
+    """rosgraph_msgs/Clock CDR bytes -> nanoseconds (what a node clock keeps)."""
+    if len(data) < 12 or bytes(data[:2]) != b"\x00\x01":
+        raise CdrError("not an XCDR1 little-endian rosgraph_msgs/Clock sample")
+    sec, nsec = _TIME.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec

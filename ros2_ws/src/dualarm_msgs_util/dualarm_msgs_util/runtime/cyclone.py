@@ -596,13 +596,14 @@ class Node:
             self._clock._sim = True
             clock_cls = typesys.message_class("rosgraph_msgs/msg/Clock")
             self._subs.append(Subscription(self, clock_cls, "/clock", self._on_clock, QOS_CLOCK,
-                                           internal=True))
+                                           raw=True, internal=True))
         with self._ctx.lock:
             self._ctx.nodes.append(self)
         self._ctx.changed()
 
-    def _on_clock(self, msg: Any) -> None:
-        self._clock._set_sim(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+    def _on_clock(self, data: bytes) -> None:
+        """Raw: a /clock sample arrives every lockstep step, 8 bytes need no message."""
+        self._clock._set_sim(cdr.decode_clock_ns(data))
 
     # names, clock, logger
     def get_name(self) -> str:
@@ -807,6 +808,9 @@ class Executor:
             self._ctx.guards.append(self._guard)
         self._attached: dict[int, Any] = {}
         self._version = -1
+        self._members = 0  # bumped by add_node/remove_node
+        self._synced: tuple[int, int] | None = None
+        self._sub_cache: list[Subscription] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -817,6 +821,7 @@ class Executor:
             if node in self._nodes:
                 return False
             self._nodes.append(node)
+            self._members += 1
         self._guard.set(True)
         return True
 
@@ -825,6 +830,7 @@ class Executor:
         with self._lock:
             if node in self._nodes:
                 self._nodes.remove(node)
+                self._members += 1
         self._guard.set(True)
 
     def get_nodes(self) -> list[Node]:
@@ -856,8 +862,14 @@ class Executor:
         """
         if not ok():
             return 0
-        subs = self._subs()
-        self._sync(subs)
+        # Subscriptions change only with the graph (ctx.version) or the node set: do not
+        # rebuild the list and the WaitSet attachments on every wake-up of the hot loop.
+        key = (self._ctx.version, self._members)
+        if key != self._synced:
+            self._sub_cache = self._subs()
+            self._sync(self._sub_cache)
+            self._synced = key
+        subs = self._sub_cache
         timers = [t for n in self.get_nodes() for t in list(n._timers)]
         ran = self._run_timers(timers)
         if ran:
