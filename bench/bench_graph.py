@@ -139,7 +139,10 @@ def bench_realtime(duration_s: float, law: str) -> None:
     walls = np.array([states[s] for s in stamps])
     sim = (np.array(stamps) - stamps[0]) / NS
     period = np.diff(walls) - np.diff(sim)
-    drift_ms = ((walls[-1] - walls[0]) - sim[-1]) * 1e3
+    # Drift: the slope of arrival wall time against sim time (a least-squares line is
+    # immune to the jitter of the first and last arrival), over the whole run.
+    slope = np.polyfit(sim, walls - walls[0], 1)[0]
+    drift_ms = (slope - 1.0) * sim[-1] * 1e3
     expected = int(round(sim[-1] * 100)) + 1
     latency = np.array([commands[s] - states[s] for s in stamps if s in commands]) * 1e6
     print(f"realtime mode, {duration_s:g} s observed from another process (law {law})")
@@ -147,7 +150,7 @@ def bench_realtime(duration_s: float, law: str) -> None:
           f"{expected - len(stamps)}")
     print(f"  commands answered {len(latency)} of {len(stamps)} states -> lost "
           f"{len(stamps) - len(latency)}")
-    print(f"  clock drift (wall - sim) over the run: {drift_ms:+.2f} ms")
+    print(f"  clock drift (wall - sim, fitted) over {sim[-1]:.0f} s: {drift_ms:+.3f} ms")
     print(f"  period error |arrival interval - 10 ms|: p50 {np.median(np.abs(period)) * 1e6:.0f} us"
           f", p99 {np.percentile(np.abs(period), 99) * 1e6:.0f} us")
     print(f"  state -> command latency: p50 {np.median(latency):.0f} us, "
