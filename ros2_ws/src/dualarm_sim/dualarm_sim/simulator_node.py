@@ -33,6 +33,8 @@ from .simulator import CommandRejected, SimulatorCore
 from .study import period_ns_of
 
 MODES = ("lockstep", "realtime")
+#: A realtime tick this many periods late resynchronises instead of catching up.
+MAX_CATCH_UP_PERIODS = 10
 NS = 1_000_000_000
 
 
@@ -101,6 +103,9 @@ class SimulatorNode:
         self._last_command_wall = None
         self._silent = False
         self._published_ns: int | None = None
+        self._rt_origin: float | None = None  # wall time (monotonic) of sim time 0
+        self._rt_steps = 0
+        self.overruns = 0
         self._last_publish_wall = 0.0
         self.finished = False
         period = 1.0 / p["rate_hz"]
@@ -213,9 +218,26 @@ class SimulatorNode:
         if fresh and self._silent:
             self.node.get_logger().info("commands are back: leaving the safe torque")
         self._silent = not fresh and self._last_command_wall is not None
-        result = self.core.step(use_command=fresh)
-        self._publish_truth(result)
-        if not self._done():
+        # Drift-free: sim time follows the wall clock. A late tick (a busy machine) runs
+        # the periods it owes, up to MAX_CATCH_UP_PERIODS; beyond that it resynchronises
+        # and says how many periods were lost rather than running ever further behind.
+        if self._rt_origin is None:
+            self._rt_origin = now - self.core.t_s
+        owed = int((now - self._rt_origin) * self.params["rate_hz"] + 1e-6) + 1 - self._rt_steps
+        if owed > MAX_CATCH_UP_PERIODS:
+            self.overruns += owed - 1
+            self.node.get_logger().warning(
+                f"realtime overrun: {owed - 1} periods late; resynchronising to the wall clock",
+                throttle_duration_sec=1.0)
+            self._rt_origin = now - self.core.t_s
+            self._rt_steps = int(self.core.t_s * self.params["rate_hz"] + 1e-6)
+            owed = 1
+        for _ in range(max(owed, 0)):
+            result = self.core.step(use_command=fresh)
+            self._rt_steps += 1
+            self._publish_truth(result)
+            if self._done():
+                return
             self.publish_state()
 
 
