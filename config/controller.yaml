@@ -65,3 +65,18 @@ controller:
       # ridge (N*m^2) towards "no change" so that weak excitation moves nothing.
       rls_time_s: 0.1
       ridge_nm2: 1.0
+      # The slow tracking may change the sign of b (a small-torque joint no event
+      # sees) only with this much excitation (N*m^2, sum of dtau^2 in memory).
+      flip_info_nm2: 5.0
+      # Excitation probe: +-probe_nm (N*m) alternating each sample, added to tau0 on
+      # a joint whose s kept its sign for probe_after samples (eta sign(s) does not
+      # chatter there, so a weak actuator would be found only slowly). Moves the
+      # joint by ~0.02 deg.
+      probe_nm: 0.5
+      probe_after: 3
+      # A torque change of another joint of the arm counts as coupling_gate x
+      # |dtau_k| of noise in the event test (mass errors make M_nom M_true^-1
+      # non-diagonal); 0.12 delays simultaneous reversals too much.
+      coupling_gate: 0.05
+      # While an undecided event looks like a reversal, |applied gain| <= this.
+      caution_max_gain: 1.0

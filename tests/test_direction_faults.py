@@ -52,6 +52,45 @@ def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
     assert abs(q) < 0.15, "settles at the PD's offset under the force (0.1 rad), no runaway"
 
 
+def test_probe_only_while_s_keeps_its_sign():
+    """The excitation probe is off while s chatters and alternates +-probe_nm once s
+    has kept its sign for `probe_after` samples."""
+    cfg = DirectionConfig()
+    est = DirectionEstimator(1, 2, cfg, 0.01)
+    out = [est.excitation(np.array([(-1.0) ** k, 1.0])) for k in range(8)]
+    out = np.array(out)
+    assert np.all(out[:, 0] == 0.0), "chattering joint: no probe"
+    assert np.all(out[: int(cfg.probe_after), 1] == 0.0)
+    on = out[int(cfg.probe_after):, 1]
+    assert np.all(np.abs(on) == cfg.probe_nm) and np.all(on[1:] == -on[:-1])
+
+
+def test_weak_toy_actuator_found_without_a_sign_change():
+    """b: +1 -> +0.3 at 0.5 s on a joint whose command only ramps (s keeps its sign):
+    the probe excites the slow tracking, |b| is found within 0.3 s, the sign never flips."""
+    dt, m, sub = 0.01, 0.5, 10
+    est = DirectionEstimator(1, 1, DirectionConfig(), dt)
+    q, dq = 0.0, 0.0
+    gains = []
+    for k in range(150):
+        t = k * dt
+        b = 0.3 if t >= 0.5 else 1.0
+        qd, dqd, ddqd = 0.5 * t, 0.5, 0.0
+        est.observe(np.array([dq]), np.array([[m]]), np.zeros(1))
+        s = (dq - dqd) + 8.0 * (q - qd)
+        tau0 = m * ddqd - 20.0 * m * s + 2.0 + est.excitation(np.array([s]))[0]
+        tau = float(np.clip(est.gain[0] * tau0, -100.0, 100.0))
+        est.record(np.array([tau]))
+        for _ in range(sub):
+            ddq = (b * tau - 2.0) / m
+            q, dq = q + dt / sub * dq, dq + dt / sub * ddq
+        gains.append(est.gain[0])
+    gains = np.array(gains)
+    assert np.all(gains > 0), "a weaker actuator is no reversal"
+    assert np.all(np.abs(gains[:50] - 1.0) < 0.25)
+    assert np.all(gains[80:] > 2.0), "1/b near 1/0.3 within 0.3 s"
+
+
 def test_paper_mode_is_the_literal_nussbaum_law(description):
     """`paper` uses exactly NussbaumGain: on the toy where it works, zeta moves and N < 0."""
     from dualarm_sim.model import build_model
@@ -98,6 +137,30 @@ def test_seeded_sweep_of_reversals_recovers_within_goals():
             assert ev["peak_deg"] < bench.GOAL_PEAK_DEG, (case, ev)
 
 
+# Cases of the 100-case sweep (seed 7) that missed before the probe, the bumpless
+# slow tracking and the capped gain of undecided events (docs/direction-faults.md).
+WEAK_CASES = [
+    # elbow weakened to +0.3, no force, no mass error: its command only ramps
+    {"id": 22, "kind": "swap", "mass": None, "wrench": None, "t1": 3.374, "t2": 6.527,
+     "s1": {"arm2_joint3": 0.3}, "s2": {"arm1_joint2": -0.3}},
+    # weak reversed elbow (-0.3) restored to +1 under a 21.5 N force, mass x1.42
+    {"id": 13, "kind": "restore", "mass": [1.415, 1.340], "t1": 4.923, "t2": 8.121,
+     "wrench": {"arm": 0, "force_n": [-7.578, 13.979, -14.444], "t_s": 1.113},
+     "s1": {"arm2_joint1": -1.0, "arm1_joint3": -0.3}, "s2": {}},
+    # weak reversal of a shoulder at mass x0.64: the coupling once flipped the elbow
+    {"id": 89, "kind": "restore", "mass": [0.637, 1.491], "t1": 3.944, "t2": 7.333,
+     "wrench": {"arm": 0, "force_n": [-6.292, -6.199, -1.900], "t_s": 0.673},
+     "s1": {"arm1_joint2": -0.3}, "s2": {}},
+]
+
+
+@pytest.mark.parametrize("case", WEAK_CASES, ids=lambda c: f"case{c['id']}")
+def test_former_weak_actuator_misses_now_meet_the_goals(case):
+    bench = _bench()
+    r = bench.evaluate(case)
+    assert bench.passes(r), r["events"]
+
+
 @pytest.mark.parametrize("force", [[0.0, 0.0, 30.0], [30.0, 0.0, 0.0], [0.0, 30.0, 0.0],
                                    [0.0, 0.0, -30.0]])
 @pytest.mark.parametrize("mass", [None, [0.5, 1.5], [1.5, 0.5]])
@@ -111,10 +174,10 @@ def test_no_false_switch_under_forces_and_mass_errors(force, mass):
 
 @pytest.mark.slow
 def test_large_sweep_including_weak_actuators():
-    """200 cases with gains in {-1, -0.3, +0.3}: never lost, goals met in most (see docs)."""
+    """200 cases with gains in {-1, -0.3, +0.3}: never lost, goals met in >= 95 % (docs)."""
     bench = _bench()
     rng = np.random.default_rng(7)
     results = bench.sweep([bench.make_case(rng, i) for i in range(200)], "robust", 2)
     s = bench.summary(results)
     assert s["diverged"] == 0
-    assert s["passed"] >= 0.85 * s["cases"]
+    assert s["passed"] >= 0.95 * s["cases"]  # 197 / 200 measured (173 before)

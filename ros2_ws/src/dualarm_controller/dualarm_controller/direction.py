@@ -19,8 +19,16 @@ e = beta tau + D): a force onset fits the first (the plant keeps obeying the tor
 changes that follow), a reversal the second. b changes only when the second fits
 `evidence_ratio` times better plus a noise floor; then x3 returns to the kept value
 and the arm's reaching gain is raised for a while. Between events a slow recursive
-least squares on the differences dr, dtau tracks |b| (never its sign), so a constant
-or slowly varying w carries no weight, whatever its size.
+least squares on the differences dr, dtau tracks |b| (its sign only on ample
+excitation, see below), so a constant or slowly varying w carries no weight,
+whatever its size.
+
+When s of a joint keeps its sign (no chattering, e.g. a weak actuator whose command
+only ramps) a small alternating probe keeps the tracking excited; a change of b by
+the tracking moves the torque error x3 had absorbed into the drive model (bumpless);
+the tracking flips the sign only with ample excitation. Another joint's torque
+change counts as noise of an event's sample (inertia coupling under mass errors),
+and while an undecided event looks like a reversal the applied gain is capped.
 
 b only ever takes values in [-max_gain, -min_gain] u [min_gain, max_gain] and
 changes only on evidence of a relative change above `update_threshold`: nothing
@@ -54,6 +62,11 @@ class DirectionConfig:
     boost_time_s: float = 0.3
     rls_time_s: float = 0.1
     ridge_nm2: float = 1.0
+    probe_nm: float = 0.5
+    probe_after: float = 3.0
+    coupling_gate: float = 0.05
+    caution_max_gain: float = 1.0
+    flip_info_nm2: float = 5.0
 
 
 class DirectionEstimator:
@@ -79,14 +92,21 @@ class DirectionEstimator:
         self.switches = np.zeros(nv, dtype=int)
         self.changed = np.zeros(nv, dtype=bool)
         self.opened = np.zeros(nv, dtype=bool)
+        self.caution = np.zeros(nv, dtype=bool)
         # Open events: per joint the samples (tau, level innovation e) since a step.
         self.event_len = np.zeros(nv, dtype=int)
         self.event_tau = np.zeros((nv, self.max_event))
         self.event_e = np.zeros((nv, self.max_event))
+        self.event_var = np.zeros((nv, self.max_event))
         self.baseline = np.zeros(nv)
         self.sxx = np.zeros(nv)
         self.sxz = np.zeros(nv)
         self._x3_at_event = np.zeros(nv)
+        self.tracked = np.zeros(nv)  # change of b by the slow tracking this period
+        self._m_tau: tuple[np.ndarray, np.ndarray] | None = None
+        self._s_sign = np.zeros(nv)
+        self._same_sign = np.zeros(nv, dtype=int)
+        self._parity = 1.0
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._tau: np.ndarray | None = None
         self._eps_prev: np.ndarray | None = None
@@ -95,7 +115,9 @@ class DirectionEstimator:
     @property
     def gain(self) -> np.ndarray:
         """The gain multiplying tau0: the inverse of the estimated actuator gain."""
-        return 1.0 / self.b
+        g = 1.0 / self.b
+        cap = self.config.caution_max_gain
+        return np.where(self.caution, np.clip(g, -cap, cap), g)
 
     @property
     def reaching_rate(self) -> np.ndarray:
@@ -103,6 +125,19 @@ class DirectionEstimator:
         arm shortly after its b changed, else 0 (the law's own K applies)."""
         recent = (self.since_change < self.boost_steps).reshape(self.n_arms, self.n)
         return np.where(np.repeat(recent.any(axis=1), self.n), self.config.reaching_rate_s, 0.0)
+
+    def excitation(self, s: np.ndarray) -> np.ndarray:
+        """A +-probe_nm torque alternating every sample (added to tau0) on the joints
+        whose s kept its sign for `probe_after` samples. Normally eta sign(s) chatters
+        and excites the estimate of b; while a joint lags steadily (e.g. a weak actuator
+        whose command only ramps) it does not, and b would be found only slowly. At the
+        Nyquist rate the probe moves the joint by ~probe_nm dt^2 / M_jj (0.02 deg)."""
+        sign = np.sign(s)
+        self._same_sign = np.where(sign == self._s_sign, self._same_sign + 1, 0)
+        self._s_sign = sign
+        self._parity = -self._parity
+        on = self._same_sign >= self.config.probe_after
+        return np.where(on, self._parity * self.config.probe_nm, 0.0)
 
     def drive(self, tau: np.ndarray) -> np.ndarray:
         """The drive torque the estimate predicts for the command `tau`."""
@@ -116,11 +151,13 @@ class DirectionEstimator:
         """Take the newly measured velocity (and M, C dq + G at it) and update b."""
         self.changed[:] = False
         self.opened[:] = False
+        self.tracked[:] = 0.0
         self.since_change += 1
         if self._prev is not None and self._tau is not None:
             dq0, m0, nle0 = self._prev
             r = m0 @ ((dq - dq0) / self.dt_s) + nle0  # torque the plant really got
             self._update(r, self._tau)
+            self._m_tau = (m0, self._tau)
         self._prev = (dq.copy(), m.copy(), nle.copy())
 
     def _update(self, r: np.ndarray, tau: np.ndarray) -> None:
@@ -136,12 +173,30 @@ class DirectionEstimator:
             self.opened = step
             self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau))
             active = ~idle | step
+            # Under a mass error M_nom M_true^-1 is not diagonal: a torque change of
+            # another joint of the arm leaks into r_j. Count it as noise of the sample.
+            mag = np.abs(dtau).reshape(self.n_arms, self.n)
+            leak = (np.repeat(mag.sum(axis=1), self.n) - np.abs(dtau)) * cfg.coupling_gate
+            var = cfg.noise_nm**2 + leak**2
             for j in np.flatnonzero(active):
                 n = self.event_len[j]
                 self.event_tau[j, n] = tau[j]
                 self.event_e[j, n] = eps[j] - self.baseline[j]
+                self.event_var[j, n] = var[j]
                 self.event_len[j] = n + 1
                 self._decide(j)
+            # While an undecided event's latest sample says "reversed", either answer
+            # may be wrong: do not amplify (|gain| <= caution_max_gain), so that a weak
+            # reversed actuator being restored is not driven 1/|b| times too hard the
+            # wrong way (a disturbance step costs a short under-compensation).
+            self.caution[:] = False
+            for j in np.flatnonzero(self.event_len > 0):
+                n = self.event_len[j]
+                x, e = self.event_tau[j, n - 1], self.event_e[j, n - 1]
+                if abs(e) > cfg.step_nm and x != 0.0:
+                    implied = self.b[j] + e / x
+                    self.caution[j] = (np.sign(implied) != np.sign(self.b[j])
+                                       and abs(implied) >= cfg.min_gain)
         self._eps_prev = r - self.b * tau
         self._tau_prev = tau
 
@@ -153,10 +208,22 @@ class DirectionEstimator:
         self.sxz = self.forget * self.sxz + dtau * z
         beta = self.sxz / (self.sxx + cfg.ridge_nm2)
         act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.event_len == 0)
+        # The fit says the sign changed (no event saw it, e.g. a joint with small
+        # torques): act on it only with `flip_info_nm2` of excitation in memory and a
+        # clear magnitude; never move b through 0 by clipping.
+        implied = self.b + beta
+        flip = np.sign(implied) != np.sign(self.b)
+        sure = (self.sxx >= cfg.flip_info_nm2) & (np.abs(implied) >= cfg.min_gain)
+        act &= ~flip | sure
         if not np.any(act):
             return
-        new = np.copysign(np.clip(np.abs(self.b + beta), cfg.min_gain, cfg.max_gain), self.b)
+        new = np.clip(np.abs(implied), cfg.min_gain, cfg.max_gain) * np.where(
+            flip, -np.sign(self.b), np.sign(self.b))
         self.sxz = np.where(act, self.sxz - (new - self.b) * self.sxx, self.sxz)
+        self.switches += act & flip
+        # x3 has absorbed the old gain's error only long after an event's change.
+        settled = (self.since_change >= self.boost_steps) | flip
+        self.tracked = np.where(act & settled, new - self.b, 0.0)
         self.b = np.where(act, new, self.b)
 
     def _decide(self, j: int) -> None:
@@ -172,18 +239,23 @@ class DirectionEstimator:
         beta1 = float(x @ e) / sxx if sxx > 0 else 0.0
         ssr1 = float(np.sum((e - beta1 * x) ** 2))
         best_beta, best_ssr = beta1, ssr1
+        noise = float(np.sum(self.event_var[j, :n]))
         if n >= 3:
             xc, ec = x - x.mean(), e - e.mean()
             sxc = float(xc @ xc)
             if sxc > 0:
                 beta2 = float(xc @ ec) / sxc
                 ssr2 = float(np.sum((ec - beta2 * xc) ** 2))
-                if ssr2 * cfg.evidence_ratio < ssr1:
+                # The free constant must explain more than the noise floor, too.
+                if ssr2 * cfg.evidence_ratio + noise < ssr1:
                     best_beta, best_ssr = beta2, ssr2
-        noise = cfg.noise_nm**2 * n
         new = self.b[j] + best_beta
+        # A fit near 0 on the old side (the fit is biased towards 0) may be a reversal
+        # as well as a weakening: leave it to further samples or the slow tracking.
+        weakened = abs(new) < cfg.min_gain and np.sign(new) == np.sign(self.b[j])
         if (ssr0 > cfg.evidence_ratio * best_ssr + noise
-                and abs(best_beta) > cfg.update_threshold * abs(self.b[j])):
+                and abs(best_beta) > cfg.update_threshold * abs(self.b[j])
+                and not weakened):
             # The fit is biased towards 0 by the inertia error the arm's own
             # acceleration adds: keep its sign, bound its size.
             new = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
@@ -205,4 +277,11 @@ class DirectionEstimator:
         opened = np.repeat(self.opened.reshape(per_arm).any(axis=1), self.n)
         self._x3_at_event = np.where(opened, x3, self._x3_at_event)
         arm = np.repeat(self.changed.reshape(per_arm).any(axis=1), self.n)
-        return np.where(arm, self._x3_at_event, x3)
+        x3 = np.where(arm, self._x3_at_event, x3)
+        if np.any(self.tracked) and self._m_tau is not None:
+            # A slow change of b moves the torque error x3 had absorbed, M^-1 (b_new -
+            # b_old) tau, into the drive model: the next command stays continuous
+            # instead of jumping by b_old / b_new.
+            m, tau = self._m_tau
+            x3 = np.where(arm, x3, x3 - np.linalg.solve(m, self.tracked * tau))
+        return x3

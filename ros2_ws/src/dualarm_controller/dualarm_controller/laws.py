@@ -117,6 +117,13 @@ class SlidingModeLaw(ControlLaw):
             return self.nussbaum.gain
         return self.direction.gain
 
+    def excitation(self, s: np.ndarray) -> np.ndarray:
+        """Extra torque in tau0 that keeps the direction estimate excited (robust mode
+        only; direction.py): zero in `paper` mode."""
+        if self.direction is None:
+            return np.zeros(self.nv)
+        return self.direction.excitation(s)
+
     def modelled_drive(self, tau: np.ndarray) -> np.ndarray:
         """The drive torque the ESO's model assumes: the command itself in `paper` mode
         (paper.md), the command times the estimated direction in `robust` mode."""
@@ -140,6 +147,7 @@ class SlidingModeLaw(ControlLaw):
         if self.use_eso:
             accel = accel - self.eso.disturbance
         tau0 = m @ accel + nle - self.reaching_gain(m) * sv.s - g.eta * np.sign(sv.s)
+        tau0 = tau0 + self.excitation(sv.s)
         gain = self.direction_gain(sv.s, tau0)
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
