@@ -84,37 +84,24 @@ def throughput(n: int, storage: str, folder: Path) -> float:
         rt.shutdown()
 
 
-class _RecorderWrapper:
-    """What run_in_process's extra_nodes expects: an object with `.node`."""
-
-    def __init__(self, bag: Path, specs: list[tp.TopicSpec]) -> None:
-        self.node = rt.create_node("recorder")
-        self.recorder = Recorder(self.node, bag, specs)
-
-
-def lockstep_overhead(law: str, repeats: int, folder: Path,
-                      specs: list[tp.TopicSpec]) -> tuple[float, float, int]:
-    """(median wall s without, with recorder, messages recorded in the last run)."""
-    from dualarm_controller.graph_study import config_for, run_in_process
+def lockstep_overhead(law: str, repeats: int, folder: Path) -> tuple[float, float, int]:
+    """(median wall s without, with the recorder, messages in the last bag) for the graph
+    study as `dualarm study` runs it: one process per node, recorder beside the collector."""
+    from dualarm_controller.graph_study import config_for, run_multi_process
+    from dualarm_msgs_util.bag import read_bag
 
     config = config_for(law, None, None, None, None)
-    run_in_process(config, _domain())  # warm-up: imports, models, first-run caches
+    run_multi_process(config, _domain())  # warm-up: imports, models, first-run caches
     plain, recorded, count = [], [], 0
     for k in range(repeats):
         t0 = time.perf_counter()
-        run_in_process(config, _domain())
+        run_multi_process(config, _domain())
         plain.append(time.perf_counter() - t0)
-        made: list[_RecorderWrapper] = []
-
-        def make(k: int = k, made: list[_RecorderWrapper] = made) -> _RecorderWrapper:
-            made.append(_RecorderWrapper(folder / f"study_{len(specs)}_{k}", specs))
-            return made[-1]
-
+        bag = folder / f"study_{k}"
         t0 = time.perf_counter()
-        run_in_process(config, _domain(), extra_nodes=[make])
-        made[0].recorder.close()
+        run_multi_process(config, _domain(), bag_dir=bag)
         recorded.append(time.perf_counter() - t0)
-        count = sum(made[0].recorder.counts.values())
+        count = len(read_bag(bag).messages)
     return statistics.median(plain), statistics.median(recorded), count
 
 
@@ -139,13 +126,9 @@ def main() -> None:
         except ImportError:
             print("\nlockstep study overhead: dualarm_controller.graph_study not available")
             return
-        arms = [tp.ros2_control_topic(a) for a in ("arm1", "arm2")]
-        rows = []
-        for label, specs in (("graph topics", list(tp.GRAPH_TOPICS)),
-                             ("+ ros2_control", list(tp.GRAPH_TOPICS) + arms)):
-            rows.append((label, *lockstep_overhead(args.law, args.repeats, folder, specs)))
-        print(f"\nlockstep study ({args.law}, in-process, median of {args.repeats}; "
-              "goal <= 5 %):")
+        rows = [("graph topics", *lockstep_overhead(args.law, args.repeats, folder))]
+        print(f"\nlockstep study ({args.law}, one process per node, median of "
+              f"{args.repeats}; goal <= 5 %):")
         print(f"{'recorded topics':>15} | {'unrecorded s':>12} | {'recorded s':>10} | "
               f"{'overhead':>8} | {'messages':>8}")
         print(f"{'-' * 15}-|-{'-' * 12}-|-{'-' * 10}-|-{'-' * 8}-|-{'-' * 8}")

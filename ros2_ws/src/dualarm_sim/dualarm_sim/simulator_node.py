@@ -223,7 +223,8 @@ class SimulatorNode:
         # and says how many periods were lost rather than running ever further behind.
         if self._rt_origin is None:
             self._rt_origin = now - self.core.t_s
-        owed = int((now - self._rt_origin) * self.params["rate_hz"] + 1e-6) + 1 - self._rt_steps
+        # Rounded: a tick that fires a little early or late still owes exactly one period.
+        owed = int(round((now - self._rt_origin) * self.params["rate_hz"])) + 1 - self._rt_steps
         if owed > MAX_CATCH_UP_PERIODS:
             self.overruns += owed - 1
             self.node.get_logger().warning(
