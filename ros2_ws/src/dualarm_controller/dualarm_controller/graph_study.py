@@ -86,8 +86,8 @@ class GraphStudyConfig:
 class StudyCollector:
     """A node that watches the graph, feeds a RunAssembler and declares divergence."""
 
-    def __init__(self, config: GraphStudyConfig, limits: DivergenceLimits | None = None,
-                 extra_callback: Callable[[], None] | None = None) -> None:
+    def __init__(self, config: GraphStudyConfig,
+                 limits: DivergenceLimits | None = None) -> None:
         desc = load_description(config.description_file)
         arms = build_model(desc)
         self.timeline = load_timeline(config.scenario_file, arms.joint_names, desc.arm_names)

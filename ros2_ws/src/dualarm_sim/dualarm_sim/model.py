@@ -66,11 +66,6 @@ class Description:
     def arm_names(self) -> list[str]:
         return [a.name for a in self.arms]
 
-    def with_arms(self, **changes: object) -> Description:
-        """A copy with every arm's fields changed, e.g. `plant_mass_scale=1.0`."""
-        arms = tuple(ArmSpec(**{**a.__dict__, **changes}) for a in self.arms)
-        return Description(arms, self.coupling, self.gravity_m_s2, self.source)
-
 
 def load_description(path: str | os.PathLike[str] | None = None) -> Description:
     """Read the `description` parameters of a ROS 2 parameter file (default config/dualarm.yaml)."""
@@ -138,16 +133,6 @@ class MultiArmModel:
     @property
     def nv(self) -> int:
         return self.model.nv
-
-    def index_of(self, joint_name: str) -> int:
-        """Position of a joint in the stacked vectors; KeyError names the joint."""
-        try:
-            return self.joint_names.index(joint_name)
-        except ValueError:
-            raise KeyError(f"unknown joint '{joint_name}'") from None
-
-    def arm_slice(self, arm: int) -> slice:
-        return slice(arm * self.n_joints, (arm + 1) * self.n_joints)
 
     def set_mass_scales(self, scales: list[float] | np.ndarray) -> None:
         """Scale each arm's link masses and rotational inertias (COMs unchanged)."""

@@ -94,16 +94,6 @@ class Timeline:
         i = self.phase_index(t_s)
         return self.defaults if i is None else self.phases[i].faults
 
-    def change_times(self) -> list[float]:
-        """Times where the fault state changes (phase starts and ends), ascending."""
-        times = sorted({p.t_start_s for p in self.phases} | {p.t_end_s for p in self.phases})
-        out = []
-        for t in times:
-            before = self.faults_at(t - 1e-9) if t > 0 else None
-            if before is None or not before.same_as(self.faults_at(t)):
-                out.append(t)
-        return out
-
 
 def load_timeline(
     path: str | os.PathLike[str], joint_names: list[str], arm_names: list[str]
