@@ -8,8 +8,11 @@ line naming the culprit, like the `dualarm` command line.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from . import runtime as rt
@@ -57,3 +60,24 @@ def run_tool(prog: str, description: str,
     except (ConfigError, ValueError, OSError) as exc:
         sys.stderr.write(f"{prog}: error: {str(exc).splitlines()[0]}\n")
         return EXIT_CONFIG
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An Event that SIGINT/SIGTERM set while inside; the old handlers come back on exit."""
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in STOP_SIGNALS}
+    try:
+        yield stop
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def ignore_stop_signals() -> None:
+    """While finalising (a bag, say), a second Ctrl-C must not interrupt the work."""
+    for s in STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN)

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,7 +19,7 @@ from . import runtime as rt
 from . import topics as tp
 from .bag import DEFAULT_STORAGE, STORAGES, Recorder, topic_spec
 from .config import ConfigError, node_parameters, resolve_path
-from .node_main import run_tool
+from .node_main import ignore_stop_signals, run_tool, stop_on_signals
 
 NODE_NAME = "recorder"
 DEFAULT_DESCRIPTION = "config/dualarm.yaml"
@@ -74,42 +72,34 @@ def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     specs = selected_topics(args.topics, description_arms(args.description))
     out = Path(args.out or f"bags/{time.strftime('%Y%m%d-%H%M%S')}")
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: Any) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
-    recorder = None
-    executor = None
-    try:
-        node = rt.create_node(NODE_NAME)
-        recorder = Recorder(node, out, specs, args.storage)
-        executor = rt.Executor()
-        executor.add_node(node)
-        print(f"recording {len(specs)} topics to {out} ({args.storage}); stop with Ctrl-C",
-              file=sys.stderr, flush=True)
-        deadline = None if args.duration is None else time.monotonic() + args.duration
-        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-            executor.spin_once(SPIN_S)
-        _drain(executor, recorder)
-    finally:
-        for s in old:  # a second signal must not interrupt finalising the bag
-            signal.signal(s, signal.SIG_IGN)
+    with stop_on_signals() as stop:
+        rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
+        recorder = None
+        executor = None
         try:
-            if recorder is not None:
-                recorder.close()
-                total = sum(recorder.counts.values())
-                print(f"bag {out}: {total} messages "
-                      + ", ".join(f"{k} {v}" for k, v in recorder.counts.items() if v),
-                      file=sys.stderr, flush=True)
+            node = rt.create_node(NODE_NAME)
+            recorder = Recorder(node, out, specs, args.storage)
+            executor = rt.Executor()
+            executor.add_node(node)
+            print(f"recording {len(specs)} topics to {out} ({args.storage}); stop with Ctrl-C",
+                  file=sys.stderr, flush=True)
+            deadline = None if args.duration is None else time.monotonic() + args.duration
+            while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+                executor.spin_once(SPIN_S)
+            _drain(executor, recorder)
         finally:
-            if executor is not None:
-                executor.shutdown(SPIN_S * 10)
-            rt.shutdown()
-            for s, handler in old.items():
-                signal.signal(s, handler)
+            ignore_stop_signals()
+            try:
+                if recorder is not None:
+                    recorder.close()
+                    total = sum(recorder.counts.values())
+                    print(f"bag {out}: {total} messages "
+                          + ", ".join(f"{k} {v}" for k, v in recorder.counts.items() if v),
+                          file=sys.stderr, flush=True)
+            finally:
+                if executor is not None:
+                    executor.shutdown(SPIN_S * 10)
+                rt.shutdown()
     return 0
 
 

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -26,7 +24,7 @@ from typing import Any
 from . import runtime as rt
 from . import topics as tp
 from .bag import NS_PER_S, BagContents, read_bag, stamp_reader, topic_spec
-from .node_main import run_tool
+from .node_main import run_tool, stop_on_signals
 from .runtime.qos import HistoryPolicy, QoSProfile
 
 NODE_NAME = "replayer"
@@ -210,39 +208,32 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
 def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Replay a bag until its end, SIGINT/SIGTERM or a lockstep timeout."""
     contents = read_bag(args.bag, args.topics)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: Any) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
-    executor = None
-    try:
-        node = rt.create_node(NODE_NAME)
-        replayer = Replayer(node, contents, args.topics, args.lockstep)
-        executor = rt.Executor()
-        executor.add_node(node)
-        if not replayer.wait_for_subscribers(executor, args.wait):
+    with stop_on_signals() as stop:
+        rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
+        executor = None
+        try:
+            node = rt.create_node(NODE_NAME)
+            replayer = Replayer(node, contents, args.topics, args.lockstep)
+            executor = rt.Executor()
+            executor.add_node(node)
+            if not replayer.wait_for_subscribers(executor, args.wait):
+                if args.lockstep:
+                    raise ReplayError(f"no controller answering on {tp.JOINT_STATES.name} -> "
+                                      f"{tp.EFFORT_COMMANDS.name} after {args.wait:g} s")
+                print(f"replayer: not every topic has a subscriber after {args.wait:g} s; "
+                      "replaying anyway", file=sys.stderr)
+            print(f"replaying {Path(contents.path)}: {len(replayer.messages)} messages on "
+                  f"{len(replayer.topics)} topics", file=sys.stderr, flush=True)
             if args.lockstep:
-                raise ReplayError(f"no controller answering on {tp.JOINT_STATES.name} -> "
-                                  f"{tp.EFFORT_COMMANDS.name} after {args.wait:g} s")
-            print(f"replayer: not every topic has a subscriber after {args.wait:g} s; "
-                  "replaying anyway", file=sys.stderr)
-        print(f"replaying {Path(contents.path)}: {len(replayer.messages)} messages on "
-              f"{len(replayer.topics)} topics", file=sys.stderr, flush=True)
-        if args.lockstep:
-            counts = replayer.play_lockstep(executor, args.timeout, stop.is_set)
-        else:
-            counts = replayer.play(executor, args.rate, stop.is_set)
-        print("published " + ", ".join(f"{k} {v}" for k, v in counts.items()),
-              file=sys.stderr, flush=True)
-    finally:
-        if executor is not None:
-            executor.shutdown(SPIN_S * 10)
-        rt.shutdown()
-        for s, handler in old.items():
-            signal.signal(s, handler)
+                counts = replayer.play_lockstep(executor, args.timeout, stop.is_set)
+            else:
+                counts = replayer.play(executor, args.rate, stop.is_set)
+            print("published " + ", ".join(f"{k} {v}" for k, v in counts.items()),
+                  file=sys.stderr, flush=True)
+        finally:
+            if executor is not None:
+                executor.shutdown(SPIN_S * 10)
+            rt.shutdown()
     return 0
 
 
