@@ -64,9 +64,14 @@ def longest_saturation_s(t_s: np.ndarray, torque_nm: np.ndarray,
 
 
 def direction_switches(gain: np.ndarray) -> int:
-    """How many times the sign of the applied direction gain changed, over all joints."""
-    signs = np.sign(gain[np.all(np.isfinite(gain), axis=1)])
-    return int(np.sum(signs[1:] != signs[:-1])) if len(signs) > 1 else 0
+    """How many times the sign of the applied direction gain changed, over all joints.
+    A zero gain (the joint coasts while the estimator is undecided) asserts no
+    direction: it neither starts nor ends a switch."""
+    count = 0
+    for column in np.sign(gain[np.all(np.isfinite(gain), axis=1)]).T:
+        signs = column[column != 0.0]
+        count += int(np.sum(signs[1:] != signs[:-1]))
+    return count
 
 
 def _per_arm(values: np.ndarray, n_arms: int) -> list[list[float]]:
