@@ -75,8 +75,17 @@ controller:
       probe_nm: 0.5
       probe_after: 3
       # A torque change of another joint of the arm counts as coupling_gate x
-      # |dtau_k| of noise in the event test (mass errors make M_nom M_true^-1
-      # non-diagonal); 0.12 delays simultaneous reversals too much.
-      coupling_gate: 0.05
-      # While an undecided event looks like a reversal, |applied gain| <= this.
+      # |dtau_k| of noise in the event test and lowers that sample's weight in the
+      # slow tracking (mass errors make M_nom M_true^-1 non-diagonal: up to 0.16
+      # between shoulder and elbow at mass x0.5); 0.12 delays simultaneous reversals.
+      coupling_gate: 0.08
+      # A sign change of b must lie flip_z standard errors (from the samples' noise
+      # and coupling variances) beyond 0.
+      flip_z: 1.0
+      # While an undecided event looks like a reversal, |applied gain| <= the cap,
+      # and a joint whose gain 1/b exceeds caution_coast_gain (a weak actuator)
+      # coasts for that sample: pushing a restored weak actuator 1/|b| times too
+      # hard the wrong way is worse than no torque (coasting every joint instead
+      # costs the paper's p3 0.6 deg when the force is removed).
       caution_max_gain: 1.0
+      caution_coast_gain: 1.5

@@ -13,6 +13,7 @@ from dualarm_controller.direction import DirectionConfig, DirectionEstimator
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
+from dualarm_msgs_util.analysis.metrics import direction_switches
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_direction_sweep.py"
 
@@ -137,8 +138,8 @@ def test_seeded_sweep_of_reversals_recovers_within_goals():
             assert ev["peak_deg"] < bench.GOAL_PEAK_DEG, (case, ev)
 
 
-# Cases of the 100-case sweep (seed 7) that missed before the probe, the bumpless
-# slow tracking and the capped gain of undecided events (docs/direction-faults.md).
+# Former misses of the sweeps (seed 7 unless noted) and the change that fixed each
+# (docs/direction-faults.md).
 WEAK_CASES = [
     # elbow weakened to +0.3, no force, no mass error: its command only ramps
     {"id": 22, "kind": "swap", "mass": None, "wrench": None, "t1": 3.374, "t2": 6.527,
@@ -151,6 +152,12 @@ WEAK_CASES = [
     {"id": 89, "kind": "restore", "mass": [0.637, 1.491], "t1": 3.944, "t2": 7.333,
      "wrench": {"arm": 0, "force_n": [-6.292, -6.199, -1.900], "t_s": 0.673},
      "s1": {"arm1_joint2": -0.3}, "s2": {}},
+    # seed 8: three joints reversed at once at mass x0.56; the neighbours' switch
+    # steps flipped the healthy elbow of arm 1 twice (before the weighted tracking
+    # and the significance rule for sign changes)
+    {"id": 84, "kind": "swap", "mass": [0.559, 0.873], "wrench": None,
+     "t1": 4.103, "t2": 7.571, "s1": {"arm2_joint3": -1.0},
+     "s2": {"arm1_joint2": -1.0, "arm1_joint1": -1.0, "arm2_joint1": -1.0}},
 ]
 
 
@@ -180,4 +187,61 @@ def test_large_sweep_including_weak_actuators():
     results = bench.sweep([bench.make_case(rng, i) for i in range(200)], "robust", 2)
     s = bench.summary(results)
     assert s["diverged"] == 0
-    assert s["passed"] >= 0.95 * s["cases"]  # 197 / 200 measured (173 before)
+    assert s["passed"] >= 0.95 * s["cases"]  # 197 / 200 measured (173 at first)
+
+
+def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: float) -> list:
+    """Drive the estimator with commanded torques and the torques the plant 'received'
+    (unit inertia, no C dq + G): r[k] = (dq[k+1] - dq[k]) / dt. Returns b after each."""
+    nv = taus.shape[1]
+    dq, out = np.zeros(nv), []
+    for tau, drive in zip(taus, drives, strict=True):
+        est.observe(dq, np.eye(nv), np.zeros(nv))
+        est.record(tau)
+        dq = dq + dt * drive
+        out.append(est.b.copy())
+    est.observe(dq, np.eye(nv), np.zeros(nv))
+    out.append(est.b.copy())
+    return out
+
+
+@pytest.mark.parametrize("neighbour_moves", [False, True])
+def test_a_sign_change_must_be_significant_under_coupling_noise(neighbour_moves):
+    """Joint 0's unexplained torque falls by 5.85 N*m over three samples while its
+    torque rises by 3.9 N*m: read as a slope, a reversal (b: 1 -> -0.5) that fits
+    exactly. Alone it is evidence; while joint 1 of the same arm swings by 20 N*m per
+    sample (which leaks into joint 0 under mass errors) -0.5 is within one standard
+    error of 0, and b keeps its sign."""
+    dt = 0.01
+    est = DirectionEstimator(1, 2, DirectionConfig(), dt)
+    calm = 12
+    tau0 = np.r_[28.0 + 0.5 * (-1.0) ** np.arange(calm), 26.1, 28.9, 30.0]
+    unexplained = np.r_[np.zeros(calm), 12.0, 7.8, 6.15]
+    tau1 = np.zeros(calm + 3)
+    if neighbour_moves:
+        tau1[calm:] = [20.0, 0.0, 20.0]
+    taus = np.column_stack([tau0, tau1])
+    drives = np.column_stack([tau0 + unexplained, tau1])
+    b = np.array(_feed(est, taus, drives, dt))[:, 0]
+    if neighbour_moves:
+        assert np.all(b > 0.0)
+    else:
+        assert b[-1] < 0.0, "the same pattern without coupling noise is a reversal"
+
+
+def test_caution_coasts_a_weak_joint_and_caps_a_healthy_one():
+    """Undecided and looking reversed: a joint whose gain 1/b amplifies beyond
+    caution_coast_gain gets no torque, others at most caution_max_gain."""
+    cfg = DirectionConfig()
+    est = DirectionEstimator(1, 3, cfg, 0.01)
+    est.b[:] = [-0.3, 0.8, 1.0]
+    est.caution[:] = True
+    np.testing.assert_array_equal(est.gain, [0.0, cfg.caution_max_gain, 1.0])
+    est.caution[:] = False
+    np.testing.assert_allclose(est.gain, [-1.0 / 0.3, 1.25, 1.0])
+
+
+def test_a_coasting_sample_is_no_direction_switch():
+    """Zero gain asserts no direction: +1, 0, +1 is no switch; +1, 0, -1 is one."""
+    gain = np.array([[1.0, 1.0], [0.0, 0.0], [1.0, -1.0], [1.0, -1.0], [-1.0, 0.0]])
+    assert direction_switches(gain) == 2

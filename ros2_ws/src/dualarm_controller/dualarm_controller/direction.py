@@ -27,8 +27,10 @@ When s of a joint keeps its sign (no chattering, e.g. a weak actuator whose comm
 only ramps) a small alternating probe keeps the tracking excited; a change of b by
 the tracking moves the torque error x3 had absorbed into the drive model (bumpless);
 the tracking flips the sign only with ample excitation. Another joint's torque
-change counts as noise of an event's sample (inertia coupling under mass errors),
-and while an undecided event looks like a reversal the applied gain is capped.
+change counts as noise of an event's sample and lowers its weight in the tracking
+(inertia coupling under mass errors); a sign change of b must be significant under
+that noise; while an undecided event looks like a reversal the applied gain is
+capped, and a weak actuator's joint coasts.
 
 b only ever takes values in [-max_gain, -min_gain] u [min_gain, max_gain] and
 changes only on evidence of a relative change above `update_threshold`: nothing
@@ -64,9 +66,11 @@ class DirectionConfig:
     ridge_nm2: float = 1.0
     probe_nm: float = 0.5
     probe_after: float = 3.0
-    coupling_gate: float = 0.05
+    coupling_gate: float = 0.08
     caution_max_gain: float = 1.0
+    caution_coast_gain: float = 1.5
     flip_info_nm2: float = 5.0
+    flip_z: float = 1.0
 
 
 class DirectionEstimator:
@@ -114,10 +118,14 @@ class DirectionEstimator:
 
     @property
     def gain(self) -> np.ndarray:
-        """The gain multiplying tau0: the inverse of the estimated actuator gain."""
+        """The gain multiplying tau0: the inverse of the estimated actuator gain. While
+        a joint is in caution (see `_update`) |gain| <= caution_max_gain, and a joint
+        whose gain amplifies beyond caution_coast_gain (a weak actuator) coasts."""
         g = 1.0 / self.b
-        cap = self.config.caution_max_gain
-        return np.where(self.caution, np.clip(g, -cap, cap), g)
+        cfg = self.config
+        held = np.where(np.abs(g) > cfg.caution_coast_gain, 0.0,
+                        np.clip(g, -cfg.caution_max_gain, cfg.caution_max_gain))
+        return np.where(self.caution, held, g)
 
     @property
     def reaching_rate(self) -> np.ndarray:
@@ -171,13 +179,15 @@ class DirectionEstimator:
                     & (np.abs(z) > cfg.step_gate * np.abs(dtau)))
             self.baseline = np.where(step, self._eps_prev, self.baseline)
             self.opened = step
-            self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau))
             active = ~idle | step
             # Under a mass error M_nom M_true^-1 is not diagonal: a torque change of
-            # another joint of the arm leaks into r_j. Count it as noise of the sample.
+            # another joint of the arm leaks into r_j. Count it as noise of the sample,
+            # in the event test and, as a lower weight, in the slow tracking.
             mag = np.abs(dtau).reshape(self.n_arms, self.n)
             leak = (np.repeat(mag.sum(axis=1), self.n) - np.abs(dtau)) * cfg.coupling_gate
             var = cfg.noise_nm**2 + leak**2
+            self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau),
+                        cfg.noise_nm**2 / var)
             for j in np.flatnonzero(active):
                 n = self.event_len[j]
                 self.event_tau[j, n] = tau[j]
@@ -186,9 +196,14 @@ class DirectionEstimator:
                 self.event_len[j] = n + 1
                 self._decide(j)
             # While an undecided event's latest sample says "reversed", either answer
-            # may be wrong: do not amplify (|gain| <= caution_max_gain), so that a weak
-            # reversed actuator being restored is not driven 1/|b| times too hard the
-            # wrong way (a disturbance step costs a short under-compensation).
+            # may be wrong: do not amplify (|gain| <= caution_max_gain), and let a
+            # joint with an amplifying gain (|1/b| > caution_coast_gain) coast. With
+            # opposite signs under the two hypotheses zero torque minimises the
+            # worst-case torque error, and a zero-torque sample separates them best
+            # (a gain change then leaves e ~ 0, a step keeps e = D); a restored weak
+            # actuator is no longer driven 1/|b| times too hard the wrong way. A
+            # healthy joint is not made to coast: at a force step (the paper's p3
+            # removal) the lost compensation costs more than a reversal's one sample.
             self.caution[:] = False
             for j in np.flatnonzero(self.event_len > 0):
                 n = self.event_len[j]
@@ -200,12 +215,13 @@ class DirectionEstimator:
         self._eps_prev = r - self.b * tau
         self._tau_prev = tau
 
-    def _track(self, z: np.ndarray, dtau: np.ndarray) -> None:
-        """Slow magnitude tracking, sign kept: recursive least squares of z on dtau
-        with forgetting and a ridge towards "no change" (steps are left out)."""
+    def _track(self, z: np.ndarray, dtau: np.ndarray, weight: np.ndarray) -> None:
+        """Slow magnitude tracking, sign kept: weighted recursive least squares of z
+        on dtau with forgetting and a ridge towards "no change" (steps are left out;
+        `weight` discounts samples where a neighbour's torque change leaks in)."""
         cfg = self.config
-        self.sxx = self.forget * self.sxx + dtau * dtau
-        self.sxz = self.forget * self.sxz + dtau * z
+        self.sxx = self.forget * self.sxx + weight * dtau * dtau
+        self.sxz = self.forget * self.sxz + weight * dtau * z
         beta = self.sxz / (self.sxx + cfg.ridge_nm2)
         act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.event_len == 0)
         # The fit says the sign changed (no event saw it, e.g. a joint with small
@@ -234,12 +250,15 @@ class DirectionEstimator:
         x, e = self.event_tau[j, :n], self.event_e[j, :n]
         if n < 2:
             return
+        var = self.event_var[j, :n]
         ssr0 = float(np.sum((e - e.mean()) ** 2))
         sxx = float(x @ x)
         beta1 = float(x @ e) / sxx if sxx > 0 else 0.0
         ssr1 = float(np.sum((e - beta1 * x) ** 2))
-        best_beta, best_ssr = beta1, ssr1
-        noise = float(np.sum(self.event_var[j, :n]))
+        # Standard error of the slope under the samples' own noise variances.
+        se1 = float(np.sqrt(x * x @ var)) / sxx if sxx > 0 else np.inf
+        best_beta, best_ssr, best_se = beta1, ssr1, se1
+        noise = float(np.sum(var))
         if n >= 3:
             xc, ec = x - x.mean(), e - e.mean()
             sxc = float(xc @ xc)
@@ -249,13 +268,18 @@ class DirectionEstimator:
                 # The free constant must explain more than the noise floor, too.
                 if ssr2 * cfg.evidence_ratio + noise < ssr1:
                     best_beta, best_ssr = beta2, ssr2
+                    best_se = float(np.sqrt(xc * xc @ var)) / sxc
         new = self.b[j] + best_beta
         # A fit near 0 on the old side (the fit is biased towards 0) may be a reversal
         # as well as a weakening: leave it to further samples or the slow tracking.
         weakened = abs(new) < cfg.min_gain and np.sign(new) == np.sign(self.b[j])
+        # A sign change must be significant: the new gain `flip_z` standard errors
+        # past 0 (a slope fitted across nearly equal torques is not evidence).
+        unsure_flip = (np.sign(new) != np.sign(self.b[j])
+                       and abs(new) < cfg.flip_z * best_se)
         if (ssr0 > cfg.evidence_ratio * best_ssr + noise
                 and abs(best_beta) > cfg.update_threshold * abs(self.b[j])
-                and not weakened):
+                and not weakened and not unsure_flip):
             # The fit is biased towards 0 by the inertia error the arm's own
             # acceleration adds: keep its sign, bound its size.
             new = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
