@@ -205,28 +205,29 @@ def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: flo
     return out
 
 
-@pytest.mark.parametrize("neighbour_moves", [False, True])
-def test_a_sign_change_must_be_significant_under_coupling_noise(neighbour_moves):
+@pytest.mark.parametrize(("neighbour_nm", "reversal"), [
+    ([0.0, 0.0, 0.0], True),
+    ([20.0, 0.0, 20.0], True),
+    ([-20.0, -40.0, -50.0], False),
+], ids=["still", "swinging", "falling"])
+def test_a_sign_change_must_be_significant_under_the_coupling(neighbour_nm, reversal):
     """Joint 0's unexplained torque falls by 5.85 N*m over three samples while its
     torque rises by 3.9 N*m: read as a slope, a reversal (b: 1 -> -0.5) that fits
-    exactly. Alone it is evidence; while joint 1 of the same arm swings by 20 N*m per
-    sample (which leaks into joint 0 under mass errors) -0.5 is within one standard
-    error of 0, and b keeps its sign."""
+    exactly. With joint 1 of the same arm still, or swinging (its leak cannot make a
+    steady fall), that is evidence. If joint 1's torque falls by 50 N*m meanwhile,
+    the inertia coupling of a mass error (|gain| ~ coupling_gate) explains the fall
+    as well, -0.5 is not clear of 0, and b keeps its sign."""
     dt = 0.01
     est = DirectionEstimator(1, 2, DirectionConfig(), dt)
     calm = 12
     tau0 = np.r_[28.0 + 0.5 * (-1.0) ** np.arange(calm), 26.1, 28.9, 30.0]
     unexplained = np.r_[np.zeros(calm), 12.0, 7.8, 6.15]
-    tau1 = np.zeros(calm + 3)
-    if neighbour_moves:
-        tau1[calm:] = [20.0, 0.0, 20.0]
+    tau1 = np.r_[np.zeros(calm), neighbour_nm]
     taus = np.column_stack([tau0, tau1])
     drives = np.column_stack([tau0 + unexplained, tau1])
     b = np.array(_feed(est, taus, drives, dt))[:, 0]
-    if neighbour_moves:
-        assert np.all(b > 0.0)
-    else:
-        assert b[-1] < 0.0, "the same pattern without coupling noise is a reversal"
+    assert np.all(b[:-1] > 0.0)
+    assert (b[-1] < 0.0) == reversal
 
 
 def test_caution_coasts_a_weak_joint_and_caps_a_healthy_one():

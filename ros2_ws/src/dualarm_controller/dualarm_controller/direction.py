@@ -26,11 +26,12 @@ whatever its size.
 When s of a joint keeps its sign (no chattering, e.g. a weak actuator whose command
 only ramps) a small alternating probe keeps the tracking excited; a change of b by
 the tracking moves the torque error x3 had absorbed into the drive model (bumpless);
-the tracking flips the sign only with ample excitation. Another joint's torque
-change counts as noise of an event's sample and lowers its weight in the tracking
-(inertia coupling under mass errors); a sign change of b must be significant under
-that noise; while an undecided event looks like a reversal the applied gain is
-capped, and a weak actuator's joint coasts.
+the tracking flips the sign only with ample excitation. Under mass errors the
+other joints' torque changes leak into r_j (inertia coupling): the event test fits
+them as a correlated noise term of bounded size, the tracking gives such samples
+less weight, and a sign change of b must be significant under that noise. While an
+undecided event looks like a reversal the applied gain is capped, and a weak
+actuator's joint coasts.
 
 b only ever takes values in [-max_gain, -min_gain] u [min_gain, max_gain] and
 changes only on evidence of a relative change above `update_threshold`: nothing
@@ -101,7 +102,11 @@ class DirectionEstimator:
         self.event_len = np.zeros(nv, dtype=int)
         self.event_tau = np.zeros((nv, self.max_event))
         self.event_e = np.zeros((nv, self.max_event))
-        self.event_var = np.zeros((nv, self.max_event))
+        # Per event sample, every joint's measured torque change since the event's
+        # baseline: the neighbours' part leaks into e through the inertia coupling.
+        self.event_u = np.zeros((nv, self.max_event, nv))
+        self.event_r0 = np.zeros((nv, nv))
+        self._r_prev: np.ndarray | None = None
         self.baseline = np.zeros(nv)
         self.sxx = np.zeros(nv)
         self.sxz = np.zeros(nv)
@@ -178,11 +183,13 @@ class DirectionEstimator:
             step = (idle & (np.abs(z) > cfg.step_nm)
                     & (np.abs(z) > cfg.step_gate * np.abs(dtau)))
             self.baseline = np.where(step, self._eps_prev, self.baseline)
+            if self._r_prev is not None:
+                self.event_r0[step] = self._r_prev
             self.opened = step
             active = ~idle | step
             # Under a mass error M_nom M_true^-1 is not diagonal: a torque change of
-            # another joint of the arm leaks into r_j. Count it as noise of the sample,
-            # in the event test and, as a lower weight, in the slow tracking.
+            # another joint of the arm leaks into r_j. The slow tracking discounts such
+            # samples (the event test models the leak itself, see _fit).
             mag = np.abs(dtau).reshape(self.n_arms, self.n)
             leak = (np.repeat(mag.sum(axis=1), self.n) - np.abs(dtau)) * cfg.coupling_gate
             var = cfg.noise_nm**2 + leak**2
@@ -192,7 +199,7 @@ class DirectionEstimator:
                 n = self.event_len[j]
                 self.event_tau[j, n] = tau[j]
                 self.event_e[j, n] = eps[j] - self.baseline[j]
-                self.event_var[j, n] = var[j]
+                self.event_u[j, n] = r - self.event_r0[j]
                 self.event_len[j] = n + 1
                 self._decide(j)
             # While an undecided event's latest sample says "reversed", either answer
@@ -214,6 +221,7 @@ class DirectionEstimator:
                                        and abs(implied) >= cfg.min_gain)
         self._eps_prev = r - self.b * tau
         self._tau_prev = tau
+        self._r_prev = r.copy()
 
     def _track(self, z: np.ndarray, dtau: np.ndarray, weight: np.ndarray) -> None:
         """Slow magnitude tracking, sign kept: weighted recursive least squares of z
@@ -250,25 +258,12 @@ class DirectionEstimator:
         x, e = self.event_tau[j, :n], self.event_e[j, :n]
         if n < 2:
             return
-        var = self.event_var[j, :n]
-        ssr0 = float(np.sum((e - e.mean()) ** 2))
-        sxx = float(x @ x)
-        beta1 = float(x @ e) / sxx if sxx > 0 else 0.0
-        ssr1 = float(np.sum((e - beta1 * x) ** 2))
-        # Standard error of the slope under the samples' own noise variances.
-        se1 = float(np.sqrt(x * x @ var)) / sxx if sxx > 0 else np.inf
-        best_beta, best_ssr, best_se = beta1, ssr1, se1
-        noise = float(np.sum(var))
-        if n >= 3:
-            xc, ec = x - x.mean(), e - e.mean()
-            sxc = float(xc @ xc)
-            if sxc > 0:
-                beta2 = float(xc @ ec) / sxc
-                ssr2 = float(np.sum((ec - beta2 * xc) ** 2))
-                # The free constant must explain more than the noise floor, too.
-                if ssr2 * cfg.evidence_ratio + noise < ssr1:
-                    best_beta, best_ssr = beta2, ssr2
-                    best_se = float(np.sqrt(xc * xc @ var)) / sxc
+        fit = self._fit(j, x, e)
+        if fit is None:  # no torque at all in the event: nothing to compare
+            if n >= self.max_event:
+                self.event_len[j] = 0
+            return
+        best_beta, best_ssr, best_se, ssr0 = fit
         new = self.b[j] + best_beta
         # A fit near 0 on the old side (the fit is biased towards 0) may be a reversal
         # as well as a weakening: leave it to further samples or the slow tracking.
@@ -277,7 +272,7 @@ class DirectionEstimator:
         # past 0 (a slope fitted across nearly equal torques is not evidence).
         unsure_flip = (np.sign(new) != np.sign(self.b[j])
                        and abs(new) < cfg.flip_z * best_se)
-        if (ssr0 > cfg.evidence_ratio * best_ssr + noise
+        if (ssr0 > cfg.evidence_ratio * best_ssr + n
                 and abs(best_beta) > cfg.update_threshold * abs(self.b[j])
                 and not weakened and not unsure_flip):
             # The fit is biased towards 0 by the inertia error the arm's own
@@ -291,6 +286,44 @@ class DirectionEstimator:
             self.event_len[j] = 0
         elif n >= self.max_event:
             self.event_len[j] = 0  # a disturbance step (or nothing decisive): keep b
+
+    def _fit(self, j: int, x: np.ndarray, e: np.ndarray
+             ) -> tuple[float, float, float, float] | None:
+        """Generalised least squares of the event's e under "step" (e = D), "gain
+        change" (e = beta tau) and, from 3 samples, both (e = beta tau + D).
+
+        Noise: noise_nm^2 per sample plus the inertia coupling. Under mass errors
+        M_nom M_true^-1 is not diagonal, so the change of every other joint's measured
+        torque since the event's baseline (U, one column per neighbour) leaks into e
+        with an unknown gain ~ N(0, coupling_gate^2), the same over the event: the
+        covariance is noise^2 I + coupling_gate^2 U U^T. Returns (beta, its weighted
+        residual, its standard error, the step's weighted residual); residuals are in
+        units of the noise, so a pure-noise fit leaves about one per sample."""
+        cfg = self.config
+        n = len(x)
+        if float(x @ x) <= 0.0:
+            return None
+        arm = j // self.n
+        neighbours = [k for k in range(arm * self.n, (arm + 1) * self.n) if k != j]
+        u = self.event_u[j, :n][:, neighbours]
+        weight = np.linalg.inv(cfg.noise_nm**2 * np.eye(n) + cfg.coupling_gate**2 * (u @ u.T))
+
+        def fit(columns: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+            normal = columns.T @ weight @ columns
+            coef = np.linalg.solve(normal, columns.T @ weight @ e)
+            res = e - columns @ coef
+            return coef, float(res @ weight @ res), np.linalg.inv(normal)
+
+        ones = np.ones(n)
+        _, ssr0, _ = fit(ones[:, None])
+        coef, best_ssr, cov = fit(x[:, None])
+        best_beta, best_se = float(coef[0]), float(np.sqrt(cov[0, 0]))
+        if n >= 3 and float(np.ptp(x)) > 0.0:
+            coef, ssr2, cov = fit(np.column_stack([x, ones]))
+            # The free constant must explain more than the noise floor, too.
+            if ssr2 * cfg.evidence_ratio + n < best_ssr:
+                best_beta, best_ssr, best_se = float(coef[0]), ssr2, float(np.sqrt(cov[0, 0]))
+        return best_beta, best_ssr, best_se, ssr0
 
     def repair_disturbance(self, x3: np.ndarray) -> np.ndarray:
         """x3 to use from now on. When a step is seen the ESO has not yet taken in its
