@@ -79,6 +79,12 @@ controller:
       # slow tracking (mass errors make M_nom M_true^-1 non-diagonal: up to 0.16
       # between shoulder and elbow at mass x0.5); 0.12 delays simultaneous reversals.
       coupling_gate: 0.08
+      # The largest tool force (N) that must never read as a reversal. A first event
+      # sample whose unexplained torque exceeds what such a force could make at that
+      # joint (x (1 + mass_gate) for a +-50 % mass error, plus coupling) is decided
+      # at once; 0 disables. mass_gate: the mass error's share of a torque change.
+      max_wrench_n: 30.0
+      mass_gate: 0.7
       # A sign change of b must lie flip_z standard errors (from the samples' noise
       # and coupling variances) beyond 0.
       flip_z: 1.0

@@ -152,6 +152,12 @@ WEAK_CASES = [
     {"id": 89, "kind": "restore", "mass": [0.637, 1.491], "t1": 3.944, "t2": 7.333,
      "wrench": {"arm": 0, "force_n": [-6.292, -6.199, -1.900], "t_s": 0.673},
      "s1": {"arm1_joint2": -0.3}, "s2": {}},
+    # weak reversed elbow restored (-0.3 -> +1) under 24 N, masses x1.19 / x1.34: the
+    # first wrong sample is larger than any 30 N force could make (5.0 deg before
+    # the one-sample decision, 2.7 now)
+    {"id": 37, "kind": "restore", "mass": [1.192, 1.335], "t1": 3.031, "t2": 6.968,
+     "wrench": {"arm": 0, "force_n": [9.535, 21.418, -6.118], "t_s": 1.956},
+     "s1": {"arm2_joint3": -1.0, "arm1_joint3": -0.3}, "s2": {}},
     # seed 8: three joints reversed at once at mass x0.56; the neighbours' switch
     # steps flipped the healthy elbow of arm 1 twice (before the weighted tracking
     # and the significance rule for sign changes)
@@ -190,19 +196,36 @@ def test_large_sweep_including_weak_actuators():
     assert s["passed"] >= 0.95 * s["cases"]  # 197 / 200 measured (173 at first)
 
 
-def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: float) -> list:
+def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: float,
+          reach_m: np.ndarray | None = None) -> list:
     """Drive the estimator with commanded torques and the torques the plant 'received'
     (unit inertia, no C dq + G): r[k] = (dq[k+1] - dq[k]) / dt. Returns b after each."""
     nv = taus.shape[1]
     dq, out = np.zeros(nv), []
     for tau, drive in zip(taus, drives, strict=True):
-        est.observe(dq, np.eye(nv), np.zeros(nv))
+        est.observe(dq, np.eye(nv), np.zeros(nv), reach_m)
         est.record(tau)
         dq = dq + dt * drive
         out.append(est.b.copy())
-    est.observe(dq, np.eye(nv), np.zeros(nv))
+    est.observe(dq, np.eye(nv), np.zeros(nv), reach_m)
     out.append(est.b.copy())
     return out
+
+
+@pytest.mark.parametrize(("reach_m", "samples"), [(0.1, 1), (1.0, 2)])
+def test_a_step_no_tool_force_can_make_is_decided_at_once(reach_m, samples):
+    """A reversal under a 10 N*m command moves the unexplained torque by -20 N*m. With
+    the tool 0.1 m from the joint no 30 N force (not even through a 50 % mass error)
+    makes that: b flips on the first sample. At 1 m a force could: the usual test
+    waits for a second sample."""
+    dt, calm = 0.01, 12
+    est = DirectionEstimator(1, 1, DirectionConfig(), dt)
+    tau = 10.0 + 0.5 * (-1.0) ** np.arange(calm + 4)
+    pi = np.r_[np.ones(calm), -np.ones(4)]
+    b = np.array(_feed(est, tau[:, None], (pi * tau)[:, None], dt, np.array([reach_m])))[:, 0]
+    # b[k] is the estimate after the measurement of period k - 1.
+    assert np.all(b[:calm + 1] == 1.0)
+    assert b[calm + samples] < 0.0 and np.all(b[calm + 1:calm + samples] > 0.0)
 
 
 @pytest.mark.parametrize(("neighbour_nm", "reversal"), [

@@ -31,7 +31,9 @@ other joints' torque changes leak into r_j (inertia coupling): the event test fi
 them as a correlated noise term of bounded size, the tracking gives such samples
 less weight, and a sign change of b must be significant under that noise. While an
 undecided event looks like a reversal the applied gain is capped, and a weak
-actuator's joint coasts.
+actuator's joint coasts. A first event sample larger than any tool force up to
+`max_wrench_n` could make at that joint (the nominal tool Jacobian gives the reach)
+is decided at once.
 
 b only ever takes values in [-max_gain, -min_gain] u [min_gain, max_gain] and
 changes only on evidence of a relative change above `update_threshold`: nothing
@@ -72,6 +74,8 @@ class DirectionConfig:
     caution_coast_gain: float = 1.5
     flip_info_nm2: float = 5.0
     flip_z: float = 1.0
+    max_wrench_n: float = 30.0
+    mass_gate: float = 0.7
 
 
 class DirectionEstimator:
@@ -117,6 +121,7 @@ class DirectionEstimator:
         self._same_sign = np.zeros(nv, dtype=int)
         self._parity = 1.0
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._reach: np.ndarray | None = None
         self._tau: np.ndarray | None = None
         self._eps_prev: np.ndarray | None = None
         self._tau_prev: np.ndarray | None = None
@@ -160,8 +165,11 @@ class DirectionEstimator:
         """The saturated command sent to the drives this period."""
         self._tau = np.array(tau, dtype=float)
 
-    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
-        """Take the newly measured velocity (and M, C dq + G at it) and update b."""
+    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
+                reach_m: np.ndarray | None = None) -> None:
+        """Take the newly measured velocity (and M, C dq + G at it) and update b.
+        `reach_m`: per joint, the torque (N*m) a 1 N tool force can make at most
+        (norm of the joint's column of the tool's linear Jacobian)."""
         self.changed[:] = False
         self.opened[:] = False
         self.tracked[:] = 0.0
@@ -169,11 +177,12 @@ class DirectionEstimator:
         if self._prev is not None and self._tau is not None:
             dq0, m0, nle0 = self._prev
             r = m0 @ ((dq - dq0) / self.dt_s) + nle0  # torque the plant really got
-            self._update(r, self._tau)
+            self._update(r, self._tau, self._reach)
             self._m_tau = (m0, self._tau)
         self._prev = (dq.copy(), m.copy(), nle.copy())
+        self._reach = None if reach_m is None else np.array(reach_m, dtype=float)
 
-    def _update(self, r: np.ndarray, tau: np.ndarray) -> None:
+    def _update(self, r: np.ndarray, tau: np.ndarray, reach: np.ndarray | None) -> None:
         cfg = self.config
         eps = r - self.b * tau  # unexplained torque under the current estimate
         if self._eps_prev is not None and self._tau_prev is not None:
@@ -195,13 +204,29 @@ class DirectionEstimator:
             var = cfg.noise_nm**2 + leak**2
             self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau),
                         cfg.noise_nm**2 / var)
+            if reach is not None and cfg.max_wrench_n > 0.0:
+                # What a tool force up to max_wrench_n (its torque seen through a mass
+                # error: x (1 + mass_gate) on the joint, 2 coupling_gate from the
+                # others), the own mass error and the neighbours' coupling can add to
+                # e in one sample: a larger step is no force, decide it now.
+                moved = np.abs(z + self.b * dtau)
+                force = cfg.max_wrench_n * reach
+                force_bound = ((1.0 + cfg.mass_gate) * force + cfg.step_nm
+                               + cfg.mass_gate * np.abs(dtau)
+                               + 2.0 * cfg.coupling_gate * (self._arm_sum(moved + force)
+                                                            - moved - force))
+            else:
+                force_bound = np.full(self.nv, np.inf)
             for j in np.flatnonzero(active):
                 n = self.event_len[j]
                 self.event_tau[j, n] = tau[j]
                 self.event_e[j, n] = eps[j] - self.baseline[j]
                 self.event_u[j, n] = r - self.event_r0[j]
                 self.event_len[j] = n + 1
-                self._decide(j)
+                if n == 0 and abs(self.event_e[j, 0]) > force_bound[j]:
+                    self._decide_at_once(j)
+                else:
+                    self._decide(j)
             # While an undecided event's latest sample says "reversed", either answer
             # may be wrong: do not amplify (|gain| <= caution_max_gain), and let a
             # joint with an amplifying gain (|1/b| > caution_coast_gain) coast. With
@@ -250,6 +275,30 @@ class DirectionEstimator:
         self.tracked = np.where(act & settled, new - self.b, 0.0)
         self.b = np.where(act, new, self.b)
 
+    def _arm_sum(self, v: np.ndarray) -> np.ndarray:
+        """Per joint, the sum of v over the joints of its arm."""
+        return np.repeat(v.reshape(self.n_arms, self.n).sum(axis=1), self.n)
+
+    def _decide_at_once(self, j: int) -> None:
+        """A first event sample no tool force can explain: if it implies a gain of the
+        other sign, switch to it now (else leave it to the usual test)."""
+        cfg = self.config
+        x, e = self.event_tau[j, 0], self.event_e[j, 0]
+        implied = self.b[j] + e / x if x != 0.0 else 0.0
+        if np.sign(implied) == np.sign(self.b[j]) or abs(implied) < cfg.min_gain:
+            return
+        self._switch(j, implied)
+
+    def _switch(self, j: int, new: float) -> None:
+        cfg = self.config
+        new = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
+        self.switches[j] += int(np.sign(new) != np.sign(self.b[j]))
+        self.b[j] = new
+        self.sxx[j] = self.sxz[j] = 0.0
+        self.since_change[j] = 0
+        self.changed[j] = True
+        self.event_len[j] = 0
+
     def _decide(self, j: int) -> None:
         """Compare, over the event's samples, "a step in the disturbance" (e = D) with
         "a change of gain" (e = beta tau, and from 3 samples e = beta tau + D)."""
@@ -277,13 +326,7 @@ class DirectionEstimator:
                 and not weakened and not unsure_flip):
             # The fit is biased towards 0 by the inertia error the arm's own
             # acceleration adds: keep its sign, bound its size.
-            new = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
-            self.switches[j] += int(np.sign(new) != np.sign(self.b[j]))
-            self.b[j] = new
-            self.sxx[j] = self.sxz[j] = 0.0
-            self.since_change[j] = 0
-            self.changed[j] = True
-            self.event_len[j] = 0
+            self._switch(j, new)
         elif n >= self.max_event:
             self.event_len[j] = 0  # a disturbance step (or nothing decisive): keep b
 

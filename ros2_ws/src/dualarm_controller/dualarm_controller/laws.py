@@ -33,11 +33,22 @@ class NominalDynamics:
     def __init__(self, arms: MultiArmModel) -> None:
         self.model = arms.model
         self.data = self.model.createData()
+        self.tool_frame_ids = list(arms.tool_frame_ids)
 
     def evaluate(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = pin.crba(self.model, self.data, q)
         m = np.triu(m) + np.triu(m, 1).T
         return m, pin.nonLinearEffects(self.model, self.data, q, dq)
+
+    def force_reach(self, q: np.ndarray) -> np.ndarray:
+        """Per joint, the largest torque (N*m) a 1 N force at its arm's tool can make:
+        the norm of the joint's column of the tool's linear Jacobian (world axes)."""
+        reach = np.zeros(self.model.nv)
+        for frame_id in self.tool_frame_ids:
+            jac = pin.computeFrameJacobian(self.model, self.data, q, frame_id,
+                                           pin.LOCAL_WORLD_ALIGNED)
+            reach += np.linalg.norm(jac[:3], axis=0)
+        return reach
 
 
 class ControlLaw(ABC):
@@ -94,13 +105,13 @@ class SlidingModeLaw(ControlLaw):
         if self.direction is not None:
             self.direction.reset()
 
-    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
+    def observe(self, q: np.ndarray, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
         """Hand the new measurement to the direction estimator; on a switch it also
         repairs the ESO's disturbance estimate (else x3 would keep the old direction's
         torque error and take ~3/omega0 to shed it)."""
         if self.direction is None:
             return
-        self.direction.observe(dq, m, nle)
+        self.direction.observe(dq, m, nle, self.dynamics.force_reach(q))
         if self.use_eso:
             self.eso.x_hat[2] = self.direction.repair_disturbance(self.eso.x_hat[2])
 
@@ -142,7 +153,7 @@ class SlidingModeLaw(ControlLaw):
         g = self.gains
         m, nle = self.dynamics.evaluate(q, dq)
         sv = self.surface.evaluate(q, dq, q_d, dq_d)
-        self.observe(dq, m, nle)
+        self.observe(q, dq, m, nle)
         accel = ddq_d - g.lam * sv.de
         if self.use_eso:
             accel = accel - self.eso.disturbance
