@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_graph.py realtime
 	$(BIN)/python bench/bench_recorder.py
 	$(BIN)/python bench/bench_direction_sweep.py
+	$(BIN)/python bench/bench_direction_oracle.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
