@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +20,14 @@ BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_direction_sweep.p
 
 
 def _bench():
+    """The sweep module, registered under its name so that worker processes can
+    unpickle its functions."""
+    if "bench_direction_sweep" in sys.modules:
+        return sys.modules["bench_direction_sweep"]
     spec = importlib.util.spec_from_file_location("bench_direction_sweep", BENCH)
     module = importlib.util.module_from_spec(spec)
     assert spec.loader is not None
+    sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
 
@@ -187,13 +193,15 @@ def test_no_false_switch_under_forces_and_mass_errors(force, mass):
 
 @pytest.mark.slow
 def test_large_sweep_including_weak_actuators():
-    """200 cases with gains in {-1, -0.3, +0.3}: never lost, goals met in >= 95 % (docs)."""
+    """200 cases with gains in {-1, -0.3, +0.3}: never lost, no false switch, goals met
+    in >= 98 % (docs/direction-faults.md lists the misses)."""
     bench = _bench()
     rng = np.random.default_rng(7)
     results = bench.sweep([bench.make_case(rng, i) for i in range(200)], "robust", 2)
     s = bench.summary(results)
     assert s["diverged"] == 0
-    assert s["passed"] >= 0.95 * s["cases"]  # 197 / 200 measured (173 at first)
+    assert s["false_switches"] == 0
+    assert s["passed"] >= 0.98 * s["cases"]  # 198 / 200 measured (173 at first)
 
 
 def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: float,
