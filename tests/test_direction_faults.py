@@ -210,12 +210,13 @@ def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: flo
     (unit inertia, no C dq + G): r[k] = (dq[k+1] - dq[k]) / dt. Returns b after each."""
     nv = taus.shape[1]
     dq, out = np.zeros(nv), []
+    reach = None if reach_m is None else (lambda: reach_m)
     for tau, drive in zip(taus, drives, strict=True):
-        est.observe(dq, np.eye(nv), np.zeros(nv), reach_m)
+        est.observe(dq, np.eye(nv), np.zeros(nv), reach)
         est.record(tau)
         dq = dq + dt * drive
         out.append(est.b.copy())
-    est.observe(dq, np.eye(nv), np.zeros(nv), reach_m)
+    est.observe(dq, np.eye(nv), np.zeros(nv), reach)
     out.append(est.b.copy())
     return out
 

@@ -43,6 +43,7 @@ command and the nominal model - never Pi, the true masses or the true disturbanc
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,7 +122,7 @@ class DirectionEstimator:
         self._same_sign = np.zeros(nv, dtype=int)
         self._parity = 1.0
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._reach: np.ndarray | None = None
+        self._reach: Callable[[], np.ndarray] | None = None
         self._tau: np.ndarray | None = None
         self._eps_prev: np.ndarray | None = None
         self._tau_prev: np.ndarray | None = None
@@ -166,10 +167,11 @@ class DirectionEstimator:
         self._tau = np.array(tau, dtype=float)
 
     def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
-                reach_m: np.ndarray | None = None) -> None:
+                reach_m: Callable[[], np.ndarray] | None = None) -> None:
         """Take the newly measured velocity (and M, C dq + G at it) and update b.
-        `reach_m`: per joint, the torque (N*m) a 1 N tool force can make at most
-        (norm of the joint's column of the tool's linear Jacobian)."""
+        `reach_m` gives, per joint at this state, the torque (N*m) a 1 N tool force can
+        make at most (norm of the joint's column of the tool's linear Jacobian); it is
+        called only in a period where an event opens."""
         self.changed[:] = False
         self.opened[:] = False
         self.tracked[:] = 0.0
@@ -180,9 +182,10 @@ class DirectionEstimator:
             self._update(r, self._tau, self._reach)
             self._m_tau = (m0, self._tau)
         self._prev = (dq.copy(), m.copy(), nle.copy())
-        self._reach = None if reach_m is None else np.array(reach_m, dtype=float)
+        self._reach = reach_m
 
-    def _update(self, r: np.ndarray, tau: np.ndarray, reach: np.ndarray | None) -> None:
+    def _update(self, r: np.ndarray, tau: np.ndarray,
+                reach: Callable[[], np.ndarray] | None) -> None:
         cfg = self.config
         eps = r - self.b * tau  # unexplained torque under the current estimate
         if self._eps_prev is not None and self._tau_prev is not None:
@@ -192,8 +195,7 @@ class DirectionEstimator:
             step = (idle & (np.abs(z) > cfg.step_nm)
                     & (np.abs(z) > cfg.step_gate * np.abs(dtau)))
             self.baseline = np.where(step, self._eps_prev, self.baseline)
-            if self._r_prev is not None:
-                self.event_r0[step] = self._r_prev
+            self.event_r0[step] = self._r_prev
             self.opened = step
             active = ~idle | step
             # Under a mass error M_nom M_true^-1 is not diagonal: a torque change of
@@ -204,13 +206,13 @@ class DirectionEstimator:
             var = cfg.noise_nm**2 + leak**2
             self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau),
                         cfg.noise_nm**2 / var)
-            if reach is not None and cfg.max_wrench_n > 0.0:
+            if reach is not None and cfg.max_wrench_n > 0.0 and np.any(step):
                 # What a tool force up to max_wrench_n (its torque seen through a mass
                 # error: x (1 + mass_gate) on the joint, 2 coupling_gate from the
                 # others), the own mass error and the neighbours' coupling can add to
                 # e in one sample: a larger step is no force, decide it now.
                 moved = np.abs(z + self.b * dtau)
-                force = cfg.max_wrench_n * reach
+                force = cfg.max_wrench_n * np.asarray(reach(), dtype=float)
                 force_bound = ((1.0 + cfg.mass_gate) * force + cfg.step_nm
                                + cfg.mass_gate * np.abs(dtau)
                                + 2.0 * cfg.coupling_gate * (self._arm_sum(moved + force)

@@ -14,6 +14,7 @@ what a real controller has: measured q and dq, its own commands and the nominal 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -111,7 +112,7 @@ class SlidingModeLaw(ControlLaw):
         torque error and take ~3/omega0 to shed it)."""
         if self.direction is None:
             return
-        self.direction.observe(dq, m, nle, self.dynamics.force_reach(q))
+        self.direction.observe(dq, m, nle, partial(self.dynamics.force_reach, q.copy()))
         if self.use_eso:
             self.eso.x_hat[2] = self.direction.repair_disturbance(self.eso.x_hat[2])
 
