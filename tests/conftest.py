@@ -1,5 +1,5 @@
 """Shared fixtures: the repository's configuration, models built from it, and a private
-DDS domain on 127.0.0.1 for every test that talks over the middleware."""
+DDS domain on localhost for every test that talks over rclpy."""
 
 from __future__ import annotations
 
@@ -9,9 +9,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 
-from dualarm_msgs_util import runtime as rt
 from dualarm_sim.model import build_model, load_description
+
+# Every test's DDS traffic stays on this machine, whatever the caller's environment
+# says; set before any rclpy.init in this process and inherited by node processes.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_STATIC_PEERS", None)
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
@@ -59,13 +65,6 @@ def release_domain_id(fd: int) -> None:
     os.close(fd)
 
 
-@pytest.fixture(autouse=True)
-def _localhost_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Tests never widen discovery, whatever the caller's environment says."""
-    monkeypatch.delenv("DUALARM_DISCOVERY", raising=False)
-    monkeypatch.delenv("CYCLONEDDS_URI", raising=False)
-
-
 @pytest.fixture
 def domain_id() -> Iterator[int]:
     """A claimed, unused domain id (not initialised)."""
@@ -77,19 +76,19 @@ def domain_id() -> Iterator[int]:
 
 
 @pytest.fixture
-def runtime(domain_id: int) -> Iterator[int]:
-    """The runtime initialised on a private domain; shut down afterwards."""
-    rt.init(args=[], domain_id=domain_id)
+def ros_domain(domain_id: int) -> Iterator[int]:
+    """rclpy initialised on a private domain; shut down afterwards."""
+    rclpy.init(args=[], domain_id=domain_id)
     try:
         yield domain_id
     finally:
-        rt.shutdown()
+        rclpy.try_shutdown()
 
 
 @pytest.fixture
-def executor(runtime: int) -> Iterator[rt.Executor]:
-    """An executor on the test's runtime."""
-    ex = rt.Executor()
+def executor(ros_domain: int) -> Iterator[SingleThreadedExecutor]:
+    """A SingleThreadedExecutor on the test's private domain."""
+    ex = SingleThreadedExecutor()
     try:
         yield ex
     finally:

@@ -12,13 +12,18 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 
-from dualarm_msgs_util import runtime as rt
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import (
     JointNameError,
-    arrays_to_joint_state_bytes,
-    joint_state_bytes_to_arrays,
+    arrays_to_joint_state,
+    joint_state_to_arrays,
 )
+from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, run_node
+from dualarm_msgs_util.parameters import declare
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 
@@ -26,107 +31,108 @@ from .controller import ControllerCore
 from .gains import load_controller_config
 from .laws import LAWS, make_law
 
-NS = 1_000_000_000
 
+class ControllerNode(Node):
+    """Parameters -> law and ControllerCore; one command per joint state."""
 
-class ControllerNode:
-    def __init__(self, parameter_overrides: dict | None = None,
-                 args: Sequence[str] | None = None) -> None:
-        node = rt.create_node("controller", parameter_overrides=parameter_overrides, args=args)
-        self.node = node
-        p = {name: node.declare_parameter(name, default).value for name, default in (
-            ("law", ""),
-            ("gain_set", ""),
-            ("direction_mode", ""),
-            ("controller_file", "config/controller.yaml"),
-            ("description_file", "config/dualarm.yaml"),
-            ("scenario_file", "config/study_paper.yaml"),
-            ("publish_ros2_control", True),
-        )}
+    def __init__(self, **kwargs) -> None:
+        super().__init__("controller", **kwargs)
+        p = {
+            "law": declare(self, "law", "", f"control law ({', '.join(LAWS)}; '' : the "
+                           "controller file's)", read_only=True),
+            "gain_set": declare(self, "gain_set", "", "gain set of the controller file "
+                                "('' : its default)", read_only=True),
+            "direction_mode": declare(self, "direction_mode", "", "robust | paper "
+                                      "('' : the controller file's)", read_only=True),
+            "controller_file": declare(self, "controller_file", "config/controller.yaml",
+                                       "controller parameters: law, rate, gain sets",
+                                       read_only=True),
+            "description_file": declare(self, "description_file", "config/dualarm.yaml",
+                                        "dual-arm description (the nominal model)",
+                                        read_only=True),
+            "scenario_file": declare(self, "scenario_file", "config/study_paper.yaml",
+                                     "scenario file: the reference trajectory", read_only=True),
+            "publish_ros2_control": declare(self, "publish_ros2_control", True,
+                                            "also publish /<arm>_effort_controller/commands",
+                                            read_only=True),
+        }
         if p["law"] and p["law"] not in LAWS:
-            raise rt.ParameterError(f"controller: parameter 'law' must be one of "
-                                    f"{', '.join(LAWS)}, got {p['law']!r}")
+            raise NodeConfigError(f"controller: parameter 'law' must be one of "
+                                  f"{', '.join(LAWS)}, got {p['law']!r}")
         description = load_description(p["description_file"])
         arms = build_model(description)
         config = load_controller_config(p["controller_file"], arms.n_arms, arms.n_joints,
                                         gain_set=p["gain_set"] or None, law=p["law"] or None,
                                         direction_mode=p["direction_mode"] or None)
         if config.law not in LAWS:
-            raise rt.ParameterError(f"controller: law {config.law!r} from "
-                                    f"{config.source} is not one of {', '.join(LAWS)}")
+            raise NodeConfigError(f"controller: law {config.law!r} from "
+                                  f"{config.source} is not one of {', '.join(LAWS)}")
         timeline = load_timeline(p["scenario_file"], arms.joint_names, description.arm_names)
         self.law = make_law(config.law, arms, config.gains, config.dt_s)
         self.core = ControllerCore(self.law, timeline.reference)
         self.joint_names = arms.joint_names
         self.arm_joints = {
-            arm: list(node.declare_parameter(f"joints.{arm}", names).value)
+            arm: list(declare(self, f"joints.{arm}", names,
+                              f"ros2_control joint order of {arm}'s commands", read_only=True))
             for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
         self.rejected = 0
 
-        self._js = rt.message_type(topics.JOINT_STATES.ros_type)
-        self._array = rt.message_type("std_msgs/msg/Float64MultiArray")
-        self._string = rt.message_type("std_msgs/msg/String")
-        self.pub_cmd = node.create_publisher(self._js, topics.EFFORT_COMMANDS.name,
+        self.pub_cmd = self.create_publisher(JointState, topics.EFFORT_COMMANDS.name,
                                              topics.EFFORT_COMMANDS.qos)
-        self.pub_internals = node.create_publisher(self._js, topics.CONTROLLER_INTERNALS.name,
+        self.pub_internals = self.create_publisher(JointState, topics.CONTROLLER_INTERNALS.name,
                                                    topics.CONTROLLER_INTERNALS.qos)
         self.pub_arms = {}
         if p["publish_ros2_control"]:
             for arm in description.arm_names:
                 spec = topics.ros2_control_topic(arm)
-                self.pub_arms[arm] = node.create_publisher(self._array, spec.name, spec.qos)
-        self.pub_events = node.create_publisher(self._string, topics.STUDY_EVENTS.name,
+                self.pub_arms[arm] = self.create_publisher(Float64MultiArray, spec.name,
+                                                           spec.qos)
+        self.pub_events = self.create_publisher(String, topics.STUDY_EVENTS.name,
                                                 topics.STUDY_EVENTS.qos)
-        info = node.create_publisher(self._string, topics.CONTROLLER_INFO.name,
-                                     topics.CONTROLLER_INFO.qos)
-        info.publish(self._string(data=json.dumps({
+        self.pub_info = self.create_publisher(String, topics.CONTROLLER_INFO.name,
+                                              topics.CONTROLLER_INFO.qos)
+        self.pub_info.publish(String(data=json.dumps({
             "law": config.law, "gain_set": config.gain_set, "rate_hz": config.rate_hz,
             "joints": self.joint_names, "n_arms": arms.n_arms,
             "arms": description.arm_names,
             "signals": list(self.law.internal_names) + ["q_d"]})))
         self._index = {n: i for i, n in enumerate(self.joint_names)}
-        # raw: states are read and commands written as CDR bytes (the lockstep hot path)
-        node.create_subscription(self._js, topics.JOINT_STATES.name, self._on_state,
-                                 topics.JOINT_STATES.qos, raw=True)
-        node.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "
+        self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_state,
+                                 topics.JOINT_STATES.qos)
+        self.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "
                                f"{len(self.joint_names)} joints")
 
-    def _on_state(self, data: bytes) -> None:
+    def _on_state(self, msg: JointState) -> None:
         try:
-            q, dq, _, stamp_ns = joint_state_bytes_to_arrays(data, self.joint_names)
+            q, dq, _, stamp_ns = joint_state_to_arrays(msg, self.joint_names)
         except JointNameError as exc:
             self.rejected += 1
-            self.node.get_logger().warning(f"ignored joint state: {exc}",
+            self.get_logger().warning(f"ignored joint state: {exc}",
                                            throttle_duration_sec=1.0)
             return
         out = self.core.on_state(q, dq, stamp_ns)
-        self.pub_cmd.publish(arrays_to_joint_state_bytes(self.joint_names, None, None,
-                                                         out.torque_nm, stamp_ns))
+        self.pub_cmd.publish(arrays_to_joint_state(JointState, self.joint_names, None, None,
+                                                   out.torque_nm, stamp_ns))
         for arm, pub in self.pub_arms.items():
-            pub.publish(self._array(data=[float(out.torque_nm[self._index[j]])
-                                          for j in self.arm_joints[arm]]))
+            pub.publish(Float64MultiArray(data=[float(out.torque_nm[self._index[j]])
+                                                for j in self.arm_joints[arm]]))
         if out.repeated:
             return
         names, values = topics.pack_signal_array(out.signals, self.joint_names)
-        self.pub_internals.publish(arrays_to_joint_state_bytes(names, values, stamp_ns=stamp_ns))
+        self.pub_internals.publish(arrays_to_joint_state(JointState, names, values,
+                                                         stamp_ns=stamp_ns))
         if self.core.failure and not self.core.failure_reported:
             self.core.failure_reported = True
-            t_s = stamp_ns / NS
-            self.node.get_logger().error(f"control law failed at t = {t_s:.3f} s: "
+            t_s = stamp_ns / NS_PER_S
+            self.get_logger().error(f"control law failed at t = {t_s:.3f} s: "
                                          f"{self.core.failure}")
-            self.pub_events.publish(self._string(data=json.dumps({
+            self.pub_events.publish(String(data=json.dumps({
                 "event": "controller_failure", "t_s": t_s, "reason": self.core.failure})))
 
 
-def build(parameter_overrides: dict | None = None,
-          args: Sequence[str] | None = None) -> ControllerNode:
-    return ControllerNode(parameter_overrides, args)
-
-
 def main(args: Sequence[str] | None = None) -> None:
-    from dualarm_msgs_util.node_main import run_node
-
-    run_node(lambda: build(), args)
+    """Console entry point `controller` (``ros2 run dualarm_controller controller``)."""
+    run_node(ControllerNode, args)
 
 
 if __name__ == "__main__":

@@ -10,9 +10,11 @@ import sys
 import time
 
 from dualarm_msgs_util.config import ConfigError
+from dualarm_msgs_util.node_main import localhost_discovery
 
 FAULT_MATCH_TIMEOUT_S = 10.0
-FAULT_LINGER_S = 0.5
+#: The node whose parameters hold the fault state.
+SCENARIO_NODE = "/scenario"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="stop after this much sim time (0: until Ctrl-C)")
     up.set_defaults(func=_cmd_up)
 
-    fault = sub.add_parser("fault", help="inject a fault into a running simulator")
+    fault = sub.add_parser("fault", help="set faults on the running graph (the scenario "
+                                         "node's parameters)")
     fault.add_argument("--direction", action="append", default=[], metavar="JOINT=GAIN",
                        help="control-direction gain, e.g. arm1_joint1=-1 (repeatable)")
     fault.add_argument("--wrench", action="append", default=[],
@@ -38,7 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        metavar="JOINT=FV,FC[,EPS]", help="friction of a joint ('default': all)")
     fault.add_argument("--mass-scale", action="append", default=[], metavar="ARM=S")
     fault.add_argument("--at", type=float, default=None,
-                       help="onset in sim seconds (default: now, from /clock)")
+                       help="wait for this sim time (s, from /clock) before setting "
+                            "(default: now)")
     fault.add_argument("--domain-id", type=int, default=None)
     fault.set_defaults(func=_cmd_fault)
 
@@ -53,6 +57,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
                                stop_after_s=args.duration)
     params["controller"]["law"] = args.law
     params["controller"]["publish_ros2_control"] = True
+    localhost_discovery()
     env = dict(os.environ)
     if args.domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(args.domain_id)
@@ -123,31 +128,75 @@ def fault_fields_from_args(args: argparse.Namespace) -> dict:
     return fields
 
 
+def fault_parameters_from_fields(fields: dict, joints: list[str]) -> list[tuple[str, object]]:
+    """`dualarm fault`'s fields as the scenario node's parameters (name, value).
+
+    A friction entry named 'default' applies to every joint in ``joints``.
+    """
+    out: list[tuple[str, object]] = []
+    for joint, gain in fields.get("direction", {}).items():
+        out.append((f"direction.{joint}", float(gain)))
+    for key, entry in fields.get("friction", {}).items():
+        for joint in (joints if key == "default" else [key]):
+            out += [(f"friction.{joint}.{k}", float(v)) for k, v in entry.items()]
+    for arm, entry in fields.get("wrench", {}).items():
+        out += [(f"wrench.{arm}.{k}", [float(x) for x in v]) for k, v in entry.items()]
+    for arm, scale in fields.get("mass_scale", {}).items():
+        out.append((f"mass_scale.{arm}", float(scale)))
+    return out
+
+
 def _cmd_fault(args: argparse.Namespace) -> int:
-    from dualarm_msgs_util import runtime as rt
-    from dualarm_msgs_util import topics
-    from dualarm_sim.faults import encode
+    """Set the scenario node's fault parameters (what `ros2 param set` would do)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from dualarm_msgs_util.node_main import localhost_discovery, spin_until
 
     fields = fault_fields_from_args(args)
-    rt.init(args=[], domain_id=args.domain_id)
+    localhost_discovery()
+    rclpy.init(args=[], domain_id=args.domain_id)
     try:
-        node = rt.create_node("dualarm_fault", parameter_overrides={"use_sim_time": True})
-        string = rt.message_type(topics.FAULTS.ros_type)
-        pub = node.create_publisher(string, topics.FAULTS.name, topics.FAULTS.qos)
-        executor = rt.Executor()
+        node = Node("dualarm_fault", parameter_overrides=[Parameter("use_sim_time",
+                                                                    value=True)])
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        matched = executor.spin_until(lambda: pub.get_subscription_count() > 0,
-                                      FAULT_MATCH_TIMEOUT_S)
-        if not matched:
-            raise ConfigError(topics.FAULTS.name, "",
-                              f"no simulator subscribed within {FAULT_MATCH_TIMEOUT_S:g} s")
-        executor.spin_until(lambda: node.get_clock().now().nanoseconds > 0, 1.0)
-        onset = args.at if args.at is not None else node.get_clock().now().nanoseconds / 1e9
-        text = encode(onset, fields, complete=False, source="manual", phase="manual")
-        pub.publish(string(data=text))
-        executor.spin_until(lambda: False, FAULT_LINGER_S)  # let reliable delivery finish
-        print(f"fault sent for t = {onset:.3f} s: {text}")
+        client = AsyncParameterClient(node, SCENARIO_NODE)
+        if not spin_until(executor, client.services_are_ready, FAULT_MATCH_TIMEOUT_S):
+            raise ConfigError(SCENARIO_NODE, "",
+                              f"no scenario node answered within {FAULT_MATCH_TIMEOUT_S:g} s "
+                              "(is the graph running on this domain?)")
+        listed = _wait(executor, client.list_parameters(["direction"], 1))
+        joints = [n.partition(".")[2] for n in listed.result.names]
+        if args.at is not None:
+            print(f"waiting for sim time {args.at:g} s", file=sys.stderr)
+            spin_until(executor, lambda: node.get_clock().now().nanoseconds / 1e9 >= args.at)
+        params = [Parameter(n, value=v) for n, v in fault_parameters_from_fields(fields,
+                                                                                  joints)]
+        results = _wait(executor, client.set_parameters(params)).results
+        refused = [(p.name, r.reason) for p, r in zip(params, results, strict=True)
+                   if not r.successful]
+        t_s = node.get_clock().now().nanoseconds / 1e9
+        if refused:
+            for name, reason in refused:
+                print(f"dualarm fault: {SCENARIO_NODE} refused {name}: {reason}",
+                      file=sys.stderr)
+            return 2
+        print(f"fault set at t = {t_s:.3f} s: "
+              + ", ".join(f"{p.name} = {p.value}" for p in params))
         executor.shutdown(2.0)
     finally:
-        rt.shutdown()
+        rclpy.try_shutdown()
     return 0
+
+
+def _wait(executor, future):
+    """Spin until a parameter-service future is done; its result."""
+    from dualarm_msgs_util.node_main import spin_until
+
+    if not spin_until(executor, future.done, FAULT_MATCH_TIMEOUT_S):
+        raise ConfigError(SCENARIO_NODE, "", f"no answer within {FAULT_MATCH_TIMEOUT_S:g} s")
+    return future.result()

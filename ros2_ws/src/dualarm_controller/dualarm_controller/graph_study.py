@@ -18,12 +18,19 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from dualarm_msgs_util import runtime as rt
+import rclpy
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import resolve_path
-from dualarm_msgs_util.joint_io import joint_state_bytes_to_arrays
-from dualarm_msgs_util.runtime import cdr
+from dualarm_msgs_util.joint_io import joint_state_to_arrays
+from dualarm_msgs_util.node_main import localhost_discovery, spin_until
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
@@ -31,14 +38,9 @@ from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
 NS = 1_000_000_000
 STARTUP_TIMEOUT_S = 60.0
 #: A lockstep step that takes longer than this (wall) means a node died or hung.
-STALL_TIMEOUT_S = 20.0
+STALL_TIMEOUT_S = 5.0
 #: Messages that make one sample: state, command, controller internals, ground truth.
 SAMPLE_PARTS = 4
-#: With the nodes in other processes the collector only observes: it takes what queued
-#: up every this many seconds instead of waking for each of the 4 messages of a step,
-#: leaving the cores to the lockstep loop. Far below what the readers' depth
-#: (QOS_STREAM: 100 samples) holds. Never used when this executor spins the nodes too.
-COLLECT_BATCH_S = 0.001
 
 
 class GraphStudyError(RuntimeError):
@@ -83,6 +85,10 @@ class GraphStudyConfig:
         return load_timeline(self.scenario_file, arms.joint_names, desc.arm_names)
 
 
+def _stamp_ns(msg: JointState) -> int:
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
 class StudyCollector:
     """A node that watches the graph, feeds a RunAssembler and declares divergence."""
 
@@ -96,35 +102,32 @@ class StudyCollector:
         self.limits = limits or DivergenceLimits()
         self.expected = int(round(self.timeline.duration_s * config.rate_hz))
         self.period_ns = period_ns_of(config.rate_hz)
-        self.node = rt.create_node("study_collector")
+        self.node = Node("study_collector")
         self.last_stamp_ns = -1
         self.last_progress_wall = time.monotonic()
         self._parts: dict[int, int] = {}
         self.complete = 0
-        js = rt.message_type(topics.JOINT_STATES.ros_type)
-        string = rt.message_type("std_msgs/msg/String")
-        self.pub_events = self.node.create_publisher(string, topics.STUDY_EVENTS.name,
+        self.pub_events = self.node.create_publisher(String, topics.STUDY_EVENTS.name,
                                                      topics.STUDY_EVENTS.qos)
-        self._string = string
-        sub = self.node.create_subscription
-        # JointStates come raw and are read straight into arrays: the collector shares the
-        # machine with the nodes, so its CPU time slows the lockstep loop down.
-        sub(js, topics.JOINT_STATES.name, self._on_state, topics.JOINT_STATES.qos, raw=True)
-        sub(js, topics.EFFORT_COMMANDS.name, self._on_command, topics.EFFORT_COMMANDS.qos,
-            raw=True)
-        sub(js, topics.CONTROLLER_INTERNALS.name, self._on_internals,
-            topics.CONTROLLER_INTERNALS.qos, raw=True)
-        sub(js, topics.GROUND_TRUTH.name, self._on_truth, topics.GROUND_TRUTH.qos, raw=True)
-        sub(string, topics.FAULTS.name, lambda m: self.assembler.add_fault(m.data),
-            topics.FAULTS.qos)
-        sub(string, topics.STUDY_EVENTS.name, lambda m: self.assembler.add_event(m.data),
-            topics.STUDY_EVENTS.qos)
+        # Keep-all readers: a sample the collector has not taken yet is never overwritten
+        # (with keep-last, falling 100 samples behind lost samples and the run never
+        # completed; the simulator's last state was then reported as a stall).
+        def sub(msg_type, spec, callback) -> None:
+            self.node.create_subscription(msg_type, spec.name, callback,
+                                          topics.with_history(spec.qos, HistoryPolicy.KEEP_ALL))
+
+        sub(JointState, topics.JOINT_STATES, self._on_state)
+        sub(JointState, topics.EFFORT_COMMANDS, self._on_command)
+        sub(JointState, topics.CONTROLLER_INTERNALS, self._on_internals)
+        sub(JointState, topics.GROUND_TRUTH, self._on_truth)
+        sub(String, topics.FAULTS, lambda m: self.assembler.add_fault(m.data))
+        sub(String, topics.STUDY_EVENTS, lambda m: self.assembler.add_event(m.data))
         # Latched, so a recorder's bag knows the study's length even if it ends early.
-        self.pub_events.publish(string(data=json.dumps(
+        self.pub_events.publish(String(data=json.dumps(
             {"event": "started", "t_s": 0.0, "duration_s": self.timeline.duration_s})))
 
-    def _on_state(self, data: bytes) -> None:
-        q, dq, _, stamp = joint_state_bytes_to_arrays(data, self.joint_names)
+    def _on_state(self, msg: JointState) -> None:
+        q, dq, _, stamp = joint_state_to_arrays(msg, self.joint_names)
         if stamp in self.assembler.states:
             return
         self.assembler.add_state(stamp, q, dq)
@@ -137,20 +140,19 @@ class StudyCollector:
             if reason is not None:
                 event = {"event": "diverged", "t_s": stamp / NS, "reason": reason}
                 self.assembler.add_event(json.dumps(event))
-                self.pub_events.publish(self._string(data=json.dumps(event)))
+                self.pub_events.publish(String(data=json.dumps(event)))
 
-    def _on_command(self, data: bytes) -> None:
-        _, _, effort, stamp = joint_state_bytes_to_arrays(data, self.joint_names,
-                                                          require=("effort",))
+    def _on_command(self, msg: JointState) -> None:
+        _, _, effort, stamp = joint_state_to_arrays(msg, self.joint_names, require=("effort",))
         if stamp not in self.assembler.commands:
             self.assembler.add_command(stamp, effort)
             self._count(stamp)
 
-    def _on_internals(self, data: bytes) -> None:
-        names, position, _, _, stamp, _ = cdr.decode_joint_state_arrays(data)
+    def _on_internals(self, msg: JointState) -> None:
+        stamp = _stamp_ns(msg)
         if stamp not in self.assembler.internals:
             self.assembler.add_internals(stamp, topics.unpack_signals(
-                names, position, self.joint_names))
+                msg.name, msg.position, self.joint_names))
             self._count(stamp)
 
     def _count(self, stamp: int) -> None:
@@ -160,12 +162,19 @@ class StudyCollector:
         if seen == SAMPLE_PARTS:
             self.complete += 1
 
-    def _on_truth(self, data: bytes) -> None:
-        names, position, _, _, stamp, _ = cdr.decode_joint_state_arrays(data)
+    def _on_truth(self, msg: JointState) -> None:
+        stamp = _stamp_ns(msg)
         if stamp not in self.assembler.truth:
             self.assembler.add_truth(stamp, topics.unpack_signals(
-                names, position, self.joint_names))
+                msg.name, msg.position, self.joint_names))
             self._count(stamp)
+
+    def received(self) -> str:
+        """What arrived so far, per part of a sample (names what a stall is missing)."""
+        a = self.assembler
+        return (f"{self.complete} of {self.expected} samples complete; received "
+                f"{len(a.states)} states, {len(a.commands)} commands, {len(a.internals)} "
+                f"internals, {len(a.truth)} ground truths")
 
     @property
     def sim_time_s(self) -> float:
@@ -179,16 +188,13 @@ class StudyCollector:
         return self.complete >= self.expected
 
 
-def _spin_collector(executor: rt.Executor, collector: StudyCollector,
+def _spin_collector(executor: Executor, collector: StudyCollector,
                     progress: Callable[[float], None] | None, what: str,
-                    alive: Callable[[], str | None] = lambda: None,
-                    batch_s: float = 0.0) -> None:
+                    alive: Callable[[], str | None] = lambda: None) -> None:
     started = time.monotonic()
     last_report = -1.0
     while not collector.finished():
         executor.spin_once(0.05)
-        if batch_s:
-            time.sleep(batch_s)
         now = time.monotonic()
         problem = alive()
         if problem:
@@ -198,7 +204,8 @@ def _spin_collector(executor: rt.Executor, collector: StudyCollector,
                                   "is the simulator running on this domain?")
         if collector.last_stamp_ns >= 0 and now - collector.last_progress_wall > STALL_TIMEOUT_S:
             raise GraphStudyError(f"{what}: the graph stopped at t = {collector.sim_time_s:.2f}"
-                                  f" s (no new state for {STALL_TIMEOUT_S:g} s)")
+                                  f" s (no new state for {STALL_TIMEOUT_S:g} s; "
+                                  f"{collector.received()})")
         if progress is not None and collector.sim_time_s - last_report >= 0.5:
             last_report = collector.sim_time_s
             progress(collector.sim_time_s)
@@ -207,12 +214,12 @@ def _spin_collector(executor: rt.Executor, collector: StudyCollector,
                  else collector.assembler.diverged_at_s)
 
 
-def _start_recorder(executor: rt.Executor, bag_dir: Path | None):
+def _start_recorder(executor: Executor, bag_dir: Path | None):
     if bag_dir is None:
         return None
     from dualarm_msgs_util.bag import Recorder
 
-    node = rt.create_node("recorder")
+    node = Node("recorder")
     executor.add_node(node)
     return Recorder(node, bag_dir)
 
@@ -225,8 +232,9 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
 
     from . import controller_node
 
-    rt.init(args=[], domain_id=domain_id)
-    executor = rt.Executor()
+    localhost_discovery()
+    rclpy.init(args=[], domain_id=domain_id)
+    executor = SingleThreadedExecutor()
     recorder = None
     try:
         config = _with_subscribers(config, bag_dir)
@@ -234,11 +242,10 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
         collector = StudyCollector(config)
         executor.add_node(collector.node)
         recorder = _start_recorder(executor, bag_dir)
-        wrappers = [scenario_node.build(params["scenario"]),
-                    controller_node.build(params["controller"]),
-                    simulator_node.build(params["simulator"])]
-        for w in wrappers:
-            executor.add_node(w.node)
+        for node_class, name in ((scenario_node.ScenarioNode, "scenario"),
+                                 (controller_node.ControllerNode, "controller"),
+                                 (simulator_node.SimulatorNode, "simulator")):
+            executor.add_node(node_class(parameter_overrides=overrides(params[name])))
         _spin_collector(executor, collector, progress, f"in-process study ({config.law})")
         _drain(executor, recorder, collector)
         return collector
@@ -246,7 +253,7 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
         if recorder is not None:
             recorder.close()
         executor.shutdown(5.0)
-        rt.shutdown()
+        rclpy.try_shutdown()
 
 
 def _with_subscribers(config: GraphStudyConfig, bag_dir: Path | None) -> GraphStudyConfig:
@@ -254,12 +261,12 @@ def _with_subscribers(config: GraphStudyConfig, bag_dir: Path | None) -> GraphSt
                                "state_subscribers": 3 if bag_dir is not None else 2})
 
 
-def _drain(executor: rt.Executor, recorder, collector: StudyCollector) -> None:
+def _drain(executor: Executor, recorder, collector: StudyCollector) -> None:
     """Let the recorder take what the collector has seen before the bag is closed."""
     if recorder is None:
         return
     wanted = len(collector.assembler.states)
-    executor.spin_until(lambda: recorder.counts.get(topics.JOINT_STATES.name, 0) >= wanted
+    spin_until(executor, lambda: recorder.counts.get(topics.JOINT_STATES.name, 0) >= wanted
                         and recorder.counts.get(topics.GROUND_TRUTH.name, 0)
                         >= len(collector.assembler.truth), 10.0)
 
@@ -277,6 +284,11 @@ NODE_PROCESSES = (
 )
 
 
+def overrides(parameters: dict) -> list[Parameter]:
+    """A node's parameters as rclpy overrides ('' keeps the node's default)."""
+    return [Parameter(k, value=v) for k, v in parameters.items() if v != ""]
+
+
 def ros_args(parameters: dict) -> list[str]:
     args = ["--ros-args"]
     for key, value in parameters.items():
@@ -291,6 +303,7 @@ def ros_args(parameters: dict) -> list[str]:
 
 def start_node_processes(config: GraphStudyConfig, domain_id: int,
                          log_dir: Path | None = None) -> list[tuple[str, subprocess.Popen]]:
+    localhost_discovery()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     params = config.node_parameters()
     procs = []
@@ -320,8 +333,9 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
                       log_dir: Path | None = None,
                       bag_dir: Path | None = None) -> StudyCollector:
     """Each node in its own process (through its entry point); collector and recorder here."""
-    rt.init(args=[], domain_id=domain_id)
-    executor = rt.Executor()
+    localhost_discovery()
+    rclpy.init(args=[], domain_id=domain_id)
+    executor = SingleThreadedExecutor()
     procs: list[tuple[str, subprocess.Popen]] = []
     recorder = None
     try:
@@ -339,8 +353,7 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
                     return f"the {name} node exited with status {code}{hint}"
             return None
 
-        _spin_collector(executor, collector, progress, f"study ({config.law})", alive,
-                        COLLECT_BATCH_S)
+        _spin_collector(executor, collector, progress, f"study ({config.law})", alive)
         _drain(executor, recorder, collector)
         return collector
     finally:
@@ -348,7 +361,7 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
         if recorder is not None:
             recorder.close()
         executor.shutdown(5.0)
-        rt.shutdown()
+        rclpy.try_shutdown()
 
 
 def default_domain_id() -> int:
@@ -443,9 +456,22 @@ def graph_study(
         samples[name] = run
     assert config is not None and phases is not None
     metrics["meta"] = study_meta(setup, config, time.perf_counter() - started, controllers)
-    metrics["meta"]["graph"] = {"backend": rt.backend_name(), "domain_id": domain,
+    metrics["meta"]["graph"] = {"rclpy": _rclpy_version(),
+                                "rmw": rclpy.get_rmw_implementation_identifier(),
+                                "domain_id": domain,
                                 "processes": "in-process" if in_process else "one per node"}
     write_outputs(metrics, out)
     if figures:
         write_figures(samples, phases, out)
     return metrics
+
+
+def _rclpy_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    for dist in ("ros-jazzy-rclpy", "ros-rclpy"):
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            continue
+    return "system"

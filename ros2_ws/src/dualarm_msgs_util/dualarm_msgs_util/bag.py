@@ -13,12 +13,13 @@ Record timestamps are **sim time**: the header stamp for messages that have one
 `/clock` sample the recorder took before it (0 before the first one): the fault
 schedule, `/controller/info`, `/study/events` and Float64MultiArray commands.
 
-No middleware or matplotlib is imported at module level beyond the runtime, so nodes
-may import this module cheaply.
+Only rclpy's QoS types and rosbags are imported at module level (no matplotlib), so
+nodes may import this module cheaply.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sqlite3
@@ -36,12 +37,11 @@ from rosbags.interfaces import QosTime as RbTime
 from rosbags.rosbag2 import CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.base import Nodetype
 
-from . import runtime as rt
 from . import topics as tp
-from .runtime.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from .runtime.typesys import typestore
+from .topics import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Jazzy's rosbag2 metadata version (offered_qos_profiles as a YAML sequence).
 METADATA_VERSION = 9
@@ -60,6 +60,12 @@ _MCAP_MESSAGE = struct.Struct("<BQHIQQ")
 _MCAP_OP_MESSAGE = 0x05
 _MCAP_MESSAGE_FIELDS_BYTES = 2 + 4 + 8 + 8
 _MCAP_CHUNK_BYTES = 2**20
+
+
+@functools.lru_cache(maxsize=1)
+def typestore() -> Any:
+    """rosbags' store of every ROS 2 Jazzy message definition (schemas, hashes, CDR)."""
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 class BagError(OSError):
@@ -85,7 +91,7 @@ def profile_from_rosbags(qos: Qos) -> QoSProfile:
     """A recorded offered profile back as ours (for the replayer's publishers)."""
     history = HistoryPolicy.KEEP_ALL if qos.history == QosHistory.KEEP_ALL else \
         HistoryPolicy.KEEP_LAST
-    return QoSProfile(
+    return tp.QoSProfile(
         depth=max(1, int(qos.depth)), history=history,
         reliability=ReliabilityPolicy.BEST_EFFORT if qos.reliability ==
         QosReliability.BEST_EFFORT else ReliabilityPolicy.RELIABLE,
@@ -195,7 +201,7 @@ def stamp_reader(ros_type: str) -> Callable[[bytes], int] | None:
 def recorder_qos(qos: QoSProfile) -> QoSProfile:
     """The contract's reliability and durability (so every writer matches) with KEEP_ALL
     history: a reliable keep-all reader never drops a sample the writer sent."""
-    return qos.with_(history=HistoryPolicy.KEEP_ALL)
+    return tp.with_history(qos, HistoryPolicy.KEEP_ALL)
 
 
 def topic_spec(name: str, arms: Sequence[str] = ()) -> tp.TopicSpec:
@@ -269,7 +275,7 @@ class Recorder:
                 self.counts[name] += 1
 
         sub = self._node.create_subscription(
-            rt.message_type(spec.ros_type), spec.name, on_sample, recorder_qos(spec.qos),
+            tp.message_class(spec.ros_type), spec.name, on_sample, recorder_qos(spec.qos),
             raw=True)
         self._subs.append(sub)
         if connection is not None:

@@ -1,19 +1,18 @@
 """sensor_msgs/JointState <-> numpy, always by joint name, never by message order.
 
-Pure helpers (no middleware): they work on rclpy messages and on the Cyclone
-backend's generated classes alike. The caller's ``joint_names`` fix the vector
-order (arm1 joints then arm2 joints in this project).
+Pure helpers (no middleware calls): they take and build rclpy (rosidl) messages.
+The caller's ``joint_names`` fix the vector order (arm1 joints then arm2 joints in
+this project).
 """
 
 from __future__ import annotations
 
 import functools
+from array import array
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from .runtime import cdr
 
 _NS = 1_000_000_000
 
@@ -59,25 +58,6 @@ def joint_state_to_arrays(
     stamp = msg.header.stamp
     return _by_name(tuple(msg.name), (msg.position, msg.velocity, msg.effort),
                     int(stamp.sec) * _NS + int(stamp.nanosec), joint_names, require, allow_extra)
-
-
-def joint_state_bytes_to_arrays(
-    data: bytes,
-    joint_names: Sequence[str],
-    *,
-    require: Sequence[str] = ("position", "velocity"),
-    allow_extra: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """``joint_state_to_arrays`` of a JointState's CDR bytes (a ``raw=True`` subscription).
-
-    Same checks and results, without building a message object (the hot loop's path).
-    """
-    try:
-        names, position, velocity, effort, stamp_ns, _ = cdr.decode_joint_state_arrays(data)
-    except cdr.CdrError as exc:
-        raise JointNameError(f"malformed JointState: {exc}") from None
-    return _by_name(names, (position, velocity, effort), stamp_ns, joint_names, require,
-                    allow_extra)
 
 
 def _by_name(names: tuple[str, ...], fields: tuple[Any, Any, Any], stamp_ns: int,
@@ -126,17 +106,6 @@ def _order(names: tuple[str, ...], joint_names: tuple[str, ...], allow_extra: bo
     return order
 
 
-def _vector(name: str, values: Any, n: int) -> list[float]:
-    if values is None:
-        return []
-    arr = np.asarray(values, dtype=np.float64).reshape(-1)
-    if arr.shape != (n,):
-        raise JointNameError(f"{name} has {arr.size} values for {n} joint names")
-    if not np.all(np.isfinite(arr)):
-        raise JointNameError(f"{name} has non-finite values: {arr.tolist()}")
-    return arr.tolist()
-
-
 def arrays_to_joint_state(
     msg_type: type,
     names: Sequence[str],
@@ -146,42 +115,26 @@ def arrays_to_joint_state(
     stamp_ns: int = 0,
     frame_id: str = "",
 ) -> Any:
-    """Build a JointState of ``msg_type`` (rclpy or Cyclone class); None vectors stay empty."""
-    names = [str(n) for n in names]
-    _index(names)
-    if stamp_ns < 0:
-        raise ValueError(f"stamp_ns must be >= 0, got {stamp_ns}")
-    msg = msg_type()
-    sec, nsec = divmod(int(stamp_ns), _NS)
-    msg.header.stamp.sec = sec
-    msg.header.stamp.nanosec = nsec
-    msg.header.frame_id = frame_id
-    msg.name = names
-    msg.position = _vector("q", q, len(names))
-    msg.velocity = _vector("dq", dq, len(names))
-    msg.effort = _vector("effort", effort, len(names))
-    return msg
+    """Build a ``msg_type`` (sensor_msgs/JointState) message; None vectors stay empty.
 
-
-def arrays_to_joint_state_bytes(
-    names: Sequence[str],
-    q: Any,
-    dq: Any = None,
-    effort: Any = None,
-    stamp_ns: int = 0,
-    frame_id: str = "",
-) -> bytes:
-    """``arrays_to_joint_state`` straight to CDR bytes (publishable on either backend).
-
-    Same checks; the bytes equal those of the message it would build, without building it.
+    Vectors go in as ``array('d')``, the type rosidl keeps them in, so building a
+    message costs one copy per field. Raises JointNameError for a duplicate name, a
+    wrong length or a non-finite value, ValueError for a negative stamp.
     """
     key = _checked_names(tuple(names))
     if stamp_ns < 0:
         raise ValueError(f"stamp_ns must be >= 0, got {stamp_ns}")
     n = len(key)
-    return cdr.encode_joint_state_arrays(key, int(stamp_ns), _array("q", q, n),
-                                         _array("dq", dq, n), _array("effort", effort, n),
-                                         frame_id)
+    msg = msg_type()
+    stamp = msg.header.stamp
+    stamp.sec, stamp.nanosec = divmod(int(stamp_ns), _NS)
+    if frame_id:
+        msg.header.frame_id = frame_id
+    msg.name = list(key)
+    msg.position = _doubles("q", q, n)
+    msg.velocity = _doubles("dq", dq, n)
+    msg.effort = _doubles("effort", effort, n)
+    return msg
 
 
 @functools.lru_cache(maxsize=64)
@@ -191,16 +144,15 @@ def _checked_names(names: tuple[Any, ...]) -> tuple[str, ...]:
     return out
 
 
-_EMPTY = np.empty(0)
-
-
-def _array(name: str, values: Any, n: int) -> np.ndarray:
-    """``_vector`` as a float64 array (empty for None), for the byte encoder."""
+def _doubles(name: str, values: Any, n: int) -> array:
+    """A finite float64 vector of length ``n`` as ``array('d')`` (empty for None)."""
+    out = array("d")
     if values is None:
-        return _EMPTY
+        return out
     arr = np.asarray(values, dtype=np.float64).reshape(-1)
     if arr.shape != (n,):
         raise JointNameError(f"{name} has {arr.size} values for {n} joint names")
     if not np.all(np.isfinite(arr)):
         raise JointNameError(f"{name} has non-finite values: {arr.tolist()}")
-    return arr
+    out.frombytes(np.ascontiguousarray(arr).tobytes())
+    return out

@@ -2,39 +2,119 @@
 
 Nodes (`run_node`) and option-driven tools like the recorder (`run_tool`) alike: a
 bad parameter, option or file stops them at start-up with exit status 2 and one
-line naming the culprit, like the `dualarm` command line.
+line naming the culprit, like the `dualarm` command line. SIGINT and SIGTERM shut
+rclpy's context down (rclpy installs those handlers in ``rclpy.init``); the spin
+then ends and the node is destroyed cleanly.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any
 
-from . import runtime as rt
+import rclpy
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterException,
+)
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
 from .config import ConfigError
 
 EXIT_CONFIG = 2
+EXIT_INTERRUPTED = 130
 ROS_ARGS = "--ros-args"
+NS_PER_S = 1_000_000_000
+DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 
-def run_node(build: Callable[[], Any], args: Sequence[str] | None = None) -> None:
-    """Start the middleware with `args` (default sys.argv), build the node, spin it."""
+class NodeConfigError(ValueError):
+    """A node cannot start with the parameters it was given; the message names which."""
+
+
+#: What a node's constructor raises for bad input: reported in one line, exit 2.
+STARTUP_ERRORS: tuple[type[BaseException], ...] = (
+    ConfigError, NodeConfigError, ParameterException, InvalidParameterTypeException,
+    InvalidParameterValueException, ValueError, OSError)
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (rcl errors carry a long trace)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def init_rclpy(args: Sequence[str] | None, domain_id: int | None = None,
+               signals: SignalHandlerOptions = SignalHandlerOptions.ALL) -> None:
+    """``rclpy.init``; malformed ROS arguments become NodeConfigError.
+
+    ``signals``: NO for a tool that handles SIGINT/SIGTERM itself (stop_on_signals).
+    """
     try:
-        rt.init(args=list(args) if args is not None else None)
-        wrapper = build()
-    except (ConfigError, rt.ParameterError, rt.BackendError, ValueError, OSError) as exc:
-        sys.stderr.write(f"error: {str(exc).splitlines()[0] if str(exc) else exc!r}\n")
-        rt.shutdown()
+        rclpy.init(args=None if args is None else list(args), domain_id=domain_id,
+                   signal_handler_options=signals)
+    except RuntimeError as exc:  # rclpy's RCLError/UnknownROSArgsError derive from it
+        raise NodeConfigError(f"invalid ROS arguments: {first_line(exc)}") from exc
+
+
+def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> None:
+    """Start rclpy with `args` (default sys.argv), build the node, spin until stopped."""
+    node = None
+    try:
+        init_rclpy(args)
+        node = build()
+        rclpy.spin(node)
+    except STARTUP_ERRORS as exc:
+        if node is not None:
+            raise
+        sys.stderr.write(f"error: {first_line(exc)}\n")
+        rclpy.try_shutdown()
         sys.exit(EXIT_CONFIG)
-    except KeyboardInterrupt:
-        rt.shutdown()
-        sys.exit(130)
-    rt.spin(wrapper.node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def localhost_discovery() -> None:
+    """Keep DDS discovery on this machine unless the caller chose otherwise.
+
+    Set before ``rclpy.init`` by everything this project starts itself (studies,
+    ``dualarm up``, tests, benchmarks); child processes inherit it. Widening discovery
+    is an explicit opt-in: export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET.
+    """
+    os.environ.setdefault(DISCOVERY_RANGE_ENV, "LOCALHOST")
+
+
+def spin_until(executor: Executor, predicate: Callable[[], bool],
+               timeout_s: float | None = None, poll_s: float = 0.05) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds (True) or ``timeout_s`` passes (False).
+
+    Returns quietly when the context is shut down (SIGINT through rclpy's handler).
+    """
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while not predicate():
+        if not executor.context.ok():
+            return predicate()
+        left = poll_s if deadline is None else min(poll_s, deadline - time.monotonic())
+        if left <= 0:
+            return predicate()
+        try:
+            executor.spin_once(timeout_sec=left)
+        except ExternalShutdownException:
+            return predicate()
+    return True
 
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -58,7 +138,7 @@ def run_tool(prog: str, description: str,
     try:
         return run(args, ros_args)
     except (ConfigError, ValueError, OSError) as exc:
-        sys.stderr.write(f"{prog}: error: {str(exc).splitlines()[0]}\n")
+        sys.stderr.write(f"{prog}: error: {first_line(exc)}\n")
         return EXIT_CONFIG
 
 
@@ -67,7 +147,12 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[threading.Event]:
-    """An Event that SIGINT/SIGTERM set while inside; the old handlers come back on exit."""
+    """An Event that SIGINT/SIGTERM set while inside; the old handlers come back on exit.
+
+    For tools that own their loop (recorder, replayer): call ``rclpy.init`` with
+    ``signal_handler_options=SignalHandlerOptions.NO`` inside, so rclpy leaves these
+    handlers alone and the loop decides how to finish (a bag must be closed).
+    """
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in STOP_SIGNALS}
     try:

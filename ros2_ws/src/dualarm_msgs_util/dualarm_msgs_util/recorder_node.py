@@ -15,11 +15,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from . import runtime as rt
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
 from . import topics as tp
 from .bag import DEFAULT_STORAGE, STORAGES, Recorder, topic_spec
 from .config import ConfigError, node_parameters, resolve_path
-from .node_main import ignore_stop_signals, run_tool, stop_on_signals
+from .node_main import (
+    ignore_stop_signals,
+    init_rclpy,
+    run_tool,
+    stop_on_signals,
+)
 
 NODE_NAME = "recorder"
 DEFAULT_DESCRIPTION = "config/dualarm.yaml"
@@ -73,13 +82,13 @@ def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     specs = selected_topics(args.topics, description_arms(args.description))
     out = Path(args.out or f"bags/{time.strftime('%Y%m%d-%H%M%S')}")
     with stop_on_signals() as stop:
-        rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
+        init_rclpy([sys.argv[0], *ros_args], args.domain_id, SignalHandlerOptions.NO)
         recorder = None
         executor = None
         try:
-            node = rt.create_node(NODE_NAME)
+            node = Node(NODE_NAME)
             recorder = Recorder(node, out, specs, args.storage)
-            executor = rt.Executor()
+            executor = SingleThreadedExecutor()
             executor.add_node(node)
             print(f"recording {len(specs)} topics to {out} ({args.storage}); stop with Ctrl-C",
                   file=sys.stderr, flush=True)
@@ -99,7 +108,7 @@ def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
             finally:
                 if executor is not None:
                     executor.shutdown(SPIN_S * 10)
-                rt.shutdown()
+                rclpy.try_shutdown()
     return 0
 
 

@@ -21,11 +21,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from . import runtime as rt
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
 from . import topics as tp
 from .bag import NS_PER_S, BagContents, read_bag, stamp_reader, topic_spec
-from .node_main import run_tool, stop_on_signals
-from .runtime.qos import HistoryPolicy, QoSProfile
+from .node_main import init_rclpy, run_tool, spin_until, stop_on_signals
+from .topics import HistoryPolicy, QoSProfile
 
 NODE_NAME = "replayer"
 SPIN_S = 0.05
@@ -57,10 +62,8 @@ def _known_spec(name: str) -> tp.TopicSpec | None:
 
 
 def _flush(pub: Any, timeout_s: float) -> None:
-    """Wait until matched reliable readers acknowledged everything (Cyclone backend)."""
-    writer = getattr(pub, "_writer", None)
-    if writer is not None and hasattr(writer, "wait_for_acks"):
-        writer.wait_for_acks(int(timeout_s * NS_PER_S))
+    """Wait until matched reliable readers acknowledged everything."""
+    pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * NS_PER_S)))
 
 
 class Replayer:
@@ -94,14 +97,15 @@ class Replayer:
             qos = spec.qos if spec is not None and spec.ros_type == info.ros_type else \
                 (info.qos or QoSProfile())
             self.publishers[name] = node.create_publisher(
-                rt.message_type(info.ros_type), name, qos.with_(history=HistoryPolicy.KEEP_ALL))
+                tp.message_class(info.ros_type), name,
+                tp.with_history(qos, HistoryPolicy.KEEP_ALL))
         wanted = set(self.topics)
         self.messages = sorted(((n, t, d) for n, t, d in contents.messages if n in wanted),
                                key=lambda m: (m[1], _order(m[0])))
         self._answered: set[int] = set()
         self._answer_stamp = stamp_reader(tp.EFFORT_COMMANDS.ros_type)
         self._answers = node.create_subscription(
-            rt.message_type(tp.EFFORT_COMMANDS.ros_type), tp.EFFORT_COMMANDS.name,
+            tp.message_class(tp.EFFORT_COMMANDS.ros_type), tp.EFFORT_COMMANDS.name,
             self._on_answer, tp.EFFORT_COMMANDS.qos, raw=True) if lockstep else None
 
     def _on_answer(self, data: bytes) -> None:
@@ -118,7 +122,7 @@ class Replayer:
 
     def wait_for_subscribers(self, executor: Any, timeout_s: float) -> bool:
         """Spin until subscribers_ready() or the timeout; returns whether they are."""
-        return bool(executor.spin_until(self.subscribers_ready, timeout_s))
+        return spin_until(executor, self.subscribers_ready, timeout_s)
 
     def _publish(self, name: str, data: bytes) -> None:
         self.publishers[name].publish(data)
@@ -154,8 +158,8 @@ class Replayer:
             self._publish(name, data)
             if name != tp.JOINT_STATES.name:
                 continue
-            if not executor.spin_until(lambda t=t_ns: t in self._answered or stop(),
-                                       timeout_s) and not stop():
+            if not spin_until(executor, lambda t=t_ns: t in self._answered or stop(),
+                              timeout_s) and not stop():
                 raise ReplayError(
                     f"no {tp.EFFORT_COMMANDS.name} answered the {tp.JOINT_STATES.name} "
                     f"stamped {t_ns / NS_PER_S:.3f} s within {timeout_s:g} s "
@@ -209,12 +213,12 @@ def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Replay a bag until its end, SIGINT/SIGTERM or a lockstep timeout."""
     contents = read_bag(args.bag, args.topics)
     with stop_on_signals() as stop:
-        rt.init(args=[sys.argv[0], *ros_args], domain_id=args.domain_id)
+        init_rclpy([sys.argv[0], *ros_args], args.domain_id, SignalHandlerOptions.NO)
         executor = None
         try:
-            node = rt.create_node(NODE_NAME)
+            node = Node(NODE_NAME)
             replayer = Replayer(node, contents, args.topics, args.lockstep)
-            executor = rt.Executor()
+            executor = SingleThreadedExecutor()
             executor.add_node(node)
             if not replayer.wait_for_subscribers(executor, args.wait):
                 if args.lockstep:
@@ -233,7 +237,7 @@ def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
         finally:
             if executor is not None:
                 executor.shutdown(SPIN_S * 10)
-            rt.shutdown()
+            rclpy.try_shutdown()
     return 0
 
 

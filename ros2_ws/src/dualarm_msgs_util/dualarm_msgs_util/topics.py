@@ -7,12 +7,12 @@ rename cannot leave one of them behind. Types are common_interfaces only.
 from __future__ import annotations
 
 import functools
+import importlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from .runtime.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 
 @dataclass(frozen=True)
@@ -25,15 +25,20 @@ class TopicSpec:
 
 #: Lockstep needs every sample: reliable and deep enough that nothing is dropped.
 QOS_STREAM = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST)
+                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 #: The fault schedule: late joiners (a simulator started later, the recorder) get it all.
 QOS_FAULTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Our /clock writer is reliable so lockstep runs are deterministic; ROS 2 readers
 #: (best effort) still match it.
-QOS_CLOCK_WRITER = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+QOS_CLOCK_WRITER = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                              history=HistoryPolicy.KEEP_LAST,
+                              durability=DurabilityPolicy.VOLATILE)
 #: ros2_control's effort controllers use the system default: reliable, keep-last 1.
-QOS_ROS2_CONTROL = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+QOS_ROS2_CONTROL = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                              history=HistoryPolicy.KEEP_LAST,
+                              durability=DurabilityPolicy.VOLATILE)
 
 CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QOS_CLOCK_WRITER,
                   "simulation time, published by the simulator before each state")
@@ -68,6 +73,27 @@ def ros2_control_topic(arm: str) -> TopicSpec:
     """`/<arm>_effort_controller/commands`: Float64MultiArray in the `joints` order."""
     return TopicSpec(f"/{arm}_effort_controller/commands", "std_msgs/msg/Float64MultiArray",
                      QOS_ROS2_CONTROL, f"ros2_control effort commands for {arm}")
+
+
+def message_class(ros_type: str) -> type:
+    """The rosidl Python class of ``pkg/msg/Type``, e.g. ``sensor_msgs.msg.JointState``.
+
+    Raises:
+        ValueError: the name is not ``pkg/msg/Type`` or no such message is installed.
+    """
+    pkg, sep, rest = ros_type.partition("/msg/")
+    if not sep or not pkg or not rest or "/" in rest:
+        raise ValueError(f"not a ROS message type name (pkg/msg/Type): {ros_type!r}")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), rest)
+    except (ImportError, AttributeError):
+        raise ValueError(f"message type {ros_type} is not installed") from None
+
+
+def with_history(qos: QoSProfile, history: HistoryPolicy) -> QoSProfile:
+    """A copy of ``qos`` with another history policy (rclpy profiles are mutable)."""
+    return QoSProfile(history=history, depth=qos.depth, reliability=qos.reliability,
+                      durability=qos.durability)
 
 
 GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, GROUND_TRUTH,

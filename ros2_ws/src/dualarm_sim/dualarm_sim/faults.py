@@ -80,17 +80,23 @@ def encode(onset_s: float, fields: dict[str, Any], *, complete: bool, source: st
     return json.dumps(msg, allow_nan=False, separators=(",", ":"))
 
 
-def schedule_messages(timeline: Timeline, joints: list[str], arms: list[str]) -> list[str]:
-    """The scenario node's schedule: the defaults at t = 0, then each phase and each gap."""
+def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
+    """(onset s, phase name, fault state) of the schedule: the defaults at t = 0 (unless a
+    phase starts there), then each phase and each gap after a phase."""
     events: list[tuple[float, str, FaultState]] = [(0.0, "defaults", timeline.defaults)]
     for p in timeline.phases:
         events.append((p.t_start_s, p.name, p.faults))
         nxt = timeline.phase_index(p.t_end_s)
         if p.t_end_s < timeline.duration_s and nxt is None:
             events.append((p.t_end_s, f"after_{p.name}", timeline.defaults))
-    # A phase starting at 0 replaces the defaults event.
     if len(events) > 1 and events[1][0] == 0.0:
         events.pop(0)
+    return events
+
+
+def schedule_messages(timeline: Timeline, joints: list[str], arms: list[str]) -> list[str]:
+    """The scenario node's schedule as fault messages, one per schedule event."""
+    events = schedule_events(timeline)
     count = len(events)
     return [encode(t, fault_fields(s, joints, arms), complete=True, source="scenario",
                    phase=name, index=i, count=count) for i, (t, name, s) in enumerate(events)]

@@ -22,6 +22,8 @@ from dualarm_msgs_util.config import (
 )
 
 FRICTION_DEFAULT_KEY = "default"
+#: A tool force beyond this (N) is no disturbance a 100 N*m arm could meet: refused.
+MAX_TOOL_FORCE_N = 1000.0
 
 
 @dataclass(frozen=True)
@@ -205,7 +207,11 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
             if k not in ("force_n", "torque_nm"):
                 raise entry.error(k, "unknown wrench field (force_n, torque_nm)")
         i = arms.index(arm)
-        wrench[i, :3] = entry.numbers("force_n", [0.0, 0.0, 0.0], length=3)
+        force = entry.numbers("force_n", [0.0, 0.0, 0.0], length=3)
+        if float(np.linalg.norm(force)) > MAX_TOOL_FORCE_N:
+            raise entry.error("force_n", f"|force| = {np.linalg.norm(force):g} N is beyond "
+                                         f"{MAX_TOOL_FORCE_N:g} N")
+        wrench[i, :3] = force
         wrench[i, 3:] = entry.numbers("torque_nm", [0.0, 0.0, 0.0], length=3)
 
     m = f.sub("mass_scale")

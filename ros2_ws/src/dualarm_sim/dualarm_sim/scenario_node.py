@@ -1,63 +1,201 @@
-"""`scenario` node: publishes the fault timeline and announces phases as sim time passes.
+"""`scenario` node: the fault timeline, and the fault state in force as parameters.
 
 The whole schedule goes out at start-up on /scenario/faults (latched), each
 message with its onset time, so the simulator applies every fault at exactly its
-step even in lockstep; the node then logs each phase as /clock reaches it.
+step even in lockstep. The fault state is also this node's parameters, set by the
+schedule as each phase begins (so ``ros2 param get /scenario direction.arm1_joint1``
+shows the fault in force):
+
+    direction.<joint>                      control-direction gain (-1 reversed)
+    friction.<joint>.viscous_nm_s_rad      F_v
+    friction.<joint>.coulomb_nm            F_c
+    friction.<joint>.epsilon_rad_s         tanh smoothing velocity
+    wrench.<arm>.force_n                   [fx, fy, fz] at the tool, world frame (N)
+    wrench.<arm>.torque_nm                 [tx, ty, tz] (N*m)
+    mass_scale.<arm>                       plant mass/inertia factor
+
+A value set by hand (``ros2 param set``, any SetParameters client, `dualarm
+fault`) is validated with the scenario file's own rules, refused with a reason if
+bad, and otherwise sent to the simulator as a partial fault message stamped with the
+current sim time: it acts from the next control period and holds until the next
+scheduled phase.
 """
 
 from __future__ import annotations
 
-import json
+import math
 from collections.abc import Sequence
+from typing import Any
 
-from dualarm_msgs_util import runtime as rt
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.config import ConfigError, Fields
+from dualarm_msgs_util.node_main import NS_PER_S, run_node
+from dualarm_msgs_util.parameters import declare
 
-from .faults import schedule_messages
+from .faults import encode, schedule_events, schedule_messages
 from .model import build_model, load_description
-from .scenario import load_timeline
+from .scenario import FaultState, apply_fault_fields, load_timeline
+
+#: How often (sim s) the node checks whether a scheduled phase has begun.
+ANNOUNCE_PERIOD_S = 0.01
+#: Where a refused parameter value is said to come from.
+PARAMETER_SOURCE = "/scenario parameters"
+_FRICTION_FIELDS = ("viscous_nm_s_rad", "coulomb_nm", "epsilon_rad_s")
+_WRENCH_FIELDS = ("force_n", "torque_nm")
 
 
-class ScenarioNode:
-    def __init__(self, parameter_overrides: dict | None = None,
-                 args: Sequence[str] | None = None) -> None:
-        node = rt.create_node("scenario", parameter_overrides=parameter_overrides, args=args)
-        self.node = node
-        scenario_file = node.declare_parameter("scenario_file", "config/study_paper.yaml").value
-        description_file = node.declare_parameter("description_file",
-                                                  "config/dualarm.yaml").value
+def fault_parameters(state: FaultState, joints: Sequence[str], arms: Sequence[str],
+                     default_mass_scale: Sequence[float]) -> dict[str, Any]:
+    """The parameter names and values that state ``state`` (NaN mass scale: the default)."""
+    out: dict[str, Any] = {}
+    for i, joint in enumerate(joints):
+        out[f"direction.{joint}"] = float(state.direction_gain[i])
+        out[f"friction.{joint}.viscous_nm_s_rad"] = float(state.viscous_nm_s_rad[i])
+        out[f"friction.{joint}.coulomb_nm"] = float(state.coulomb_nm[i])
+        out[f"friction.{joint}.epsilon_rad_s"] = float(state.epsilon_rad_s[i])
+    for i, arm in enumerate(arms):
+        out[f"wrench.{arm}.force_n"] = [float(x) for x in state.wrench_world[i, :3]]
+        out[f"wrench.{arm}.torque_nm"] = [float(x) for x in state.wrench_world[i, 3:]]
+        scale = state.mass_scale[i]
+        out[f"mass_scale.{arm}"] = float(default_mass_scale[i] if math.isnan(scale) else scale)
+    return out
+
+
+def fault_fields_of(values: dict[str, Any], names: Sequence[str]) -> dict[str, Any]:
+    """The fault-message fields that parameters ``names`` belong to, from ``values``.
+
+    A wrench or friction entry is sent whole (every field of that arm or joint), since
+    a message's entry replaces the previous one.
+    """
+    fields: dict[str, Any] = {}
+    for name in names:
+        kind, _, rest = name.partition(".")
+        if kind == "direction":
+            fields.setdefault("direction", {})[rest] = values[name]
+        elif kind == "mass_scale":
+            fields.setdefault("mass_scale", {})[rest] = values[name]
+        elif kind == "friction":
+            joint = rest.rpartition(".")[0]
+            fields.setdefault("friction", {})[joint] = {
+                k: values[f"friction.{joint}.{k}"] for k in _FRICTION_FIELDS}
+        elif kind == "wrench":
+            arm = rest.rpartition(".")[0]
+            fields.setdefault("wrench", {})[arm] = {
+                k: list(values[f"wrench.{arm}.{k}"]) for k in _WRENCH_FIELDS}
+    return fields
+
+
+_DESCRIPTIONS = {
+    "direction": "control-direction gain Pi of {0} (-1: reversed; 0 < |Pi| <= 1)",
+    "viscous_nm_s_rad": "viscous friction F_v of {0} (N*m*s/rad)",
+    "coulomb_nm": "Coulomb friction F_c of {0} (N*m)",
+    "epsilon_rad_s": "tanh smoothing velocity of {0}'s Coulomb friction (rad/s)",
+    "force_n": "force at {0}'s tool, world frame (N)",
+    "torque_nm": "torque at {0}'s tool, world frame (N*m)",
+    "mass_scale": "plant mass/inertia factor of {0} (unknown to the controller)",
+}
+
+
+def _description(name: str) -> str:
+    parts = name.split(".")
+    key = parts[0] if parts[0] in ("direction", "mass_scale") else parts[-1]
+    return _DESCRIPTIONS[key].format(parts[1])
+
+
+class ScenarioNode(Node):
+    """Publishes the schedule, keeps the fault parameters, forwards hand-set faults."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("scenario", **kwargs)
+        scenario_file = declare(self, "scenario_file", "config/study_paper.yaml",
+                                "scenario file: reference and fault phases", read_only=True)
+        description_file = declare(self, "description_file", "config/dualarm.yaml",
+                                   "dual-arm description (joint and arm names)",
+                                   read_only=True)
         description = load_description(description_file)
         arms = build_model(description)
         self.timeline = load_timeline(scenario_file, arms.joint_names, description.arm_names)
-        string = rt.message_type(topics.FAULTS.ros_type)
-        self.pub = node.create_publisher(string, topics.FAULTS.name, topics.FAULTS.qos)
-        self.messages = schedule_messages(self.timeline, arms.joint_names,
-                                          description.arm_names)
+        self.joints = list(arms.joint_names)
+        self.arms = list(description.arm_names)
+        self._default_mass_scale = [a.plant_mass_scale for a in description.arms]
+        self.events = schedule_events(self.timeline)
+        self.messages = schedule_messages(self.timeline, self.joints, self.arms)
+        self._state = self.events[0][2]
+        self._fault_values = self._parameters_of(self._state)
+        for name, value in self._fault_values.items():
+            declare(self, name, value, _description(name))
+        self._scheduling = False
+        self.add_on_set_parameters_callback(self._check_faults)
+        self.add_post_set_parameters_callback(self._forward_faults)
+
+        self.pub = self.create_publisher(String, topics.FAULTS.name, topics.FAULTS.qos)
         for text in self.messages:
-            self.pub.publish(string(data=text))
-        self._onsets = [(json.loads(m)["onset_s"], json.loads(m)["phase"]) for m in self.messages]
-        self._announced = 0
-        node.create_timer(0.01, self._announce)
-        node.get_logger().info(f"published {len(self.messages)} fault phases from "
+            self.pub.publish(String(data=text))
+        self._announced = 1
+        self.create_timer(ANNOUNCE_PERIOD_S, self._announce)
+        self.get_logger().info(f"published {len(self.messages)} fault phases from "
                                f"{self.timeline.source}")
 
+    def _parameters_of(self, state: FaultState) -> dict[str, Any]:
+        return fault_parameters(state, self.joints, self.arms, self._default_mass_scale)
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds / NS_PER_S
+
     def _announce(self) -> None:
-        t = self.node.get_clock().now().nanoseconds / 1e9
-        while self._announced < len(self._onsets) and self._onsets[self._announced][0] <= t:
-            onset, phase = self._onsets[self._announced]
-            self.node.get_logger().info(f"phase '{phase}' from t = {onset:g} s")
+        """As sim time reaches each scheduled phase, show its fault state as parameters."""
+        t = self._now_s()
+        while self._announced < len(self.events) and self.events[self._announced][0] <= t:
+            onset, phase, state = self.events[self._announced]
             self._announced += 1
+            self._state = state
+            self._scheduling = True
+            try:
+                self.set_parameters([Parameter(n, value=v)
+                                     for n, v in self._parameters_of(state).items()])
+            finally:
+                self._scheduling = False
+            self.get_logger().info(f"phase '{phase}' from t = {onset:g} s")
 
+    def _check_faults(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate fault parameters with the scenario file's rules; refuse with a reason."""
+        changed = [p for p in params if p.name in self._fault_values]
+        if not changed:
+            return SetParametersResult(successful=True)
+        values = {**self._fault_values, **{p.name: p.value for p in changed}}
+        fields = fault_fields_of(values, [p.name for p in changed])
+        try:
+            apply_fault_fields(Fields(fields, PARAMETER_SOURCE), self._state, self.joints,
+                               self.arms)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
 
-def build(parameter_overrides: dict | None = None,
-          args: Sequence[str] | None = None) -> ScenarioNode:
-    return ScenarioNode(parameter_overrides, args)
+    def _forward_faults(self, params: list[Parameter]) -> None:
+        """Send a hand-set change to the simulator, from the current sim time on."""
+        names = [p.name for p in params if p.name in self._fault_values]
+        self._fault_values.update({p.name: p.value for p in params if p.name in names})
+        if self._scheduling or not names:
+            return
+        values = self._fault_values
+        fields = fault_fields_of(values, names)
+        self._state = apply_fault_fields(Fields(fields, PARAMETER_SOURCE), self._state,
+                                         self.joints, self.arms)
+        onset = max(self._now_s(), 0.0)
+        self.pub.publish(String(data=encode(onset, fields, complete=False,
+                                            source="parameter", phase="manual")))
+        self.get_logger().info(f"fault set by hand at t = {onset:.3f} s: "
+                               + ", ".join(f"{n} = {values[n]}" for n in names))
 
 
 def main(args: Sequence[str] | None = None) -> None:
-    from dualarm_msgs_util.node_main import run_node
-
-    run_node(lambda: build(), args)
+    """Console entry point `scenario` (``ros2 run dualarm_sim scenario``)."""
+    run_node(ScenarioNode, args)
 
 
 if __name__ == "__main__":

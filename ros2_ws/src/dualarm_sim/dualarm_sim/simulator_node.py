@@ -14,16 +14,25 @@ stays silent for `command_timeout_s`.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
 
-from dualarm_msgs_util import runtime as rt
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import ConfigError
-from dualarm_msgs_util.joint_io import arrays_to_joint_state_bytes
-from dualarm_msgs_util.runtime import cdr
+from dualarm_msgs_util.joint_io import arrays_to_joint_state
+from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, run_node
+from dualarm_msgs_util.parameters import declare
 
 from .faults import decode as decode_fault
 from .model import build_model, load_description
@@ -35,36 +44,51 @@ from .study import period_ns_of
 MODES = ("lockstep", "realtime")
 #: A realtime tick this many periods late resynchronises instead of catching up.
 MAX_CATCH_UP_PERIODS = 10
-NS = 1_000_000_000
+#: The lockstep watchdog looks this often (wall s) whether a state went unanswered.
+LOCKSTEP_WATCH_S = 0.05
+#: Parameters that may change while the node runs; every other one is read-only.
+_TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
+            "stop_after_s")
 
 
-class SimulatorNode:
-    """Parameters -> SimulatorCore, topics wired; `node` is the runtime node."""
+class SimulatorNode(Node):
+    """Parameters -> SimulatorCore, topics wired; the plant itself lives in the core."""
 
-    def __init__(self, parameter_overrides: dict | None = None,
-                 args: Sequence[str] | None = None) -> None:
-        node = rt.create_node("simulator", parameter_overrides=parameter_overrides, args=args)
-        self.node = node
-        p = {name: node.declare_parameter(name, default).value for name, default in (
-            ("description_file", "config/dualarm.yaml"),
-            ("scenario_file", ""),
-            ("mode", "lockstep"),
-            ("rate_hz", 100.0),
-            ("substep_s", 0.001),
-            ("command_timeout_s", 0.1),
-            ("safe_damping_nm_s_rad", 5.0),
-            ("wait_for_scenario", False),
-            ("min_state_subscribers", 1),
-            ("stop_after_s", 0.0),
-            ("republish_period_s", 0.5),
-        )}
+    def __init__(self, **kwargs) -> None:
+        super().__init__("simulator", **kwargs)
+        p = {
+            "description_file": declare(self, "description_file", "config/dualarm.yaml",
+                                        "dual-arm description (arms, URDF, plant errors)",
+                                        read_only=True),
+            "scenario_file": declare(self, "scenario_file", "",
+                                     "scenario file: the start pose q_d(0) ('' : zeros)",
+                                     read_only=True),
+            "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
+            "rate_hz": declare(self, "rate_hz", 100.0, "control rate (Hz)", read_only=True,
+                               low=1.0, high=10000.0),
+            "substep_s": declare(self, "substep_s", 0.001, "physics sub-step (s)",
+                                 read_only=True, low=1e-6, high=1.0),
+            "command_timeout_s": declare(self, "command_timeout_s", 0.1,
+                                         "realtime: apply the safe torque after this long "
+                                         "without a valid command (s)", low=1e-6),
+            "safe_damping_nm_s_rad": declare(self, "safe_damping_nm_s_rad", 5.0,
+                                             "safe torque: -D dq (N*m*s/rad)", low=0.0),
+            "wait_for_scenario": declare(self, "wait_for_scenario", False,
+                                         "lockstep: hold the first state until the whole "
+                                         "fault schedule has arrived", read_only=True),
+            "min_state_subscribers": declare(self, "min_state_subscribers", 1,
+                                             "lockstep: readers of /joint_states to wait for "
+                                             "before the first state", read_only=True, low=0),
+            "stop_after_s": declare(self, "stop_after_s", 0.0,
+                                    "stop stepping at this sim time (0: never)", low=0.0),
+            "republish_period_s": declare(self, "republish_period_s", 0.5,
+                                          "lockstep: re-send an unanswered state after this "
+                                          "long (wall s)", low=1e-3),
+        }
         self.params = p
         if p["mode"] not in MODES:
-            raise rt.ParameterError(f"simulator: parameter 'mode' must be one of "
-                                    f"{', '.join(MODES)}, got {p['mode']!r}")
-        for key in ("rate_hz", "substep_s", "command_timeout_s", "republish_period_s"):
-            if not p[key] > 0:
-                raise rt.ParameterError(f"simulator: parameter '{key}' must be > 0")
+            raise NodeConfigError(f"simulator: parameter 'mode' must be one of "
+                                  f"{', '.join(MODES)}, got {p['mode']!r}")
         description = load_description(p["description_file"])
         arms = build_model(description, plant=True)
         q0 = np.zeros(arms.nv)
@@ -75,31 +99,29 @@ class SimulatorNode:
         self.core = SimulatorCore(MultiArmPlant(arms, p["substep_s"]), period_ns_of(p["rate_hz"]),
                                   p["safe_damping_nm_s_rad"], q0)
         self.lockstep = p["mode"] == "lockstep"
-        self.arm_joints = {}
-        for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True):
-            self.arm_joints[arm] = list(node.declare_parameter(f"joints.{arm}", names).value)
+        self.arm_joints = {
+            arm: list(declare(self, f"joints.{arm}", names,
+                              f"ros2_control joint order of {arm}'s commands", read_only=True))
+            for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._js_type = rt.message_type(topics.JOINT_STATES.ros_type)
-        self._clock_type = rt.message_type(topics.CLOCK.ros_type)
-        self.pub_clock = node.create_publisher(self._clock_type, topics.CLOCK.name,
-                                               topics.CLOCK.qos)
-        self.pub_state = node.create_publisher(self._js_type, topics.JOINT_STATES.name,
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK.name, topics.CLOCK.qos)
+        self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES.name,
                                                topics.JOINT_STATES.qos)
-        self.pub_truth = node.create_publisher(self._js_type, topics.GROUND_TRUTH.name,
+        self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH.name,
                                                topics.GROUND_TRUTH.qos)
-        # raw: the command is read straight from its CDR bytes (the lockstep hot path)
-        node.create_subscription(self._js_type, topics.EFFORT_COMMANDS.name, self._on_command,
-                                 topics.EFFORT_COMMANDS.qos, raw=True)
-        array_type = rt.message_type("std_msgs/msg/Float64MultiArray")
+        self.create_subscription(JointState, topics.EFFORT_COMMANDS.name, self._on_command,
+                                 topics.EFFORT_COMMANDS.qos)
         if not self.lockstep:  # ros2_control commands carry no stamp to lock onto
             for arm in description.arm_names:
                 spec = topics.ros2_control_topic(arm)
-                node.create_subscription(array_type, spec.name,
+                self.create_subscription(Float64MultiArray, spec.name,
                                          lambda msg, a=arm: self._on_arm_command(a, msg),
                                          spec.qos)
-        node.create_subscription(rt.message_type(topics.FAULTS.ros_type), topics.FAULTS.name,
-                                 self._on_fault, topics.FAULTS.qos)
+        self.create_subscription(String, topics.FAULTS.name, self._on_fault, topics.FAULTS.qos)
 
+        self._clock_msg = Clock()
         self._last_command_wall = None
         self._silent = False
         self._published_ns: int | None = None
@@ -108,25 +130,38 @@ class SimulatorNode:
         self.overruns = 0
         self._last_publish_wall = 0.0
         self.finished = False
-        period = 1.0 / p["rate_hz"]
+        # The simulator owns sim time: its own loops run on the steady wall clock.
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
-            node.create_timer(min(p["republish_period_s"], 0.05), self._lockstep_watch)
+            self.create_timer(min(p["republish_period_s"], LOCKSTEP_WATCH_S),
+                              self._lockstep_watch, clock=steady)
         else:
-            node.create_timer(period, self._realtime_tick)
-        node.get_logger().info(
+            self.create_timer(1.0 / p["rate_hz"], self._realtime_tick, clock=steady)
+        self.get_logger().info(
             f"simulating {len(self.core.joint_names)} joints of {', '.join(description.arm_names)}"
             f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
 
+    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a non-finite tunable value (rclpy already checked type, range, read-only)."""
+        for param in params:
+            if param.name in _TUNABLE and not math.isfinite(param.value):
+                return SetParametersResult(successful=False,
+                                           reason=f"{param.name} must be finite, got "
+                                                  f"{param.value}")
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        """A change that was accepted acts from the next control period."""
+        for param in params:
+            if param.name in _TUNABLE:
+                self.params[param.name] = param.value
+        self.core.safe_damping = float(self.params["safe_damping_nm_s_rad"])
+
     # -- inputs ------------------------------------------------------------------------------
-    def _on_command(self, data: bytes) -> None:
+    def _on_command(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         try:
-            names, _, _, effort, stamp, _ = cdr.decode_joint_state_arrays(data)
-        except cdr.CdrError as exc:
-            self.core.rejected[f"malformed command: {exc}"] += 1
-            self._warn_rejected(f"malformed command: {exc}")
-            return
-        try:
-            self.core.offer_command(list(names), effort, stamp)
+            self.core.offer_command(msg.name, msg.effort, stamp)
         except CommandRejected as exc:
             self._warn_rejected(str(exc))
             return
@@ -144,29 +179,31 @@ class SimulatorNode:
 
     def _warn_rejected(self, reason: str) -> None:
         total = sum(self.core.rejected.values())
-        self.node.get_logger().warning(f"rejected effort command ({reason}); {total} rejected "
-                                       f"so far", throttle_duration_sec=1.0)
+        self.get_logger().warning(f"rejected effort command ({reason}); {total} rejected "
+                                  f"so far", throttle_duration_sec=1.0)
 
     def _on_fault(self, msg) -> None:
         core = self.core
         try:
             fault = decode_fault(msg.data, core.faults, core.joint_names, core.arm_names)
         except ConfigError as exc:
-            self.node.get_logger().warning(f"rejected fault message: {exc}")
+            self.get_logger().warning(f"rejected fault message: {exc}")
             return
         core.add_fault(fault)
-        self.node.get_logger().info(
+        self.get_logger().info(
             f"fault '{fault.phase or fault.source}' scheduled at t = {fault.onset_s:g} s")
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:
         core = self.core
         t_ns = core.t_ns
-        # ready CDR bytes on both backends: the same bytes as the messages, built faster
-        self.pub_clock.publish(cdr.encode_clock_ns(t_ns))
+        clock = self._clock_msg.clock
+        clock.sec, clock.nanosec = divmod(t_ns, NS_PER_S)
+        self.pub_clock.publish(self._clock_msg)
         plant = core.plant
-        self.pub_state.publish(arrays_to_joint_state_bytes(
-            core.joint_names, plant.q_rad, plant.dq_rad_s, core.reported_effort_nm(), t_ns))
+        self.pub_state.publish(arrays_to_joint_state(
+            JointState, core.joint_names, plant.q_rad, plant.dq_rad_s,
+            core.reported_effort_nm(), t_ns))
         self._published_ns = t_ns
         self._last_publish_wall = time.monotonic()
 
@@ -174,14 +211,15 @@ class SimulatorNode:
         names, values = topics.pack_signal_array(
             {"true_accel": result.true_accel, "direction_gain": result.direction_gain},
             self.core.joint_names)
-        self.pub_truth.publish(arrays_to_joint_state_bytes(names, values, stamp_ns=result.t_ns))
+        self.pub_truth.publish(arrays_to_joint_state(JointState, names, values,
+                                                     stamp_ns=result.t_ns))
 
     def _done(self) -> bool:
         stop = self.params["stop_after_s"]
         if stop > 0 and self.core.t_s >= stop - 1e-12:
             if not self.finished:
                 self.finished = True
-                self.node.get_logger().info(f"reached stop_after_s = {stop:g} s")
+                self.get_logger().info(f"reached stop_after_s = {stop:g} s")
             return True
         return False
 
@@ -212,11 +250,11 @@ class SimulatorNode:
         fresh = (self._last_command_wall is not None
                  and now - self._last_command_wall <= self.params["command_timeout_s"])
         if not fresh and self._last_command_wall is not None and not self._silent:
-            self.node.get_logger().warning(
+            self.get_logger().warning(
                 f"no valid command for {self.params['command_timeout_s']:g} s: applying the "
                 f"safe torque (damping {self.params['safe_damping_nm_s_rad']:g} N*m*s/rad)")
         if fresh and self._silent:
-            self.node.get_logger().info("commands are back: leaving the safe torque")
+            self.get_logger().info("commands are back: leaving the safe torque")
         self._silent = not fresh and self._last_command_wall is not None
         # Drift-free: sim time follows the wall clock. A late tick (a busy machine) runs
         # the periods it owes, up to MAX_CATCH_UP_PERIODS; beyond that it resynchronises
@@ -227,7 +265,7 @@ class SimulatorNode:
         owed = int(round((now - self._rt_origin) * self.params["rate_hz"])) + 1 - self._rt_steps
         if owed > MAX_CATCH_UP_PERIODS:
             self.overruns += owed - 1
-            self.node.get_logger().warning(
+            self.get_logger().warning(
                 f"realtime overrun: {owed - 1} periods late; resynchronising to the wall clock",
                 throttle_duration_sec=1.0)
             self._rt_origin = now - self.core.t_s
@@ -242,15 +280,9 @@ class SimulatorNode:
             self.publish_state()
 
 
-def build(parameter_overrides: dict | None = None,
-          args: Sequence[str] | None = None) -> SimulatorNode:
-    return SimulatorNode(parameter_overrides, args)
-
-
 def main(args: Sequence[str] | None = None) -> None:
-    from dualarm_msgs_util.node_main import run_node
-
-    run_node(lambda: build(), args)
+    """Console entry point `simulator` (``ros2 run dualarm_sim simulator``)."""
+    run_node(SimulatorNode, args)
 
 
 if __name__ == "__main__":

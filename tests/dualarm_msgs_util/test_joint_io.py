@@ -8,11 +8,12 @@ import random
 import numpy as np
 import pytest
 
-from dualarm_msgs_util import runtime as rt
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 from dualarm_msgs_util.joint_io import JointNameError, arrays_to_joint_state, joint_state_to_arrays
 
 NAMES = [f"arm1_joint{i}" for i in range(1, 4)] + [f"arm2_joint{i}" for i in range(1, 4)]
-JS = rt.message_type("sensor_msgs/msg/JointState")
+JS = JointState
 
 
 def _msg(order: list[int], q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> object:
@@ -38,13 +39,13 @@ def test_shuffled_message_order_maps_by_name() -> None:
 def test_round_trip_and_empty_effort() -> None:
     q = np.linspace(-1, 1, 6)
     msg = arrays_to_joint_state(JS, NAMES, q, np.ones(6), None, stamp_ns=3_000_000_001)
-    assert msg.effort == [] and (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 1)
+    assert len(msg.effort) == 0 and (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 1)
     gq, gdq, gtau, stamp = joint_state_to_arrays(msg, list(reversed(NAMES)))
     np.testing.assert_array_equal(gq, q[::-1])
     np.testing.assert_array_equal(gtau, np.zeros(6))
     assert stamp == 3_000_000_001
-    wire = rt.backend().cdr.encode_joint_state(msg)
-    assert rt.backend().cdr.decode_joint_state(wire, JS) == msg
+    wire = serialize_message(msg)
+    assert deserialize_message(wire, JS) == msg
 
 
 def test_missing_and_unknown_names_are_named() -> None:
