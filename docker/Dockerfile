@@ -1,6 +1,7 @@
-# dualarm on ROS 2 Jazzy: colcon-built workspace, rclpy backend, rmw_cyclonedds_cpp.
-#   docker build -f docker/Dockerfile -t dualarm:jazzy .      (from the repository root)
-#   docker run --rm -it --network host dualarm:jazzy          (runs study.launch.py)
+# dualarm on ROS 2 Jazzy: the colcon-built workspace, nodes on the system's rclpy with
+# Jazzy's default RMW (Fast DDS, rmw_fastrtps_cpp; the venv's PyPI wheels use it too).
+#   docker build -f docker/Dockerfile -t dualarm:jazzy .                (from the repository root)
+#   docker run --rm -it --network host --ipc host dualarm:jazzy        (runs study.launch.py)
 # See docker/README.md.
 FROM ros:jazzy-ros-base
 
@@ -8,26 +9,28 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PIP_NO_CACHE_DIR=1
 
-# Python dependencies rosdep knows come from apt (via the package.xml files, below);
-# these are the extra tools: pip, the Cyclone RMW and the mcap bag storage.
+# What the package.xml files name comes from apt via rosdep (below); these are the
+# extras: pip, pytest and the mcap bag storage (`ros2 bag info` on the recorder's bags).
+# The base image already has colcon and rosdep.
 RUN apt-get update && apt-get install -y --no-install-recommends \
-        python3-pip python3-pytest \
-        ros-jazzy-rmw-cyclonedds-cpp ros-jazzy-rosbag2-storage-mcap \
+        python3-pip python3-pytest ros-jazzy-rosbag2-storage-mcap \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /dualarm
 
 # pip-only dependencies, pinned in requirements.txt (pin, example-robot-data, rosbags,
-# cyclonedds, matplotlib, PyYAML, pytest). numpy stays Ubuntu's: the ROS message
-# packages are compiled against it, so pip must not replace it (constraint file);
-# ruff is a lint tool only. Debian's pip installs into /usr/local and leaves apt's
-# packages in place, hence --break-system-packages.
+# matplotlib, PyYAML, pytest). Not from pip here: the "ros-" lines (PyPI's ROS 2 wheels;
+# the image's rclpy and message packages serve, as `make` does with ROS_DISTRO=jazzy),
+# colcon (the image's), ruff (a lint tool) and numpy, which stays Ubuntu's: the ROS
+# message packages are compiled against it (constraint file). Debian's pip installs into
+# /usr/local and leaves apt's packages in place, hence --break-system-packages.
 COPY requirements.txt ./
 RUN python3 -c 'import numpy; print("numpy==" + numpy.__version__)' > /tmp/constraints.txt \
-    && grep -viE '^(numpy|ruff)==' requirements.txt > /tmp/requirements-pip.txt \
+    && grep -viE '^(ros-|colcon-|numpy==|ruff==)' requirements.txt > /tmp/requirements-pip.txt \
     && pip3 install --break-system-packages -r /tmp/requirements-pip.txt -c /tmp/constraints.txt
 
-# The workspace: rosdep installs what the package.xml files name, colcon builds it.
+# The workspace: rosdep installs what the package.xml files name, colcon builds it into
+# /dualarm/install (the entrypoint sources it; `ros2 run`/`ros2 launch` then find it).
 COPY ros2_ws/ ros2_ws/
 COPY urdf/ urdf/
 COPY config/ config/
@@ -36,17 +39,22 @@ RUN apt-get update \
     && rosdep install --from-paths ros2_ws/src --ignore-src --rosdistro jazzy -y \
     && rm -rf /var/lib/apt/lists/* \
     && . /opt/ros/jazzy/setup.sh \
-    && colcon build --base-paths ros2_ws/src --event-handlers console_direct-
+    && colcon build --base-paths ros2_ws/src --event-handlers console_direct- \
+    && . install/setup.sh \
+    && python3 -c 'import dualarm_controller.controller_node, dualarm_msgs_util.bag'
 
+# The tests (some load bench/ modules) and their configuration.
 COPY tests/ tests/
+COPY bench/ bench/
 COPY pyproject.toml ./
 COPY docker/entrypoint.sh /entrypoint.sh
 
-# Our graph talks to ROS 2 nodes over rmw_cyclonedds_cpp; localhost only by default,
-# like the Cyclone backend (widen with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET).
-ENV RMW_IMPLEMENTATION=rmw_cyclonedds_cpp \
-    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
-    DUALARM_BACKEND=rclpy
+# Localhost discovery by default, like everything the project starts itself (widen with
+# ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET). Containers talking to each other or to the host
+# need --ipc host besides --network host: Fast DDS takes shared memory between
+# participants on one host.
+ENV RMW_IMPLEMENTATION=rmw_fastrtps_cpp \
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 
 ENTRYPOINT ["/entrypoint.sh"]
 CMD ["ros2", "launch", "dualarm_sim", "study.launch.py"]

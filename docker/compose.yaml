@@ -1,9 +1,10 @@
-# The dualarm graph as four containers on ROS 2 Jazzy (rclpy + rmw_cyclonedds_cpp).
+# The dualarm graph as four containers on ROS 2 Jazzy (rclpy, Fast DDS: rmw_fastrtps_cpp).
 #   docker compose -f docker/compose.yaml up --build        # Ctrl-C or `down` ends the run
 #   LAW=ssmc MODE=realtime docker compose -f docker/compose.yaml up
 #   docker compose -f docker/compose.yaml run --rm tests    # the tests with rclpy
 # Host networking + localhost discovery: the containers (and ROS 2 tools on the host
-# with the same ROS_DOMAIN_ID) see each other, nothing leaves the machine.
+# with the same ROS_DOMAIN_ID) see each other, nothing leaves the machine. `ipc: host`
+# because Fast DDS moves data between participants on one host over shared memory.
 name: dualarm
 
 x-node: &node
@@ -14,10 +15,9 @@ x-node: &node
   network_mode: host
   ipc: host
   environment:
-    RMW_IMPLEMENTATION: rmw_cyclonedds_cpp
+    RMW_IMPLEMENTATION: rmw_fastrtps_cpp
     ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-0}
     ROS_AUTOMATIC_DISCOVERY_RANGE: ${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
-    DUALARM_BACKEND: rclpy
   init: true
   stop_grace_period: 20s
 

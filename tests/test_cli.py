@@ -1,13 +1,25 @@
-"""`dualarm` on bad input: status 2, one line naming the culprit, no traceback."""
+"""`dualarm` on bad input: status 2, one line naming the culprit, no traceback; and
+`dualarm fault` setting the running scenario node's fault parameters over DDS."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from builtin_interfaces.msg import Time
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from dualarm_controller.graph_study import overrides
+from dualarm_msgs_util import topics
+from dualarm_sim.faults import decode
+from dualarm_sim.scenario_node import ScenarioNode
 
 from .conftest import CONFIG, REPO
 
@@ -92,3 +104,151 @@ def test_short_study_writes_metrics_and_report(tmp_path):
 ])
 def test_fault_arguments_are_checked_before_any_traffic(args, needle):
     _one_line_error(_dualarm("fault", *args), needle)
+
+
+class FaultGraph:
+    """The scenario node on the test's domain, and a probe that reads /scenario/faults and
+    can drive /clock; `dualarm fault` runs as its own process against them."""
+
+    def __init__(self, executor, domain_id: int) -> None:
+        self.executor, self.domain_id = executor, domain_id
+        self.scenario = ScenarioNode(parameter_overrides=overrides({
+            "scenario_file": str(CONFIG / "study_paper.yaml"),
+            "description_file": str(CONFIG / "dualarm.yaml"), "use_sim_time": True}))
+        self.probe = Node("fault_probe")
+        self.messages: list[str] = []
+        self.probe.create_subscription(String, topics.FAULTS.name,
+                                       lambda m: self.messages.append(m.data), topics.FAULTS.qos)
+        self.pub_clock = self.probe.create_publisher(Clock, topics.CLOCK.name, topics.CLOCK.qos)
+        for node in (self.scenario, self.probe):
+            executor.add_node(node)
+        assert self._spin_until(lambda: len(self.messages) == len(self.scenario.messages))
+
+    def _spin_until(self, predicate, timeout_s: float = 10.0,
+                    clock_ns: Callable[[], int] | None = None) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not predicate() and time.monotonic() < deadline:
+            if clock_ns is not None:
+                self.pub_clock.publish(Clock(clock=_time_msg(clock_ns())))
+            self.executor.spin_once(0.01)
+        return predicate()
+
+    def fault(self, *args: str,
+              clock_ns: Callable[[], int] | None = None) -> subprocess.CompletedProcess:
+        """`dualarm fault ARGS` on this domain, spinning the graph until it exits
+        (publishing /clock = ``clock_ns()`` meanwhile, if given)."""
+        cmd = [sys.executable, "-m", "dualarm_controller.cli", "fault", "--domain-id",
+               str(self.domain_id), *args]
+        proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        try:
+            self._spin_until(lambda: proc.poll() is not None, 120.0, clock_ns)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        out, err = proc.communicate()
+        if proc.returncode == 0:  # the scenario node forwards what it took
+            self._spin_until(lambda: self.manual(), 10.0)
+        self._spin_until(lambda: False, 0.2)  # ... and nothing more
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+    def fault_values(self) -> dict:
+        """The scenario node's fault parameters now (arrays as lists: rclpy keeps a value
+        set over the parameter service as array('d'))."""
+        values = {n: self.scenario.get_parameter(n).value for n in self.scenario._fault_values}
+        return {n: list(v) if not isinstance(v, float) else v for n, v in values.items()}
+
+    def manual(self) -> list[str]:
+        """The fault messages the scenario node forwarded after a parameter was set."""
+        return [m for m in self.messages if json.loads(m).get("source") == "parameter"]
+
+    def close(self) -> None:
+        for node in (self.scenario, self.probe):
+            self.executor.remove_node(node)
+            node.destroy_node()
+
+
+def _time_msg(t_ns: int) -> Time:
+    sec, nanosec = divmod(t_ns, 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+@pytest.fixture()
+def fault_graph(executor, ros_domain) -> Iterator[FaultGraph]:
+    graph = FaultGraph(executor, ros_domain)
+    yield graph
+    graph.close()
+
+
+def test_fault_sets_the_scenario_parameters_and_the_simulator_gets_one_message(fault_graph):
+    before = fault_graph.fault_values()
+    result = fault_graph.fault("--direction", "arm1_joint1=-1", "--wrench", "arm2=0,0,10",
+                               "--friction", "default=0.5,0.2", "--mass-scale", "arm2=1.5")
+    assert result.returncode == 0, result.stderr
+    assert "fault set at t = " in result.stdout and "direction.arm1_joint1 = -1.0" in result.stdout
+    values = fault_graph.fault_values()
+    assert values["direction.arm1_joint1"] == -1.0
+    assert values["wrench.arm2.force_n"] == [0.0, 0.0, 10.0]
+    assert values["wrench.arm2.torque_nm"] == [0.0, 0.0, 0.0]
+    assert values["mass_scale.arm2"] == 1.5
+    joints = fault_graph.scenario.joints
+    for joint in joints:
+        assert values[f"friction.{joint}.viscous_nm_s_rad"] == 0.5
+        assert values[f"friction.{joint}.coulomb_nm"] == 0.2
+        eps = f"friction.{joint}.epsilon_rad_s"
+        assert values[eps] == before[eps]  # not given: kept
+    changed = {n for n in values if values[n] != before[n]}
+    assert changed <= {"direction.arm1_joint1", "wrench.arm2.force_n", "mass_scale.arm2"} | {
+        f"friction.{j}.{k}" for j in joints for k in ("viscous_nm_s_rad", "coulomb_nm")}
+    # All of it in one message, which the simulator's decoder accepts as it stands.
+    (text,) = fault_graph.manual()
+    scenario = fault_graph.scenario
+    fault = decode(text, scenario.events[0][2], joints, scenario.arms)
+    assert fault.onset_s == 0.0  # no /clock yet: sim time 0
+    assert fault.state.direction_gain[joints.index("arm1_joint1")] == -1.0
+    assert list(fault.state.wrench_world[scenario.arms.index("arm2"), :3]) == [0.0, 0.0, 10.0]
+    assert fault.state.mass_scale[scenario.arms.index("arm2")] == 1.5
+    assert list(fault.state.viscous_nm_s_rad) == [0.5] * len(joints)
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--direction", "arm1_joint2=0"], ["direction.arm1_joint2", "uncontrollable"]),
+    (["--mass-scale", "arm2=-1"], ["mass_scale.arm2", "must be > 0"]),
+    # One bad value refuses the whole fault: the good direction gain is not set either.
+    (["--direction", "arm2_joint2=-0.5", "--wrench", "arm2=0,0,2000"],
+     ["wrench.arm2.force_n", "beyond 1000 N"]),
+    (["--direction", "arm3_joint1=-1"], ["direction.arm3_joint1", "no such fault parameter",
+                                         "arm1_joint1"]),
+])
+def test_a_refused_fault_exits_2_with_the_reason_and_changes_nothing(fault_graph, args,
+                                                                     needles):
+    before = fault_graph.fault_values()
+    result = fault_graph.fault(*args)
+    _one_line_error(result, "/scenario", *needles)
+    assert fault_graph.fault_values() == before
+    assert fault_graph.manual() == []
+
+
+def test_fault_at_waits_for_sim_time(fault_graph):
+    """/clock stays at 0 until `dualarm fault` listens to it, then runs at 0.1x real time
+    (capped before the schedule's next phase at 10 s): set without waiting, the gain
+    would arrive well before 0.3 s of sim time."""
+    started: list[float] = []  # wall time at which the tool subscribed to /clock
+
+    def clock_ns() -> int:
+        if not started:
+            if fault_graph.pub_clock.get_subscription_count() < 2:  # scenario + the tool
+                return 0
+            started.append(time.monotonic())
+        return min(int(0.1 * (time.monotonic() - started[0]) * 1e9), 5_000_000_000)
+
+    result = fault_graph.fault("--direction", "arm2_joint1=-0.3", "--at", "0.3",
+                               clock_ns=clock_ns)
+    assert result.returncode == 0, result.stderr
+    assert "waiting for sim time 0.3 s" in result.stderr
+    scenario = fault_graph.scenario
+    (text,) = fault_graph.manual()
+    fault = decode(text, scenario.events[0][2], scenario.joints, scenario.arms)
+    assert 0.3 <= fault.onset_s < 5.0
+    assert fault.state.direction_gain[scenario.joints.index("arm2_joint1")] == -0.3
+    assert scenario.get_parameter("direction.arm2_joint1").value == -0.3

@@ -1,40 +1,53 @@
-"""Bag tests: real DDS on 127.0.0.1 (the shared private-domain fixtures), real bags on disk."""
+"""Bag tests: real DDS on localhost (the shared private-domain fixtures), real bags on disk."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from rclpy.duration import Duration
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
-from dualarm_msgs_util import runtime as rt
-from dualarm_msgs_util.runtime import typesys
+from dualarm_msgs_util import topics as tp
 
 CDR_ALIGN = 4
+NS_PER_S = 1_000_000_000
 
 
 def cdr(msg: object, ros_type: str) -> bytes:
-    """The CDR bytes of a message as they travel (padded to 4 bytes by the DDS writer)."""
-    data = bytes(typesys.typestore().serialize_cdr(typesys.to_rosbags(msg, ros_type), ros_type))
+    """The CDR bytes of a message as they travel between processes.
+
+    Fast DDS pads a serialized payload to 4 bytes on the wire (a reader in another
+    process gets the padded bytes; one in the same process gets them as published), so
+    padded bytes are the fixed point: they arrive identical whatever the path.
+    """
+    if not isinstance(msg, tp.message_class(ros_type)):
+        raise TypeError(f"{type(msg).__name__} is not a {ros_type}")
+    data = serialize_message(msg)
     return data + b"\0" * (-len(data) & (CDR_ALIGN - 1))
 
 
-def joint_state(i: int, names: list[str], period_ns: int) -> object:
+def joint_state(i: int, names: list[str], period_ns: int) -> JointState:
     """A JointState stamped i periods into the run, values varying with i."""
-    msg = rt.message_type("sensor_msgs/msg/JointState")(
-        name=list(names), position=list(np.linspace(0.0, 1.0, len(names)) + 0.01 * i),
+    msg = JointState(
+        name=list(names),
+        position=[float(x) for x in np.linspace(0.0, 1.0, len(names)) + 0.01 * i],
         velocity=[0.5 * i] * len(names), effort=[-0.25 * i] * len(names))
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * period_ns, 1_000_000_000)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * period_ns, NS_PER_S)
     return msg
 
 
-def clock(i: int, period_ns: int) -> object:
-    msg = rt.message_type("rosgraph_msgs/msg/Clock")()
-    msg.clock.sec, msg.clock.nanosec = divmod(i * period_ns, 1_000_000_000)
+def clock(i: int, period_ns: int) -> Clock:
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(i * period_ns, NS_PER_S)
     return msg
 
 
 def wait_for_acks(pub: object, timeout_s: float = 10.0) -> None:
-    """Block until every matched reliable reader has the samples (Cyclone backend)."""
-    pub._writer.wait_for_acks(int(timeout_s * 1e9))  # type: ignore[attr-defined]
+    """Block until every matched reliable reader has the samples."""
+    assert pub.wait_for_all_acked(  # type: ignore[attr-defined]
+        Duration(nanoseconds=int(timeout_s * NS_PER_S))), "samples not acknowledged in time"
 
 
 @pytest.fixture(scope="session")

@@ -10,12 +10,15 @@ from pathlib import Path
 
 import pytest
 import yaml
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
 from rosbags.rosbag2 import Reader
+from std_msgs.msg import String
 
-from dualarm_msgs_util import runtime as rt
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import Recorder, read_bag
-from dualarm_msgs_util.runtime import typesys
+from dualarm_msgs_util.bag import Recorder, read_bag, typestore
+from dualarm_msgs_util.node_main import spin_until
 
 from .conftest import cdr, clock, joint_state, wait_for_acks
 
@@ -27,8 +30,7 @@ RECORDED = [tp.CLOCK, tp.JOINT_STATES, tp.FAULTS]
 WAIT_S = 20.0
 
 
-def _publish_run(executor: rt.Executor, node: object, pubs: dict, n: int,
-                 faults: list[bytes]) -> dict[str, list[tuple[int, bytes]]]:
+def _publish_run(pubs: dict, n: int, faults: list[bytes]) -> dict[str, list[tuple[int, bytes]]]:
     """Publish faults up front, then n (clock, state) pairs; returns what was sent."""
     sent: dict[str, list[tuple[int, bytes]]] = {s.name: [] for s in RECORDED}
     for data in faults:
@@ -45,41 +47,46 @@ def _publish_run(executor: rt.Executor, node: object, pubs: dict, n: int,
     return sent
 
 
-def _publishers(node: object) -> dict:
-    return {s.name: node.create_publisher(rt.message_type(s.ros_type), s.name, s.qos)
+def _publishers(node: Node) -> dict:
+    """The contract's reliability and durability with keep-all history, as the replayer
+    publishes: /clock's keep-last 10 would let a 50-sample burst overwrite samples a
+    reader in another process has not acknowledged yet."""
+    return {s.name: node.create_publisher(tp.message_class(s.ros_type), s.name,
+                                          tp.with_history(s.qos, HistoryPolicy.KEEP_ALL))
             for s in RECORDED}
 
 
 def _fault_texts() -> list[bytes]:
-    string = rt.message_type("std_msgs/msg/String")
-    return [cdr(string(data=f'{{"onset_s": {10.0 * k}, "source": "scenario", '
+    return [cdr(String(data=f'{{"onset_s": {10.0 * k}, "source": "scenario", '
                        f'"phase": "p{k}"}}'), "std_msgs/msg/String") for k in range(N_FAULTS)]
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_in_process_recording_keeps_every_message_byte_for_byte(
-        executor: rt.Executor, tmp_path: Path, storage: str) -> None:
-    talker = rt.create_node("talker")
+        executor: Executor, tmp_path: Path, storage: str) -> None:
+    talker = Node("talker")
     pubs = _publishers(talker)
     faults = _fault_texts()
     for data in faults:  # before the recorder exists: transient-local must still reach it
         pubs[tp.FAULTS.name].publish(data)
-    rec_node = rt.create_node("recorder")
+    rec_node = Node("recorder")
     bag_dir = tmp_path / "run"
     recorder = Recorder(rec_node, bag_dir, RECORDED, storage)
     executor.add_node(talker)
     executor.add_node(rec_node)
     # the latched schedule is taken before any /clock: recorded at sim time 0
-    assert executor.spin_until(lambda: recorder.counts[tp.FAULTS.name] == N_FAULTS, WAIT_S)
-    assert executor.spin_until(lambda: all(
+    assert spin_until(executor, lambda: recorder.counts[tp.FAULTS.name] == N_FAULTS, WAIT_S)
+    assert spin_until(executor, lambda: all(
         p.get_subscription_count() for p in pubs.values()), WAIT_S)
-    sent = _publish_run(executor, talker, pubs, N_STATES, [])
+    sent = _publish_run(pubs, N_STATES, [])
     sent[tp.FAULTS.name] = [(0, d) for d in faults]
-    assert executor.spin_until(lambda: recorder.counts[tp.JOINT_STATES.name] == N_STATES,
-                               WAIT_S)
+    expected = {tp.CLOCK.name: N_STATES, tp.JOINT_STATES.name: N_STATES,
+                tp.FAULTS.name: N_FAULTS}
+    # every topic: rclpy's executor takes one sample per spin, in subscription order
+    # (/clock last), so the last /clock can still be queued after the last state
+    assert spin_until(executor, lambda: recorder.counts == expected, WAIT_S)
     recorder.close()
-    assert recorder.counts == {tp.CLOCK.name: N_STATES, tp.JOINT_STATES.name: N_STATES,
-                               tp.FAULTS.name: N_FAULTS}
+    assert recorder.counts == expected
 
     with Reader(bag_dir) as reader:  # rosbags' own reader, independent of read_bag
         got: dict[str, list[tuple[int, bytes]]] = {s.name: [] for s in RECORDED}
@@ -93,16 +100,30 @@ def test_in_process_recording_keeps_every_message_byte_for_byte(
         i * PERIOD_NS for i in range(N_STATES)]
     contents = read_bag(bag_dir)
     assert {n: t.count for n, t in contents.topics.items()} == recorder.counts
-    msg = typesys.typestore().deserialize_cdr(contents.of(tp.JOINT_STATES.name)[-1][1],
+    msg = typestore().deserialize_cdr(contents.of(tp.JOINT_STATES.name)[-1][1],
                                               tp.JOINT_STATES.ros_type)
     assert list(msg.name) == JOINTS
 
 
-def test_metadata_is_what_jazzy_reads(executor: rt.Executor, tmp_path: Path) -> None:
+def test_metadata_is_what_jazzy_reads(executor: Executor, tmp_path: Path) -> None:
     """Version 9, QoS as a YAML list with string enums, RIHS01 hashes, cdr; mcap schemas
     hold the .msg definitions and channels the QoS and topic_type_hash."""
-    node = rt.create_node("recorder")
+    node = Node("recorder")
     Recorder(node, tmp_path / "b", RECORDED).close()
+    # the RIHS01 hashes rclpy itself announces for these types
+    _publishers(node)
+    executor.add_node(node)
+    announced: dict[str, str] = {}
+
+    def _announced() -> bool:
+        for s in RECORDED:
+            infos = node.get_publishers_info_by_topic(s.name)
+            if infos:
+                announced[s.name] = str(infos[0].topic_type_hash)
+        return len(announced) == len(RECORDED)
+
+    assert spin_until(executor, _announced, WAIT_S)
+    assert announced == {s.name: typestore().hash_rihs01(s.ros_type) for s in RECORDED}
     meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())
     info = meta["rosbag2_bagfile_information"]
     assert info["version"] == 9 and info["storage_identifier"] == "mcap"
@@ -110,7 +131,7 @@ def test_metadata_is_what_jazzy_reads(executor: rt.Executor, tmp_path: Path) -> 
               for t in info["topics_with_message_count"]}
     faults = topics[tp.FAULTS.name]
     assert faults["serialization_format"] == "cdr"
-    assert faults["type_description_hash"] == typesys.type_hash(tp.FAULTS.ros_type)
+    assert faults["type_description_hash"] == announced[tp.FAULTS.name]
     (qos,) = faults["offered_qos_profiles"]
     assert (qos["history"], qos["depth"], qos["reliability"], qos["durability"],
             qos["liveliness"]) == ("keep_last", 100, "reliable", "transient_local", "automatic")
@@ -122,28 +143,28 @@ def test_metadata_is_what_jazzy_reads(executor: rt.Executor, tmp_path: Path) -> 
     assert "MSG: std_msgs/Header" in js.msgdef.data  # ...with its dependencies
     assert js.ext.offered_qos_profiles[0].depth == tp.JOINT_STATES.qos.depth
     raw = mcap.read_bytes()
-    assert b"topic_type_hash" in raw and typesys.type_hash(tp.CLOCK.ros_type).encode() in raw
+    assert b"topic_type_hash" in raw and announced[tp.CLOCK.name].encode() in raw
 
 
 @pytest.mark.parametrize(("sig", "storage"), [(signal.SIGINT, "mcap"),
                                               (signal.SIGTERM, "sqlite3")],
                          ids=["sigint-mcap", "sigterm-sqlite3"])
-def test_signal_mid_recording_leaves_a_readable_bag(executor: rt.Executor, runtime: int,
+def test_signal_mid_recording_leaves_a_readable_bag(executor: Executor, ros_domain: int,
                                                     tmp_path: Path, sig: int,
                                                     storage: str) -> None:
     bag_dir = tmp_path / "sig"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     proc = subprocess.Popen(
         [sys.executable, "-m", "dualarm_msgs_util.recorder_node", "--out", str(bag_dir),
-         "--domain-id", str(runtime), "--storage", storage, "--topics",
+         "--domain-id", str(ros_domain), "--storage", storage, "--topics",
          *[s.name for s in RECORDED]], env=env, stderr=subprocess.PIPE, text=True)
     try:
-        talker = rt.create_node("talker")
+        talker = Node("talker")
         pubs = _publishers(talker)
         executor.add_node(talker)
-        assert executor.spin_until(lambda: all(
+        assert spin_until(executor, lambda: all(
             p.get_subscription_count() for p in pubs.values()), WAIT_S), "recorder not found"
-        sent = _publish_run(executor, talker, pubs, N_STATES, _fault_texts())
+        sent = _publish_run(pubs, N_STATES, _fault_texts())
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=WAIT_S)
     finally:

@@ -6,11 +6,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
-from dualarm_msgs_util import runtime as rt
+from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import Recorder, decode, read_bag, write_messages
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
+from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError
 
 from .conftest import cdr, clock, joint_state
@@ -25,8 +31,7 @@ REPLAY_STEPS = 150  # 1.5 s of the study: enough for the law's state to matter
 
 
 def _source_bag(path: Path) -> Path:
-    string = rt.message_type("std_msgs/msg/String")
-    msgs = [(tp.FAULTS, 0, cdr(string(data='{"onset_s": 0.0}'), "std_msgs/msg/String"))]
+    msgs = [(tp.FAULTS, 0, cdr(String(data='{"onset_s": 0.0}'), "std_msgs/msg/String"))]
     for i in range(N):
         msgs.append((tp.CLOCK, i * PERIOD_NS, cdr(clock(i, PERIOD_NS), tp.CLOCK.ros_type)))
         msgs.append((tp.JOINT_STATES, i * PERIOD_NS,
@@ -35,10 +40,10 @@ def _source_bag(path: Path) -> Path:
 
 
 @pytest.mark.parametrize("rate", [float("inf"), FAST_RATE], ids=["fastest", "timed"])
-def test_replay_into_a_recorder_gives_the_same_bag(executor: rt.Executor, tmp_path: Path,
+def test_replay_into_a_recorder_gives_the_same_bag(executor: Executor, tmp_path: Path,
                                                    rate: float) -> None:
     source = read_bag(_source_bag(tmp_path / "a"))
-    rec_node, rep_node = rt.create_node("recorder"), rt.create_node("replayer")
+    rec_node, rep_node = Node("recorder"), Node("replayer")
     specs = [tp.CLOCK, tp.JOINT_STATES, tp.FAULTS]
     recorder = Recorder(rec_node, tmp_path / "b", specs)
     replayer = Replayer(rep_node, source)
@@ -47,7 +52,7 @@ def test_replay_into_a_recorder_gives_the_same_bag(executor: rt.Executor, tmp_pa
     assert replayer.wait_for_subscribers(executor, WAIT_S)
     assert replayer.play(executor, rate) == {tp.FAULTS.name: 1, tp.CLOCK.name: N,
                                              tp.JOINT_STATES.name: N}
-    assert executor.spin_until(lambda: recorder.counts == replayer.published, WAIT_S)
+    assert spin_until(executor, lambda: recorder.counts == replayer.published, WAIT_S)
     recorder.close()
     again = read_bag(tmp_path / "b")
     for spec in (tp.CLOCK, tp.JOINT_STATES):
@@ -59,26 +64,25 @@ class EchoController:
     """A minimal controller answering each state with effort = -q, stamped like the state."""
 
     def __init__(self) -> None:
-        self.node = rt.create_node("echo_controller")
-        js = rt.message_type(tp.JOINT_STATES.ros_type)
-        self.pub = self.node.create_publisher(js, tp.EFFORT_COMMANDS.name, tp.EFFORT_COMMANDS.qos)
+        self.node = Node("echo_controller")
+        self.pub = self.node.create_publisher(JointState, tp.EFFORT_COMMANDS.name,
+                                              tp.EFFORT_COMMANDS.qos)
         self.seen: list[int] = []
         self.answer = True
-        self.node.create_subscription(js, tp.JOINT_STATES.name, self._on_state,
+        self.node.create_subscription(JointState, tp.JOINT_STATES.name, self._on_state,
                                       tp.JOINT_STATES.qos)
-        self._js = js
 
-    def _on_state(self, msg: object) -> None:
+    def _on_state(self, msg: JointState) -> None:
         q, _, _, stamp = joint_state_to_arrays(msg, JOINTS)
         self.seen.append(stamp)
         if self.answer:
-            self.pub.publish(arrays_to_joint_state(self._js, JOINTS, None, None, -q, stamp))
+            self.pub.publish(arrays_to_joint_state(JointState, JOINTS, None, None, -q, stamp))
 
 
-def test_lockstep_waits_for_each_answer(executor: rt.Executor, tmp_path: Path) -> None:
+def test_lockstep_waits_for_each_answer(executor: Executor, tmp_path: Path) -> None:
     source = read_bag(_source_bag(tmp_path / "a"))
     echo = EchoController()
-    replayer = Replayer(rt.create_node("replayer"), source, lockstep=True)
+    replayer = Replayer(Node("replayer"), source, lockstep=True)
     assert replayer.topics == [tp.CLOCK.name, tp.JOINT_STATES.name]
     executor.add_node(echo.node)
     executor.add_node(replayer.node)
@@ -90,12 +94,12 @@ def test_lockstep_waits_for_each_answer(executor: rt.Executor, tmp_path: Path) -
     assert replayer.answered == set(stamps)
 
 
-def test_lockstep_without_an_answer_times_out_clearly(executor: rt.Executor,
+def test_lockstep_without_an_answer_times_out_clearly(executor: Executor,
                                                       tmp_path: Path) -> None:
     source = read_bag(_source_bag(tmp_path / "a"))
     echo = EchoController()
     echo.answer = False
-    replayer = Replayer(rt.create_node("replayer"), source, lockstep=True)
+    replayer = Replayer(Node("replayer"), source, lockstep=True)
     executor.add_node(echo.node)
     executor.add_node(replayer.node)
     assert replayer.wait_for_subscribers(executor, WAIT_S)
@@ -107,25 +111,22 @@ def test_lockstep_without_an_answer_times_out_clearly(executor: rt.Executor,
                  lockstep=True)
 
 
-def _replay_into_fresh_controller(executor: rt.Executor, source: Path, out: Path,
+def _replay_into_fresh_controller(executor: Executor, source: Path, out: Path,
                                   law: str) -> dict[str, list[tuple[int, bytes]]]:
     """Lockstep /joint_states into a new controller node; record what it answers."""
-    controller_node = pytest.importorskip(
-        "dualarm_controller.controller_node",
-        reason="the controller node (dualarm_controller.controller_node) is not there yet")
-    controller = controller_node.build(parameter_overrides={"law": law})
-    rec_node, rep_node = rt.create_node("recorder"), rt.create_node("replayer")
+    controller = ControllerNode(parameter_overrides=[Parameter("law", value=law)])
+    rec_node, rep_node = Node("recorder"), Node("replayer")
     answers = [tp.EFFORT_COMMANDS, tp.CONTROLLER_INTERNALS]
     recorder = Recorder(rec_node, out, answers)
     replayer = Replayer(rep_node, read_bag(source), [tp.JOINT_STATES.name], lockstep=True)
-    nodes = [controller.node, rec_node, rep_node]
+    nodes = [controller, rec_node, rep_node]
     for node in nodes:
         executor.add_node(node)
     try:
-        assert executor.spin_until(lambda: replayer.subscribers_ready() and all(
+        assert spin_until(executor, lambda: replayer.subscribers_ready() and all(
             recorder.publisher_counts().values()), WAIT_S)
         replayer.play_lockstep(executor, WAIT_S)
-        assert executor.spin_until(lambda: recorder.counts[tp.CONTROLLER_INTERNALS.name]
+        assert spin_until(executor, lambda: recorder.counts[tp.CONTROLLER_INTERNALS.name]
                                    == REPLAY_STEPS, WAIT_S)
         recorder.close()
     finally:
@@ -137,7 +138,7 @@ def _replay_into_fresh_controller(executor: rt.Executor, source: Path, out: Path
 
 
 @pytest.mark.parametrize("law", ["proposed", "ctc"])
-def test_replayed_states_reproduce_the_recorded_commands(executor: rt.Executor, tmp_path: Path,
+def test_replayed_states_reproduce_the_recorded_commands(executor: Executor, tmp_path: Path,
                                                          study_source_bag, law: str) -> None:
     """Record a controller's answers to replayed states, then replay the same states into
     a fresh controller: commands and internals come back byte for byte."""

@@ -7,9 +7,9 @@ import random
 
 import numpy as np
 import pytest
-
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
+
 from dualarm_msgs_util.joint_io import JointNameError, arrays_to_joint_state, joint_state_to_arrays
 
 NAMES = [f"arm1_joint{i}" for i in range(1, 4)] + [f"arm2_joint{i}" for i in range(1, 4)]

@@ -2,114 +2,160 @@
 
 from __future__ import annotations
 
-import logging
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from rcl_interfaces.msg import Log
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 
-from dualarm_msgs_util import runtime as rt
+from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
-from dualarm_sim import simulator_node
+from dualarm_msgs_util.node_main import spin_until
+from dualarm_sim.scenario_node import ScenarioNode
+from dualarm_sim.simulator_node import SimulatorNode
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
+#: rcl's /rosout profile (rcl_qos_profile_rosout_default): reliable, latched, deep.
+QOS_ROSOUT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-@pytest.fixture()
-def node_log():
-    """Every line the nodes log, whatever pytest does with stderr."""
-    lines: list[str] = []
-
-    class Collect(logging.Handler):
-        def emit(self, record: logging.LogRecord) -> None:
-            lines.append(record.getMessage())
-
-    handler = Collect()
-    logger = logging.getLogger("dualarm")
-    logger.addHandler(handler)
-    yield lines
-    logger.removeHandler(handler)
-
-
-class Probe:
-    """A test node that sends commands to the simulator and records its states."""
+class Probe(Node):
+    """A test node that sends commands to the simulator, records its states and reads
+    every node's log lines from /rosout (rclpy logs through rcutils, not `logging`)."""
 
     def __init__(self) -> None:
-        self.node = rt.create_node("probe")
-        self.js = rt.message_type(topics.JOINT_STATES.ros_type)
-        self.pub = self.node.create_publisher(self.js, topics.EFFORT_COMMANDS.name,
-                                              topics.EFFORT_COMMANDS.qos)
+        super().__init__("probe")
+        self.pub = self.create_publisher(JointState, topics.EFFORT_COMMANDS.name,
+                                         topics.EFFORT_COMMANDS.qos)
         self.states: list[tuple[int, np.ndarray]] = []
-        self.node.create_subscription(self.js, topics.JOINT_STATES.name, self._on_state,
-                                      topics.JOINT_STATES.qos)
+        self.log: list[str] = []
+        self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_state,
+                                 topics.JOINT_STATES.qos)
+        self.create_subscription(Log, "/rosout", self._on_log, QOS_ROSOUT)
 
-    def _on_state(self, msg) -> None:
+    def _on_state(self, msg: JointState) -> None:
         q, dq, _, stamp = joint_state_to_arrays(msg, JOINTS)
         self.states.append((stamp, dq))
 
+    def _on_log(self, msg: Log) -> None:
+        if msg.name == "simulator":
+            self.log.append(msg.msg)
+
+    def logged(self, needle: str) -> bool:
+        return any(needle in line for line in self.log)
+
     def send(self, names, efforts, stamp_ns) -> None:
         """Built by hand: arrays_to_joint_state would refuse the bad commands we send."""
-        msg = arrays_to_joint_state(self.js, [], None, stamp_ns=stamp_ns)
+        msg = arrays_to_joint_state(JointState, [], None, stamp_ns=stamp_ns)
         msg.name, msg.effort = list(names), [float(x) for x in efforts]
         self.pub.publish(msg)
 
 
-def test_bad_commands_are_rejected_counted_and_do_not_advance_lockstep(runtime, executor,
-                                                                       node_log):
-    sim = simulator_node.build({"mode": "lockstep",
-                                "scenario_file": "config/study_paper.yaml"})
-    probe = Probe()
-    executor.add_node(sim.node)
-    executor.add_node(probe.node)
-    assert executor.spin_until(lambda: probe.states, 10.0)
+@pytest.fixture()
+def graph(executor: SingleThreadedExecutor) -> Iterator:
+    """Start a simulator (with the given parameters) and a probe on the executor."""
+    nodes: list[Node] = []
+
+    def start(params: dict, *extra: Node) -> tuple[SimulatorNode, Probe]:
+        sim = SimulatorNode(parameter_overrides=overrides(params))
+        probe = Probe()
+        for node in (sim, probe, *extra):
+            nodes.append(node)
+            executor.add_node(node)
+        return sim, probe
+
+    yield start
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def test_bad_commands_are_rejected_counted_and_do_not_advance_lockstep(executor, graph):
+    sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml"})
+    assert spin_until(executor, lambda: probe.states, 10.0)
     stamp = probe.states[0][0]
     probe.send(JOINTS[:5] + ["arm3_joint1"], [0.0] * 6, stamp)      # unknown joint
     probe.send(JOINTS[:5], [0.0] * 5, stamp)                         # missing joint
     probe.send(JOINTS, [0.0, 0.0, float("nan"), 0.0, 0.0, 0.0], stamp)
     probe.send(JOINTS, [0.0, 0.0, 0.0, float("inf"), 0.0, 0.0], stamp)
-    assert executor.spin_until(lambda: sum(sim.core.rejected.values()) == 4, 10.0)
+    assert spin_until(executor, lambda: sum(sim.core.rejected.values()) == 4, 10.0)
     assert sim.core.t_ns == 0, "a rejected command must not advance the simulation"
-    assert "rejected effort command (unknown joints ['arm3_joint1'])" in "\n".join(node_log)
+    assert spin_until(executor, lambda: probe.logged(
+        "rejected effort command (unknown joints ['arm3_joint1'])"), 10.0), probe.log
     probe.send(JOINTS, [0.0] * 6, stamp)                             # a good one
-    assert executor.spin_until(lambda: sim.core.t_ns == 10_000_000, 10.0)
+    assert spin_until(executor, lambda: sim.core.t_ns == 10_000_000, 10.0)
 
 
-def test_a_silent_controller_gets_the_safe_torque_in_realtime(runtime, executor, node_log):
-    sim = simulator_node.build({"mode": "realtime", "command_timeout_s": 0.1,
-                                "safe_damping_nm_s_rad": 5.0,
-                                "scenario_file": "config/study_paper.yaml"})
-    probe = Probe()
-    executor.add_node(sim.node)
-    executor.add_node(probe.node)
-    assert executor.spin_until(lambda: probe.states, 10.0)
+def test_a_silent_controller_gets_the_safe_torque_in_realtime(executor, graph):
+    sim, probe = graph({"mode": "realtime", "command_timeout_s": 0.1,
+                        "safe_damping_nm_s_rad": 5.0,
+                        "scenario_file": "config/study_paper.yaml"})
+    assert spin_until(executor, lambda: probe.states, 10.0)
     deadline = time.monotonic() + 0.5
     while time.monotonic() < deadline:  # a controller that answers for a while...
         probe.send(JOINTS, [0.0, 8.0, 3.0, 0.0, 9.0, 3.5], probe.states[-1][0])
         executor.spin_once(0.01)
     assert not sim._silent
-    assert executor.spin_until(lambda: sim._silent, 5.0)  # ...then stops
-    executor.spin_until(lambda: False, 0.2)
-    assert "applying the safe torque" in "\n".join(node_log)
+    assert spin_until(executor, lambda: sim._silent, 5.0)  # ...then stops
+    assert spin_until(executor, lambda: probe.logged("applying the safe torque"), 5.0), \
+        probe.log
     braking = np.clip(-5.0 * sim.core.plant.dq_rad_s, -100.0, 100.0)
     applied = sim.core.step(use_command=False)
     assert applied.safe
     np.testing.assert_allclose(applied.torque_nm, braking, atol=1e-12)
 
 
+def test_hand_set_faults_of_one_request_all_reach_the_plant(executor, graph):
+    """A SetParameters request sets its values one by one, so the scenario node forwards
+    one partial fault message per value; arriving within one period, each must build on
+    the one before (none may undo another)."""
+    scenario = ScenarioNode(parameter_overrides=overrides({
+        "scenario_file": "config/study_paper.yaml", "use_sim_time": True}))
+    sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml",
+                        "wait_for_scenario": True}, scenario)
+    assert spin_until(executor, lambda: probe.states, 10.0)
+    client = AsyncParameterClient(probe, "/scenario")
+    assert spin_until(executor, client.services_are_ready, 10.0)
+    future = client.set_parameters([Parameter("direction.arm1_joint1", value=-1.0),
+                                    Parameter("wrench.arm2.force_n", value=[0.0, 0.0, 10.0]),
+                                    Parameter("mass_scale.arm1", value=1.5)])
+    assert spin_until(executor, future.done, 10.0)
+    assert all(r.successful for r in future.result().results)
+    assert spin_until(executor, lambda: sum("fault 'manual' scheduled" in line
+                                            for line in probe.log) == 3, 10.0), probe.log
+    probe.send(JOINTS, [0.0] * 6, probe.states[-1][0])
+    assert spin_until(executor, lambda: sim.core.t_ns == 10_000_000, 10.0)
+    faults = sim.core.faults
+    assert faults.direction_gain[0] == -1.0
+    assert list(faults.wrench_world[1, :3]) == [0.0, 0.0, 10.0]
+    assert faults.mass_scale[0] == 1.5
+
+
 @pytest.mark.parametrize("module, override, needle", [
     ("dualarm_sim.simulator_node", "mode:=fast", "'mode'"),
-    ("dualarm_sim.simulator_node", "rate_hz:=-5.0", "'rate_hz'"),
+    ("dualarm_sim.simulator_node", "rate_hz:=-5.0", "rate_hz out of range"),
     ("dualarm_controller.controller_node", "law:=pid", "'law'"),
     ("dualarm_sim.scenario_node", "scenario_file:=/nonexistent.yaml", "/nonexistent.yaml"),
 ])
-def test_invalid_parameters_stop_the_node_with_a_named_error(domain_id, module, override,
-                                                             needle):
+def test_invalid_parameters_stop_the_node_with_a_named_error(tmp_path, domain_id, module,
+                                                             override, needle):
+    # A bare environment; rcl's logging needs a directory (else HOME, which is unset here).
+    env = {"ROS_DOMAIN_ID": str(domain_id), "PATH": "/usr/bin:/bin",
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(tmp_path)}
     result = subprocess.run([sys.executable, "-m", module, "--ros-args", "-p", override],
-                            capture_output=True, text=True, timeout=120,
-                            env={"ROS_DOMAIN_ID": str(domain_id), "PATH": "/usr/bin:/bin"})
+                            capture_output=True, text=True, timeout=120, env=env)
     assert result.returncode == 2, result.stderr
     assert needle in result.stderr
     assert "Traceback" not in result.stderr

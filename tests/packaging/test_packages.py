@@ -3,15 +3,19 @@
 Builds each package from a copy of its folder (symlinks dereferenced, as an sdist
 would), as a wheel and with the `setup.py install` colcon runs, and checks entry points,
 the scripts dir from setup.cfg, and the data files (launch, urdf, config, package.xml,
-the ament resource marker). Also: share_root() lookup order, package.xml keys, and that
-the launch files start only executables the packages declare.
+the ament resource marker). Also: every setup.py's install_requires and package.xml name
+exactly what the package imports (plus the pip-only data it reads), share_root() lookup
+order, and that the launch files start only executables the packages declare.
+test_colcon_build.py builds the workspace with colcon and runs a node from the install.
 """
 
 from __future__ import annotations
 
 import ast
 import configparser
+import importlib.metadata
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -29,7 +33,30 @@ SRC = REPO / "ros2_ws" / "src"
 PACKAGES = ["dualarm_msgs_util", "dualarm_sim", "dualarm_controller"]
 SHARE_PKG = "dualarm_sim"
 LAUNCH_DIR = SRC / SHARE_PKG / "launch"
-PIP_ONLY = {"pin", "example-robot-data", "example_robot_data", "rosbags", "cyclonedds"}
+REQUIREMENTS = REPO / "requirements.txt"
+#: What a third-party import needs: (pip distribution for install_requires, rosdep key
+#: for package.xml). None: no such thing. ROS packages (rclpy, *_msgs, *_interfaces and
+#: ours) are both, under their own name; any other import must be listed here.
+THIRD_PARTY: dict[str, tuple[str | None, str | None]] = {
+    "numpy": ("numpy", "python3-numpy"),
+    "yaml": ("PyYAML", "python3-yaml"),
+    "matplotlib": ("matplotlib", "python3-matplotlib"),  # the report's figures only
+    "pinocchio": ("pin", None),  # pip-only: Pinocchio 4 from PyPI, no rosdep key
+    "rosbags": ("rosbags", None),  # pip-only
+    # An optional import (share_root() falls back without it); on PyPI it is the wheel
+    # ros-ament-index-python, in a Jazzy install ament_index_python: no pip requirement.
+    "ament_index_python": (None, "ament_index_python"),
+    # launch files only: `ros2 launch` is a ROS install's tool, not a pip dependency.
+    "launch": (None, "launch"),
+    "launch_ros": (None, "launch_ros"),
+}
+#: Distributions a package reads without importing them (install_requires only).
+DATA_REQUIRES = {"dualarm_sim": {"example-robot-data"}}  # the UR5 URDFs, via importlib.metadata
+#: Modules that import message packages by name (topics.message_class): the
+#: `pkg/msg/Type` strings in them count as imports of `pkg`.
+DYNAMIC_MSG_IMPORTS = {"dualarm_msgs_util": ["dualarm_msgs_util/topics.py"]}
+MSG_TYPE = re.compile(r"^([a-z][a-z0-9_]*)/msg/[A-Z][A-Za-z0-9]*$")
+PIP_ONLY = {"pin", "example-robot-data", "rosbags"}
 #: Parameters each node takes from a launch file (the node modules declare them).
 NODE_PARAMS = {
     "simulator": {"description_file", "scenario_file", "mode", "rate_hz", "substep_s"},
@@ -149,11 +176,122 @@ def test_package_xml_is_rosdep_clean(pkg: str) -> None:
     root = ET.parse(SRC / pkg / "package.xml").getroot()
     assert root.get("format") == "3" and root.findtext("name") == pkg
     assert root.findtext("export/build_type") == "ament_python"
+    setup_kw = setup_keywords(pkg)
+    assert root.findtext("version") == setup_kw["version"]
+    assert root.findtext("description") == setup_kw["description"]
+    assert root.findtext("license") == setup_kw["license"]
     deps = {e.text for e in root if e.tag.endswith("depend")}
     assert not deps & PIP_ONLY, "pip-only packages have no rosdep key"
-    assert {"rclpy", "python3-numpy"} <= deps
-    if pkg == SHARE_PKG:
-        assert {"launch", "launch_ros", "ament_index_python", "rosgraph_msgs"} <= deps
+
+
+# ------------------------------------------------------------------ dependencies
+
+
+def setup_keywords(pkg: str) -> dict[str, object]:
+    """The setup(...) keywords of setup.py that are literals (PACKAGE resolved)."""
+    tree = setup_tree(pkg)
+    names = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
+             for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, ast.Constant)}
+    call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, "id", "") == "setup")
+    out: dict[str, object] = {}
+    for kw in call.keywords:
+        if isinstance(kw.value, ast.Name) and kw.value.id in names:
+            out[str(kw.arg)] = names[kw.value.id]
+        else:
+            try:
+                out[str(kw.arg)] = ast.literal_eval(kw.value)
+            except ValueError:
+                continue  # computed (data_files, packages)
+    return out
+
+
+def imported_modules(pkg: str) -> set[str]:
+    """Top-level modules the package's code and launch files import (anywhere, also
+    inside functions), without the standard library and the package itself."""
+    files = [*(SRC / pkg / pkg).rglob("*.py"), *(SRC / pkg).glob("launch/*.py")]
+    names: set[str] = set()
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    for rel in DYNAMIC_MSG_IMPORTS.get(pkg, []):
+        for node in ast.walk(ast.parse((SRC / pkg / rel).read_text())):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                if match := MSG_TYPE.match(node.value):
+                    names.add(match.group(1))
+    return names - set(sys.stdlib_module_names) - {pkg}
+
+
+def is_ros_package(module: str) -> bool:
+    return (module == "rclpy" or module in PACKAGES
+            or module.endswith(("_msgs", "_interfaces")))
+
+
+def dependency_names(module: str) -> tuple[str | None, str | None]:
+    """(pip distribution, rosdep key) for an imported module."""
+    if is_ros_package(module):
+        return module, module
+    assert module in THIRD_PARTY, (
+        f"new import {module!r}: add it to THIRD_PARTY with its pip and rosdep names")
+    return THIRD_PARTY[module]
+
+
+def canonical(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def install_requires(pkg: str) -> list[str]:
+    value = setup_keywords(pkg)["install_requires"]
+    assert isinstance(value, list)
+    return value
+
+
+def pinned_requirements() -> set[str]:
+    """Canonical names of the distributions requirements.txt pins (extras dropped)."""
+    out = set()
+    for line in REQUIREMENTS.read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            assert "==" in line, f"requirements.txt pins every line: {line!r}"
+            out.add(canonical(re.split(r"[\[=<>~!]", line, maxsplit=1)[0]))
+    return out
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_install_requires_names_what_the_package_imports(pkg: str) -> None:
+    wanted = {pip for pip, _ in map(dependency_names, imported_modules(pkg)) if pip}
+    wanted |= DATA_REQUIRES.get(pkg, set())
+    declared = install_requires(pkg)
+    assert all(re.fullmatch(r"[A-Za-z0-9_.-]+", r) for r in declared), (
+        "no versions in setup.py: they are pinned once, in requirements.txt")
+    assert sorted(map(canonical, declared)) == sorted(map(canonical, wanted)), pkg
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_xml_names_what_the_package_imports(pkg: str) -> None:
+    root = ET.parse(SRC / pkg / "package.xml").getroot()
+    exec_deps = [e.text for e in root.findall("exec_depend")]
+    assert len(exec_deps) == len(set(exec_deps)), "an exec_depend is listed twice"
+    wanted = {key for _, key in map(dependency_names, imported_modules(pkg)) if key}
+    assert sorted(exec_deps) == sorted(wanted), pkg
+    assert not root.findall("depend") and not root.findall("build_depend"), (
+        "pure Python packages: exec_depend (and test_depend) only")
+    assert {e.text for e in root.findall("test_depend")} == {"python3-pytest"}
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_install_requires_are_installed_and_pinned(pkg: str) -> None:
+    """Each name is a distribution this environment really has (so the spelling is what
+    pip and a Jazzy install call it), and requirements.txt pins it: PyPI's ROS 2 wheels
+    as ros-jazzy-<name> (they install a <name> distribution too)."""
+    pinned = pinned_requirements()
+    for req in install_requires(pkg):
+        importlib.metadata.distribution(req)  # PackageNotFoundError: misspelt or missing
+        if req not in PACKAGES:
+            assert {canonical(req), f"ros-jazzy-{canonical(req)}"} & pinned, req
 
 
 # ------------------------------------------------------------------ share_root() order
@@ -161,6 +299,9 @@ def test_package_xml_is_rosdep_clean(pkg: str) -> None:
 
 def test_share_root_env_then_source_checkout(monkeypatch: pytest.MonkeyPatch,
                                              tmp_path: Path) -> None:
+    # The venv has ament_index_python (PyPI's ROS 2 wheels) but no sourced install: its
+    # lookups then raise OSError ("AMENT_PREFIX_PATH is not set"), which must not matter.
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
     monkeypatch.setenv("DUALARM_SHARE", str(tmp_path))
     assert da_config.share_root() == tmp_path
     monkeypatch.delenv("DUALARM_SHARE")
@@ -177,6 +318,9 @@ def _fake_share(root: Path) -> Path:
 def test_share_root_installed_ament_index_then_pip_data(monkeypatch: pytest.MonkeyPatch,
                                                         tmp_path: Path) -> None:
     monkeypatch.delenv("DUALARM_SHARE", raising=False)
+    # A sourced ROS install without dualarm_sim: the ament index has no such package.
+    (tmp_path / "empty_prefix").mkdir()
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "empty_prefix"))
     outside = tmp_path / "site-packages" / "dualarm_msgs_util" / "config.py"
     monkeypatch.setattr(da_config, "__file__", str(outside))  # not in a checkout
     pip_prefix = tmp_path / "venv"

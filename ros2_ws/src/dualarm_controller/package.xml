@@ -7,16 +7,16 @@
   <maintainer email="dev@dualarm.invalid">dualarm developers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- rosdep keys only. pip-only dependencies (no rosdep key; versions pinned in the
-       repository's requirements.txt, installed with pip, see README "ROS 2 Jazzy"):
-       pin (Pinocchio 4, imported as pinocchio) -->
+  <!-- What the package imports, as rosdep keys (tests/packaging checks both lists).
+       pip-only dependencies (no rosdep key; versions pinned in the repository's
+       requirements.txt, installed with pip, see README "ROS 2 Jazzy"): pin (Pinocchio 4,
+       imported as pinocchio) -->
   <exec_depend>dualarm_msgs_util</exec_depend>
   <exec_depend>dualarm_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

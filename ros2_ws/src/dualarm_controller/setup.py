@@ -12,8 +12,12 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    # Versions are pinned once, in the repository's requirements.txt.
-    install_requires=["dualarm_msgs_util", "numpy", "pin"],
+    # What the package imports, by distribution name; versions are pinned once, in the
+    # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
+    install_requires=[
+        "dualarm_msgs_util", "dualarm_sim", "rclpy", "sensor_msgs", "std_msgs",
+        "numpy", "pin",
+    ],
     zip_safe=True,
     description=(
         "Synchronous sliding-mode control laws (proposed, SSMC, CTC) and the controller node."

@@ -3,20 +3,19 @@
 <package format="3">
   <name>dualarm_msgs_util</name>
   <version>0.1.0</version>
-  <description>Message/numpy conversion, the two-backend middleware runtime, bag record/replay and analysis for dualarm.</description>
+  <description>Topic contract, message/numpy conversion, rclpy node plumbing, bag record/replay and analysis for dualarm.</description>
   <maintainer email="dev@dualarm.invalid">dualarm developers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- rosdep keys only. pip-only dependencies (no rosdep key; versions pinned in the
-       repository's requirements.txt, installed with pip, see README "ROS 2 Jazzy"):
-       rosbags (bag record/replay), cyclonedds (the non-ROS backend only) -->
+  <!-- What the package imports, as rosdep keys (tests/packaging checks both lists).
+       pip-only dependencies (no rosdep key; versions pinned in the repository's
+       requirements.txt, installed with pip, see README "ROS 2 Jazzy"): rosbags.
+       The message packages are imported by name from the topic contract (topics.py). -->
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

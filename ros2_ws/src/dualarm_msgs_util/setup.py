@@ -12,11 +12,16 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    # Versions are pinned once, in the repository's requirements.txt.
-    install_requires=["numpy", "PyYAML"],
+    # What the package imports, by distribution name; versions are pinned once, in the
+    # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
+    # ament_index_python is optional (share lookup) and named in package.xml only.
+    install_requires=[
+        "rclpy", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "std_msgs",
+        "rosbags", "numpy", "PyYAML", "matplotlib",
+    ],
     zip_safe=True,
     description=(
-        "Message/numpy conversion, the two-backend middleware runtime, "
+        "Topic contract, message/numpy conversion, rclpy node plumbing, "
         "bag record/replay and analysis for dualarm."
     ),
     license="Apache-2.0",

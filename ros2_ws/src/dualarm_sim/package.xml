@@ -7,20 +7,20 @@
   <maintainer email="dev@dualarm.invalid">dualarm developers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- rosdep keys only. pip-only dependencies (no rosdep key; versions pinned in the
-       repository's requirements.txt, installed with pip, see README "ROS 2 Jazzy"):
-       pin (Pinocchio 4, imported as pinocchio), example-robot-data (UR5 models) -->
+  <!-- What the package imports (code and launch files), as rosdep keys
+       (tests/packaging checks both lists). pip-only dependencies (no rosdep key;
+       versions pinned in the repository's requirements.txt, installed with pip, see
+       README "ROS 2 Jazzy"): pin (Pinocchio 4, imported as pinocchio),
+       example-robot-data (UR5 models) -->
   <exec_depend>dualarm_msgs_util</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -32,8 +32,13 @@ setup(
         *share_tree("urdf"),
         *share_tree("config"),
     ],
-    # Versions are pinned once, in the repository's requirements.txt.
-    install_requires=["dualarm_msgs_util", "numpy", "PyYAML", "pin"],
+    # What the package imports, by distribution name (plus example-robot-data, whose
+    # UR5 URDFs config/dualarm_ur5.yaml names); versions are pinned once, in the
+    # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
+    install_requires=[
+        "dualarm_msgs_util", "rclpy", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs",
+        "std_msgs", "numpy", "pin", "example-robot-data",
+    ],
     zip_safe=True,
     description="Pinocchio dual-arm plant, simulator and scenario nodes.",
     license="Apache-2.0",

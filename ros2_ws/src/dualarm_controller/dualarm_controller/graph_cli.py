@@ -15,6 +15,8 @@ from dualarm_msgs_util.node_main import localhost_discovery
 FAULT_MATCH_TIMEOUT_S = 10.0
 #: The node whose parameters hold the fault state.
 SCENARIO_NODE = "/scenario"
+#: The scenario node's fault parameters: <kind>.<joint or arm>[.<field>].
+FAULT_KINDS = ("direction", "friction", "wrench", "mass_scale")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -147,7 +149,11 @@ def fault_parameters_from_fields(fields: dict, joints: list[str]) -> list[tuple[
 
 
 def _cmd_fault(args: argparse.Namespace) -> int:
-    """Set the scenario node's fault parameters (what `ros2 param set` would do)."""
+    """Set the scenario node's fault parameters (what `ros2 param set` would do).
+
+    All values go in one SetParametersAtomically request: the scenario node validates
+    them together and either takes them all (one fault message, one onset) or none.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -159,6 +165,7 @@ def _cmd_fault(args: argparse.Namespace) -> int:
     fields = fault_fields_from_args(args)
     localhost_discovery()
     rclpy.init(args=[], domain_id=args.domain_id)
+    node = None
     try:
         node = Node("dualarm_fault", parameter_overrides=[Parameter("use_sim_time",
                                                                     value=True)])
@@ -169,28 +176,36 @@ def _cmd_fault(args: argparse.Namespace) -> int:
             raise ConfigError(SCENARIO_NODE, "",
                               f"no scenario node answered within {FAULT_MATCH_TIMEOUT_S:g} s "
                               "(is the graph running on this domain?)")
-        listed = _wait(executor, client.list_parameters(["direction"], 1))
-        joints = [n.partition(".")[2] for n in listed.result.names]
-        if args.at is not None:
-            print(f"waiting for sim time {args.at:g} s", file=sys.stderr)
-            spin_until(executor, lambda: node.get_clock().now().nanoseconds / 1e9 >= args.at)
+        listed = _wait(executor, client.list_parameters(list(FAULT_KINDS))).result.names
+        joints = [n.partition(".")[2] for n in listed if n.startswith("direction.")]
         params = [Parameter(n, value=v) for n, v in fault_parameters_from_fields(fields,
                                                                                   joints)]
-        results = _wait(executor, client.set_parameters(params)).results
-        refused = [(p.name, r.reason) for p, r in zip(params, results, strict=True)
-                   if not r.successful]
+        for p in params:
+            if p.name not in listed:
+                raise ConfigError(SCENARIO_NODE, p.name, "no such fault parameter (joints: "
+                                  f"{', '.join(joints)}; arms: {', '.join(_arms(listed))})")
+        if args.at is not None:
+            print(f"waiting for sim time {args.at:g} s", file=sys.stderr)
+            if not spin_until(executor,
+                              lambda: node.get_clock().now().nanoseconds / 1e9 >= args.at):
+                raise KeyboardInterrupt  # the context was shut down (Ctrl-C)
+        result = _wait(executor, client.set_parameters_atomically(params)).result
+        if not result.successful:
+            raise ConfigError(SCENARIO_NODE, "", f"refused the fault, nothing was changed: "
+                                                 f"{result.reason}")
         t_s = node.get_clock().now().nanoseconds / 1e9
-        if refused:
-            for name, reason in refused:
-                print(f"dualarm fault: {SCENARIO_NODE} refused {name}: {reason}",
-                      file=sys.stderr)
-            return 2
         print(f"fault set at t = {t_s:.3f} s: "
               + ", ".join(f"{p.name} = {p.value}" for p in params))
         executor.shutdown(2.0)
     finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _arms(names: list[str]) -> list[str]:
+    return [n.partition(".")[2] for n in names if n.startswith("mass_scale.")]
 
 
 def _wait(executor, future):

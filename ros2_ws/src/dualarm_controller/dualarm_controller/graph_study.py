@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy
@@ -30,7 +30,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import resolve_path
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+from dualarm_msgs_util.node_main import localhost_discovery, take_all
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
@@ -38,7 +38,12 @@ from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
 NS = 1_000_000_000
 STARTUP_TIMEOUT_S = 60.0
 #: A lockstep step that takes longer than this (wall) means a node died or hung.
-STALL_TIMEOUT_S = 5.0
+STALL_TIMEOUT_S = 20.0
+#: How long the recorder may take to catch up with the collector at the end (s).
+DRAIN_TIMEOUT_S = 10.0
+#: An observer that found nothing to take waits this long (wall s) before looking again:
+#: short against a lockstep period (about 1 ms), long enough to leave the cores alone.
+OBSERVE_IDLE_S = 0.0002
 #: Messages that make one sample: state, command, controller internals, ground truth.
 SAMPLE_PARTS = 4
 
@@ -66,7 +71,7 @@ class GraphStudyConfig:
             "scenario": {**common, "scenario_file": self.scenario_file, "use_sim_time": True},
             "controller": {**common, "scenario_file": self.scenario_file, "law": self.law,
                            "controller_file": self.controller_file,
-                           "gain_set": self.gain_set, "use_sim_time": True,
+                           "gain_set": self.gain_set,
                            "direction_mode": self.direction_mode,
                            # Lockstep runs on the named, stamped commands alone.
                            "publish_ros2_control": False},
@@ -188,13 +193,14 @@ class StudyCollector:
         return self.complete >= self.expected
 
 
-def _spin_collector(executor: Executor, collector: StudyCollector,
+def _spin_collector(wait: Callable[[], None], collector: StudyCollector,
                     progress: Callable[[float], None] | None, what: str,
                     alive: Callable[[], str | None] = lambda: None) -> None:
+    """Run ``wait`` (one round of taking messages) until the collector has the whole run."""
     started = time.monotonic()
     last_report = -1.0
     while not collector.finished():
-        executor.spin_once(0.05)
+        wait()
         now = time.monotonic()
         problem = alive()
         if problem:
@@ -214,14 +220,12 @@ def _spin_collector(executor: Executor, collector: StudyCollector,
                  else collector.assembler.diverged_at_s)
 
 
-def _start_recorder(executor: Executor, bag_dir: Path | None):
+def _start_recorder(bag_dir: Path | None):
     if bag_dir is None:
         return None
     from dualarm_msgs_util.bag import Recorder
 
-    node = Node("recorder")
-    executor.add_node(node)
-    return Recorder(node, bag_dir)
+    return Recorder(Node("recorder"), bag_dir)
 
 
 def run_in_process(config: GraphStudyConfig, domain_id: int,
@@ -241,13 +245,16 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
         params = config.node_parameters()
         collector = StudyCollector(config)
         executor.add_node(collector.node)
-        recorder = _start_recorder(executor, bag_dir)
+        recorder = _start_recorder(bag_dir)
+        if recorder is not None:
+            executor.add_node(recorder.node)
         for node_class, name in ((scenario_node.ScenarioNode, "scenario"),
                                  (controller_node.ControllerNode, "controller"),
                                  (simulator_node.SimulatorNode, "simulator")):
             executor.add_node(node_class(parameter_overrides=overrides(params[name])))
-        _spin_collector(executor, collector, progress, f"in-process study ({config.law})")
-        _drain(executor, recorder, collector)
+        _spin_collector(lambda: executor.spin_once(0.05), collector, progress,
+                        f"in-process study ({config.law})")
+        _drain(lambda: executor.spin_once(0.05), recorder, collector)
         return collector
     finally:
         if recorder is not None:
@@ -261,14 +268,24 @@ def _with_subscribers(config: GraphStudyConfig, bag_dir: Path | None) -> GraphSt
                                "state_subscribers": 3 if bag_dir is not None else 2})
 
 
-def _drain(executor: Executor, recorder, collector: StudyCollector) -> None:
+def _drain(wait: Callable[[], None], recorder, collector: StudyCollector) -> None:
     """Let the recorder take what the collector has seen before the bag is closed."""
     if recorder is None:
         return
     wanted = len(collector.assembler.states)
-    spin_until(executor, lambda: recorder.counts.get(topics.JOINT_STATES.name, 0) >= wanted
-                        and recorder.counts.get(topics.GROUND_TRUTH.name, 0)
-                        >= len(collector.assembler.truth), 10.0)
+    deadline = time.monotonic() + DRAIN_TIMEOUT_S
+    while time.monotonic() < deadline and not (
+            recorder.counts.get(topics.JOINT_STATES.name, 0) >= wanted
+            and recorder.counts.get(topics.GROUND_TRUTH.name, 0) >= len(collector.assembler.truth)):
+        wait()
+
+
+def _observer(nodes: list[Node]) -> Callable[[], None]:
+    """One round for nodes that only listen: take what is there, else nap briefly."""
+    def wait() -> None:
+        if not take_all(nodes):
+            time.sleep(OBSERVE_IDLE_S)
+    return wait
 
 
 def _executable(module: str, script: str) -> list[str]:
@@ -335,14 +352,14 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
     """Each node in its own process (through its entry point); collector and recorder here."""
     localhost_discovery()
     rclpy.init(args=[], domain_id=domain_id)
-    executor = SingleThreadedExecutor()
     procs: list[tuple[str, subprocess.Popen]] = []
     recorder = None
     try:
         config = _with_subscribers(config, bag_dir)
         collector = StudyCollector(config)
-        executor.add_node(collector.node)
-        recorder = _start_recorder(executor, bag_dir)
+        recorder = _start_recorder(bag_dir)
+        # Collector and recorder only listen: they take whole batches without an executor.
+        wait = _observer([collector.node] + ([recorder.node] if recorder else []))
         procs = start_node_processes(config, domain_id, log_dir)
 
         def alive() -> str | None:
@@ -353,14 +370,13 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
                     return f"the {name} node exited with status {code}{hint}"
             return None
 
-        _spin_collector(executor, collector, progress, f"study ({config.law})", alive)
-        _drain(executor, recorder, collector)
+        _spin_collector(wait, collector, progress, f"study ({config.law})", alive)
+        _drain(wait, recorder, collector)
         return collector
     finally:
         stop_processes(procs)
         if recorder is not None:
             recorder.close()
-        executor.shutdown(5.0)
         rclpy.try_shutdown()
 
 

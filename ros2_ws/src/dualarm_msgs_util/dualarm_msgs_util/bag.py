@@ -282,6 +282,11 @@ class Recorder:
             self._recorded[spec.name] = sub
 
     @property
+    def node(self) -> Any:
+        """The node the recorder's subscriptions live on."""
+        return self._node
+
+    @property
     def closed(self) -> bool:
         return self._closed
 

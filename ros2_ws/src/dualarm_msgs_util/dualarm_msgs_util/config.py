@@ -47,7 +47,7 @@ def _installed_shares() -> list[Path]:
         from ament_index_python.packages import get_package_share_directory
 
         found.append(Path(get_package_share_directory(SHARE_PACKAGE)))
-    except (ImportError, LookupError, ValueError):  # no ROS, or package not in the index
+    except (ImportError, LookupError, ValueError, OSError):  # no ROS, or not in the index
         pass
     prefixes = [sysconfig.get_path("data"), sys.prefix, sys.base_prefix, site.USER_BASE]
     found += [Path(p) / "share" / SHARE_PACKAGE for p in prefixes if p]

@@ -117,6 +117,28 @@ def spin_until(executor: Executor, predicate: Callable[[], bool],
     return True
 
 
+def take_all(nodes: Sequence[Node]) -> int:
+    """Take every message waiting in the nodes' subscriptions and run their callbacks.
+
+    For observers that only listen (the study's collector, its recorder): one pass over
+    the readers drains whole batches, where an executor rebuilds its wait set for each
+    single message; that overhead, times eleven messages per control period, was the
+    lockstep study's bottleneck. Timers and services of these nodes are not served.
+    Returns the number of messages taken.
+    """
+    taken = 0
+    for node in nodes:
+        for sub in node.subscriptions:
+            while True:
+                with sub.handle:
+                    info = sub.handle.take_message(sub.msg_type, sub.raw)
+                if info is None:
+                    break
+                sub.callback(info[0])
+                taken += 1
+    return taken
+
+
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """(our arguments, ROS arguments from `--ros-args` on)."""
     argv = list(argv)

@@ -61,9 +61,9 @@ def _known_spec(name: str) -> tp.TopicSpec | None:
         return None
 
 
-def _flush(pub: Any, timeout_s: float) -> None:
-    """Wait until matched reliable readers acknowledged everything."""
-    pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * NS_PER_S)))
+def _flush(pub: Any, timeout_s: float) -> bool:
+    """Wait until matched reliable readers acknowledged everything; False on timeout."""
+    return bool(pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * NS_PER_S))))
 
 
 class Replayer:
@@ -90,6 +90,8 @@ class Replayer:
         self.lockstep = lockstep
         self.node = node
         self.published: dict[str, int] = dict.fromkeys(self.topics, 0)
+        #: Topics a reliable reader had not fully acknowledged when the last flush ended.
+        self.unacknowledged: list[str] = []
         self.publishers: dict[str, Any] = {}
         for name in self.topics:
             info = contents.topics[name]
@@ -172,10 +174,13 @@ class Replayer:
         """Stamps (ns) of the /effort_commands received in lockstep."""
         return set(self._answered)
 
-    def flush(self, timeout_s: float = FLUSH_TIMEOUT_S) -> None:
-        """Let reliable readers acknowledge the last samples."""
-        for pub in self.publishers.values():
-            _flush(pub, timeout_s)
+    def flush(self, timeout_s: float = FLUSH_TIMEOUT_S) -> list[str]:
+        """Let reliable readers acknowledge the last samples, within one deadline for all
+        topics; returns (and keeps in `unacknowledged`) the topics still not acknowledged."""
+        deadline = time.monotonic() + timeout_s
+        self.unacknowledged = [name for name, pub in self.publishers.items()
+                               if not _flush(pub, max(0.0, deadline - time.monotonic()))]
+        return self.unacknowledged
 
 
 def parse_rate(text: str) -> float:
@@ -234,6 +239,10 @@ def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
                 counts = replayer.play(executor, args.rate, stop.is_set)
             print("published " + ", ".join(f"{k} {v}" for k, v in counts.items()),
                   file=sys.stderr, flush=True)
+            if replayer.unacknowledged:
+                print(f"replayer: warning: a reader had not acknowledged every sample of "
+                      f"{', '.join(replayer.unacknowledged)} after {FLUSH_TIMEOUT_S:g} s; "
+                      "it may miss the last ones", file=sys.stderr, flush=True)
         finally:
             if executor is not None:
                 executor.shutdown(SPIN_S * 10)

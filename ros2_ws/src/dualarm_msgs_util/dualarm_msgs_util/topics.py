@@ -23,8 +23,10 @@ class TopicSpec:
     doc: str
 
 
-#: Lockstep needs every sample: reliable and deep enough that nothing is dropped.
-QOS_STREAM = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+#: Lockstep needs every sample: reliable, and deep enough that a reader busy for a while
+#: loses nothing (a keep-last writer drops what its readers have not acknowledged when
+#: its history is full): 1000 samples are 10 s of a 100 Hz stream.
+QOS_STREAM = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 #: The fault schedule: late joiners (a simulator started later, the recorder) get it all.
 QOS_FAULTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,

@@ -14,6 +14,7 @@ stays silent for `command_timeout_s`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -29,15 +30,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import ConfigError
+from dualarm_msgs_util.config import ConfigError, Fields
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, run_node
 from dualarm_msgs_util.parameters import declare
 
+from .faults import SOURCE as FAULTS_SOURCE
+from .faults import FaultMessage
 from .faults import decode as decode_fault
 from .model import build_model, load_description
 from .plant import MultiArmPlant
-from .scenario import load_timeline
+from .scenario import apply_fault_fields, load_timeline
 from .simulator import CommandRejected, SimulatorCore
 from .study import period_ns_of
 
@@ -186,12 +189,28 @@ class SimulatorNode(Node):
         core = self.core
         try:
             fault = decode_fault(msg.data, core.faults, core.joint_names, core.arm_names)
+            if not fault.complete:
+                fault = self._after_pending(fault)
         except ConfigError as exc:
             self.get_logger().warning(f"rejected fault message: {exc}")
             return
         core.add_fault(fault)
         self.get_logger().info(
             f"fault '{fault.phase or fault.source}' scheduled at t = {fault.onset_s:g} s")
+
+    def _after_pending(self, fault: FaultMessage) -> FaultMessage:
+        """A partial message builds on the state in force at its onset: the last message
+        still waiting to apply before it, else the current state. (A SetParameters request
+        on /scenario forwards one message per value, back to back: resolved each against
+        the current state, the last would undo the others.)"""
+        core = self.core
+        # core._schedule: pending messages sorted by onset; this one will follow them.
+        before = [m for m in core._schedule if m.onset_s <= fault.onset_s]
+        if not before:
+            return fault
+        state = apply_fault_fields(Fields(fault.fields or {}, FAULTS_SOURCE), before[-1].state,
+                                   core.joint_names, core.arm_names)
+        return dataclasses.replace(fault, state=state)
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:
