@@ -1,0 +1,108 @@
+"""The fault state as the scenario node's parameters: the schedule sets them, a value set
+by hand reaches the simulator from its next period and holds until the next phase, and
+bad values are refused with a reason, changing nothing."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from rclpy.parameter import Parameter
+
+from dualarm_controller.controller_node import ControllerNode
+from dualarm_controller.graph_study import GraphStudyConfig, overrides
+from dualarm_msgs_util.node_main import spin_until
+from dualarm_sim.scenario_node import ScenarioNode
+from dualarm_sim.simulator_node import SimulatorNode
+
+from .scenarios import short_scenario
+
+
+@pytest.fixture
+def graph(tmp_path, executor):
+    """scenario, controller and simulator on one executor, lockstep over a 6 s scenario."""
+    params = GraphStudyConfig(law="proposed", scenario_file=str(short_scenario(tmp_path)),
+                              state_subscribers=1).node_parameters()
+    scenario = ScenarioNode(parameter_overrides=overrides(params["scenario"]))
+    controller = ControllerNode(parameter_overrides=overrides(params["controller"]))
+    simulator = SimulatorNode(parameter_overrides=overrides(params["simulator"]))
+    for node in (scenario, controller, simulator):
+        executor.add_node(node)
+    yield scenario, simulator
+    for node in (scenario, controller, simulator):
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def _run_to(executor, simulator, t_s: float) -> None:
+    assert spin_until(executor, lambda: simulator.core.t_s >= t_s, 60.0)
+
+
+
+def test_schedule_shows_the_fault_in_force(graph, executor) -> None:
+    scenario, simulator = graph
+    assert scenario.get_parameter("direction.arm1_joint1").value == 1.0
+    assert scenario.get_parameter("wrench.arm2.force_n").value == [0.0, 0.0, 0.0]
+    assert scenario.get_parameter("mass_scale.arm2").value == pytest.approx(1.2)
+    _run_to(executor, simulator, 2.2)  # external_force phase: 2..4 s
+    spin_until(executor, lambda: scenario.get_parameter("wrench.arm2.force_n").value[2] > 0, 5)
+    assert scenario.get_parameter("wrench.arm2.force_n").value == [0.0, 0.0, 10.0]
+    _run_to(executor, simulator, 4.2)  # arm1_joint1_reversed from 4 s
+    spin_until(executor, lambda: scenario.get_parameter("direction.arm1_joint1").value < 0, 5)
+    assert scenario.get_parameter("direction.arm1_joint1").value == -1.0
+    assert scenario.get_parameter("wrench.arm2.force_n").value == [0.0, 0.0, 0.0]
+
+
+def test_hand_set_fault_acts_next_period_and_holds_until_the_next_phase(graph, executor):
+    scenario, simulator = graph
+    _run_to(executor, simulator, 0.5)
+    result = scenario.set_parameters([Parameter("direction.arm2_joint2", value=-1.0)])[0]
+    assert result.successful, result.reason
+    t_set = simulator.core.t_s
+    _run_to(executor, simulator, t_set + 0.05)
+    assert simulator.core.faults.direction_gain[simulator.core.joint_names.index(
+        "arm2_joint2")] == -1.0
+    _run_to(executor, simulator, 1.9)  # still the nominal phase: the hand-set fault holds
+    assert simulator.core.faults.direction_gain[4] == -1.0
+    _run_to(executor, simulator, 2.1)  # the next scheduled phase replaces it
+    assert simulator.core.faults.direction_gain[4] == 1.0
+    assert simulator.core.faults.wrench_world[1, 2] == 10.0
+
+
+def test_a_partial_wrench_keeps_the_other_half(graph, executor) -> None:
+    scenario, simulator = graph
+    _run_to(executor, simulator, 0.3)
+    assert scenario.set_parameters([Parameter("wrench.arm1.torque_nm",
+                                              value=[0.0, 0.5, 0.0])])[0].successful
+    assert scenario.set_parameters([Parameter("wrench.arm1.force_n",
+                                              value=[1.0, 0.0, 0.0])])[0].successful
+    _run_to(executor, simulator, simulator.core.t_s + 0.05)
+    assert simulator.core.faults.wrench_world[0].tolist() == [1.0, 0.0, 0.0, 0.0, 0.5, 0.0]
+
+
+@pytest.mark.parametrize(("name", "value", "why"), [
+    ("direction.arm1_joint1", math.nan, "finite"),
+    ("direction.arm1_joint1", math.inf, "finite"),
+    ("direction.arm1_joint1", 0.0, "zero"),
+    ("direction.arm1_joint1", 11.0, "<= 1"),
+    ("friction.arm2_joint3.coulomb_nm", -0.1, ">= 0"),
+    ("friction.arm2_joint3.epsilon_rad_s", 0.0, "> 0"),
+    ("wrench.arm2.force_n", [0.0, 0.0, 1500.0], "1000 N"),
+    ("wrench.arm2.force_n", [0.0, 0.0], "3"),
+    ("mass_scale.arm1", -1.0, "> 0"),
+])
+def test_bad_values_are_refused_with_a_reason(graph, executor, name, value, why) -> None:
+    scenario, simulator = graph
+    before = scenario.get_parameter(name).value
+    result = scenario.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert name.split(".")[1] in result.reason and why in result.reason, result.reason
+    assert scenario.get_parameter(name).value == before
+
+
+def test_unknown_joint_is_refused(graph) -> None:
+    scenario, _ = graph
+    from rclpy.exceptions import ParameterNotDeclaredException
+
+    with pytest.raises(ParameterNotDeclaredException):
+        scenario.set_parameters([Parameter("direction.arm3_joint1", value=-1.0)])
