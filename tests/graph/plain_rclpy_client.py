@@ -73,7 +73,7 @@ def main():
     gains = []
 
     def on_truth(msg):
-        for name, value in zip(msg.name, msg.position):
+        for name, value in zip(msg.name, msg.position, strict=True):
             if name == "direction_gain/arm1_joint1":
                 gains.append(value)
 
