@@ -1,4 +1,5 @@
-"""The simulator node on real DDS: bad commands, a silent controller, bad parameters."""
+"""The simulator node on real DDS: bad commands, a silent controller, bad parameters,
+hand-set faults; and a controller that waits for every reader of its commands."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from dualarm_controller.controller_node import ControllerNode
 from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
@@ -141,6 +143,28 @@ def test_hand_set_faults_of_one_request_all_reach_the_plant(executor, graph):
     assert faults.direction_gain[0] == -1.0
     assert list(faults.wrench_world[1, :3]) == [0.0, 0.0, 10.0]
     assert faults.mass_scale[0] == 1.5
+
+
+def test_the_controller_answers_once_every_command_reader_is_matched(executor, graph):
+    """A reader of /effort_commands matched late (another process, discovered late) would
+    miss the first commands for good: the controller holds its answers until it has
+    ``min_command_subscribers`` readers, and the simulator re-sends the unanswered state."""
+    controller = ControllerNode(parameter_overrides=overrides({
+        "scenario_file": "config/study_paper.yaml", "publish_ros2_control": False,
+        "min_command_subscribers": 2}))
+    sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml",
+                        "min_state_subscribers": 2, "republish_period_s": 0.05}, controller)
+    assert spin_until(executor, lambda: len(probe.states) >= 3, 10.0)  # re-sent, unanswered
+    assert sim.core.t_ns == 0
+    stamps: list[int] = []
+    probe.create_subscription(JointState, topics.EFFORT_COMMANDS.name,
+                              lambda m: stamps.append(joint_state_to_arrays(
+                                  m, JOINTS, require=("effort",))[3]),
+                              topics.EFFORT_COMMANDS.qos)
+    probe.create_subscription(JointState, topics.CONTROLLER_INTERNALS.name, lambda m: None,
+                              topics.CONTROLLER_INTERNALS.qos)
+    assert spin_until(executor, lambda: len(stamps) >= 10, 10.0)
+    assert stamps[0] == 0 and sim.core.t_ns > 0  # the late reader missed nothing
 
 
 @pytest.mark.parametrize("module, override, needle", [

@@ -55,6 +55,11 @@ class ControllerNode(Node):
             "publish_ros2_control": declare(self, "publish_ros2_control", True,
                                             "also publish /<arm>_effort_controller/commands",
                                             read_only=True),
+            "min_command_subscribers": declare(self, "min_command_subscribers", 0,
+                                               "lockstep: answer states only once "
+                                               "/effort_commands has this many readers (the "
+                                               "simulator re-sends a state nobody answered)",
+                                               read_only=True, low=0),
         }
         if p["law"] and p["law"] not in LAWS:
             raise NodeConfigError(f"controller: parameter 'law' must be one of "
@@ -76,6 +81,8 @@ class ControllerNode(Node):
                               f"ros2_control joint order of {arm}'s commands", read_only=True))
             for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
         self.rejected = 0
+        self.min_command_subscribers = p["min_command_subscribers"]
+        self._readers_ready = self.min_command_subscribers == 0
 
         self.pub_cmd = self.create_publisher(JointState, topics.EFFORT_COMMANDS.name,
                                              topics.EFFORT_COMMANDS.qos)
@@ -103,6 +110,8 @@ class ControllerNode(Node):
                                f"{len(self.joint_names)} joints")
 
     def _on_state(self, msg: JointState) -> None:
+        if not self._readers_ready and not self._readers_matched():
+            return  # an answer now could miss a reader; the simulator sends the state again
         try:
             q, dq, _, stamp_ns = joint_state_to_arrays(msg, self.joint_names)
         except JointNameError as exc:
@@ -128,6 +137,18 @@ class ControllerNode(Node):
                                          f"{self.core.failure}")
             self.pub_events.publish(String(data=json.dumps({
                 "event": "controller_failure", "t_s": t_s, "reason": self.core.failure})))
+
+    def _readers_matched(self) -> bool:
+        """Every reader of each command (simulator, study collector, recorder) and of the
+        internals (all but the simulator) is matched: one matched later misses what came
+        before. Checked until it first holds."""
+        want = self.min_command_subscribers
+        self._readers_ready = (self.pub_cmd.get_subscription_count() >= want
+                               and self.pub_internals.get_subscription_count() >= want - 1)
+        if self._readers_ready:
+            self.get_logger().info(f"{want} readers of {topics.EFFORT_COMMANDS.name} matched: "
+                                   "answering joint states")
+        return self._readers_ready
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy
@@ -74,7 +74,10 @@ class GraphStudyConfig:
                            "gain_set": self.gain_set,
                            "direction_mode": self.direction_mode,
                            # Lockstep runs on the named, stamped commands alone.
-                           "publish_ros2_control": False},
+                           "publish_ros2_control": False,
+                           # Answer only once simulator and observers all hear it: a
+                           # command sent before a reader matched is lost for that reader.
+                           "min_command_subscribers": self.state_subscribers},
             "simulator": {**common, "scenario_file": self.scenario_file, "mode": "lockstep",
                           "rate_hz": self.rate_hz, "wait_for_scenario": True,
                           "stop_after_s": self.duration_s(),
@@ -110,6 +113,8 @@ class StudyCollector:
         self.node = Node("study_collector")
         self.last_stamp_ns = -1
         self.last_progress_wall = time.monotonic()
+        #: Wall time (monotonic s) of the first state: the loop starts there.
+        self.first_state_wall: float | None = None
         self._parts: dict[int, int] = {}
         self.complete = 0
         self.pub_events = self.node.create_publisher(String, topics.STUDY_EVENTS.name,
@@ -139,6 +144,8 @@ class StudyCollector:
         self._count(stamp)
         self.last_stamp_ns = max(self.last_stamp_ns, stamp)
         self.last_progress_wall = time.monotonic()
+        if self.first_state_wall is None:
+            self.first_state_wall = self.last_progress_wall
         if self.assembler.diverged_at_s is None:
             q_d = self.timeline.reference.evaluate(stamp / NS)[0]
             reason = lost_reason(q, dq, q_d, self.limits)
@@ -190,7 +197,13 @@ class StudyCollector:
             t_div = int(round(self.assembler.diverged_at_s * NS))
             before = [s for s in self.assembler.states if s < t_div]
             return all(self._parts.get(s, 0) >= SAMPLE_PARTS for s in before)
-        return self.complete >= self.expected
+        return self.complete >= self.expected and self.schedule_complete()
+
+    def schedule_complete(self) -> bool:
+        """Every message of the scenario's fault schedule has arrived (phases need it)."""
+        scheduled = [m for m in self.assembler.fault_messages if m.get("source") == "scenario"]
+        return bool(scheduled) and len({m.get("index") for m in scheduled}) >= scheduled[0].get(
+            "count", 1)
 
 
 def _spin_collector(wait: Callable[[], None], collector: StudyCollector,
@@ -238,7 +251,7 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
 
     localhost_discovery()
     rclpy.init(args=[], domain_id=domain_id)
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     recorder = None
     try:
         config = _with_subscribers(config, bag_dir)
@@ -459,13 +472,17 @@ def graph_study(
             log_dir.mkdir(parents=True, exist_ok=True)
             collector = run_multi_process(study, domain, tick, log_dir, bag_dir)
         wall = time.perf_counter() - t0
+        # In the loop: from the first state to the last sample (start-up excluded).
+        loop_s = (collector.last_progress_wall - collector.first_state_wall
+                  if collector.first_state_wall is not None else wall)
         run = collector.assembler.samples()
         phases = collector.assembler.phases(setup.timeline.duration_s)
         result = run_metrics(run, phases)
         result["divergence_reason"] = collector.assembler.divergence_reason
         result["wall_time_s"] = wall
         simulated = len(run.t_s) / config.rate_hz
-        result["realtime_factor"] = simulated / wall if wall > 0 else None
+        result["realtime_factor"] = simulated / loop_s if loop_s > 0 else None
+        result["loop_wall_time_s"] = loop_s
         if bag_dir is not None:
             result["bag"] = str(bag_dir)
         metrics[name] = result

@@ -25,6 +25,7 @@ from rclpy.exceptions import (
     ParameterException,
 )
 from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -34,6 +35,8 @@ EXIT_CONFIG = 2
 EXIT_INTERRUPTED = 130
 ROS_ARGS = "--ros-args"
 NS_PER_S = 1_000_000_000
+#: The longest a node's spin waits before looking at its context again (s).
+SPIN_POLL_S = 0.1
 DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 
@@ -66,13 +69,31 @@ def init_rclpy(args: Sequence[str] | None, domain_id: int | None = None,
         raise NodeConfigError(f"invalid ROS arguments: {first_line(exc)}") from exc
 
 
+def spin_node(node: Node) -> None:
+    """Spin ``node`` until the context shuts down (SIGINT/SIGTERM), on rclpy's
+    EventsExecutor (rclpy.experimental).
+
+    It dispatches from rmw event callbacks in C++ instead of rebuilding a wait set in
+    Python for every message: bench/bench_executors.py measures a two-process round
+    trip at about 60 % of SingleThreadedExecutor's. spin_once is given a timeout on
+    purpose: on rclpy 7.1.6 its timers fire only then (its spin() never runs them).
+    """
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while node.context.ok():
+            executor.spin_once(timeout_sec=SPIN_POLL_S)
+    finally:
+        executor.remove_node(node)
+
+
 def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """Start rclpy with `args` (default sys.argv), build the node, spin until stopped."""
     node = None
     try:
         init_rclpy(args)
         node = build()
-        rclpy.spin(node)
+        spin_node(node)
     except STARTUP_ERRORS as exc:
         if node is not None:
             raise
