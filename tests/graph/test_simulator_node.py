@@ -3,10 +3,13 @@ hand-set faults; and a controller that waits for every reader of its commands.""
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +28,8 @@ from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arr
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
+
+REPO = Path(__file__).resolve().parents[2]
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 #: rcl's /rosout profile (rcl_qos_profile_rosout_default): reliable, latched, deep.
@@ -183,3 +188,28 @@ def test_invalid_parameters_stop_the_node_with_a_named_error(tmp_path, domain_id
     assert result.returncode == 2, result.stderr
     assert needle in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("script", ["simulator", "controller", "scenario"])
+def test_a_node_stops_cleanly_on_a_signal(tmp_path, domain_id, script, sig) -> None:
+    """Ctrl-C and SIGTERM shut the context down: the node exits 0, no traceback."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_LOG_DIR": str(tmp_path)}
+    exe = Path(sys.executable).with_name(script)
+    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "mode:=realtime"]
+                            if script == "simulator" else [str(exe)], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 30
+    out = ""
+    while "] [" + script not in out and time.monotonic() < deadline:  # its first log line
+        line = proc.stdout.readline()
+        if not line:
+            break
+        out += line
+    proc.send_signal(sig)
+    try:
+        rest, _ = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out + rest
+    assert "Traceback" not in out + rest

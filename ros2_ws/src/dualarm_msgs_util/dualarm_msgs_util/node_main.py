@@ -69,43 +69,48 @@ def init_rclpy(args: Sequence[str] | None, domain_id: int | None = None,
         raise NodeConfigError(f"invalid ROS arguments: {first_line(exc)}") from exc
 
 
-def spin_node(node: Node) -> None:
-    """Spin ``node`` until the context shuts down (SIGINT/SIGTERM), on rclpy's
-    EventsExecutor (rclpy.experimental).
+def spin_node(node: Node, stop: threading.Event) -> None:
+    """Spin ``node`` on rclpy's EventsExecutor (rclpy.experimental) until ``stop`` is set.
 
     It dispatches from rmw event callbacks in C++ instead of rebuilding a wait set in
     Python for every message: bench/bench_executors.py measures a two-process round
     trip at about 60 % of SingleThreadedExecutor's. spin_once is given a timeout on
     purpose: on rclpy 7.1.6 its timers fire only then (its spin() never runs them).
+    The loop ends on ``stop``, never by shutting the context down under it: that
+    aborted the process (SIGABRT) in tests/graph/test_simulator_node.py.
     """
     executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     try:
-        while node.context.ok():
+        while not stop.is_set() and node.context.ok():
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     finally:
         executor.remove_node(node)
+        executor.shutdown()
 
 
 def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> None:
-    """Start rclpy with `args` (default sys.argv), build the node, spin until stopped."""
+    """Start rclpy with `args` (default sys.argv), build the node, spin until SIGINT or
+    SIGTERM; then destroy the node and shut rclpy down, in that order, and exit 0."""
     node = None
-    try:
-        init_rclpy(args)
-        node = build()
-        spin_node(node)
-    except STARTUP_ERRORS as exc:
-        if node is not None:
-            raise
-        sys.stderr.write(f"error: {first_line(exc)}\n")
-        rclpy.try_shutdown()
-        sys.exit(EXIT_CONFIG)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with stop_on_signals() as stop:
+        try:
+            init_rclpy(args, signals=SignalHandlerOptions.NO)
+            node = build()
+            spin_node(node, stop)
+        except STARTUP_ERRORS as exc:
+            if node is not None:
+                raise
+            sys.stderr.write(f"error: {first_line(exc)}\n")
+            rclpy.try_shutdown()
+            sys.exit(EXIT_CONFIG)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            ignore_stop_signals()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
 
 
 def localhost_discovery() -> None:
