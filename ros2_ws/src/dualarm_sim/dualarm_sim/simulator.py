@@ -125,6 +125,12 @@ class SimulatorCore:
         self._schedule.append(message)
         self._schedule.sort(key=lambda m: m.onset_s)
 
+    def faults_before(self, onset_s: float) -> FaultState:
+        """The fault state a message with this onset will follow: that of the last pending
+        message due at or before it, else the state in force now."""
+        before = [m for m in self._schedule if m.onset_s <= onset_s]
+        return before[-1].state if before else self.faults
+
     @property
     def schedule_complete(self) -> bool:
         return self.schedule_expected is not None and len(

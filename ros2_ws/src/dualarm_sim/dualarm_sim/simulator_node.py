@@ -204,12 +204,9 @@ class SimulatorNode(Node):
         on /scenario forwards one message per value, back to back: resolved each against
         the current state, the last would undo the others.)"""
         core = self.core
-        # core._schedule: pending messages sorted by onset; this one will follow them.
-        before = [m for m in core._schedule if m.onset_s <= fault.onset_s]
-        if not before:
-            return fault
-        state = apply_fault_fields(Fields(fault.fields or {}, FAULTS_SOURCE), before[-1].state,
-                                   core.joint_names, core.arm_names)
+        state = apply_fault_fields(Fields(fault.fields or {}, FAULTS_SOURCE),
+                                   core.faults_before(fault.onset_s), core.joint_names,
+                                   core.arm_names)
         return dataclasses.replace(fault, state=state)
 
     # -- output ------------------------------------------------------------------------------
