@@ -1,44 +1,100 @@
-"""Node-graph benchmarks (issue 3): lockstep speed, realtime timing, node memory.
+"""Node-graph benchmarks (issue 3): lockstep speed and node memory, realtime timing.
 
     .venv/bin/python bench/bench_graph.py lockstep [--duration 40] [--repeats 1]
     .venv/bin/python bench/bench_graph.py realtime [--duration 60]
+    .venv/bin/python bench/bench_graph.py all [...]            (both, one JSON)
+    options: --law proposed, --json PATH (write the numbers there as well)
 
-lockstep: the study over DDS with each node in its own process (and all in this
-process), as a ratio of simulated to wall time, plus each node's peak RSS.
-realtime: the 100 Hz wall-clock loop observed from another process: clock drift,
-period error p50/p99, state -> command latency p50/p99, states and commands lost.
-All traffic stays on 127.0.0.1 on a private domain.
+lockstep: the study over rclpy/DDS as `dualarm study` runs it (run_multi_process: each
+node in its own process, collector and recorder in the study's process, a bag
+written), beside the same study with every node in one process (run_in_process, also
+recorded). Each run gets a fresh process of its own (a failed run is tried again, up
+to 3 times, and reported). Realtime factor = simulated s / wall s, in the loop (wall
+from the first state to the last sample, start-up excluded, as `realtime_factor` in
+metrics.json) and for the whole call (start-up and shutdown included, as
+`wall_time_s` there); medians over --repeats.
+Peak RSS (VmHWM) of each node process at the end of its run (goal <= 130 MB), of the
+study's process (collector + recorder) and of the all-in-one process.
+realtime: the simulator's 100 Hz wall-clock loop with scenario and controller nodes,
+each in its own process, observed from this one with the DDS timestamps of every
+sample: clock drift (line fitted to /clock stamp vs arrival), period error p50/p99,
+state -> command latency p50/p99, states and commands lost.
+All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) on a
+private domain (200 + pid % 20, claimed with the test suite's lock files).
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
+import json
+import multiprocessing
 import os
+import platform
+import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from dualarm_controller.graph_study import (
     NODE_PROCESSES,
     GraphStudyConfig,
+    GraphStudyError,
     _executable,
     config_for,
     ros_args,
     run_in_process,
     run_multi_process,
-    start_node_processes,
     stop_processes,
 )
-from dualarm_msgs_util import runtime as rt
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.node_main import localhost_discovery, spin_until
 
 NS = 1_000_000_000
+RSS_GOAL_MB = 130.0
+#: Tries per lockstep run (a run whose graph stalls or never comes up is run again).
+STUDY_ATTEMPTS = 3
+#: Wall s to wait for the realtime graph's first answered states.
+RT_STARTUP_S = 60.0
+#: After the realtime window: keep listening this long for commands answering its states.
+RT_GRACE_S = 0.5
 
 
-def peak_rss_mb(pid: int) -> float | None:
+# ------------------------------------------------------------------ helpers
+
+
+#: The test suite claims its domain ids (20..229) with a lock file each, here: a bench
+#: takes its id the same way, so a bench and tests running beside it never cross.
+DOMAIN_LOCK_DIR = "/tmp/dualarm-test-domains"
+_claimed: list[int] = []
+
+
+def private_domain() -> int:
+    """200 + pid % 20, or the next id in 200..219 whose lock is free; held until exit."""
+    os.makedirs(DOMAIN_LOCK_DIR, exist_ok=True)
+    for k in range(20):
+        did = 200 + (os.getpid() + k) % 20
+        fd = os.open(f"{DOMAIN_LOCK_DIR}/{did}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _claimed.append(fd)  # released when this process exits
+        return did
+    raise SystemExit("no free DDS domain id in 200..219 (tests or other benches hold them)")
+
+
+def peak_rss_mb(pid: int | str = "self") -> float | None:
+    """VmHWM of a process in MB (None once it has gone)."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             if line.startswith("VmHWM:"):
@@ -48,127 +104,393 @@ def peak_rss_mb(pid: int) -> float | None:
     return None
 
 
-def short_scenario(duration_s: float) -> str:
-    text = Path("config/study_paper.yaml").read_text()
-    out = Path(tempfile.mkdtemp()) / "scenario.yaml"
-    text = text.replace("duration_s: 40.0", f"duration_s: {duration_s}")
-    out.write_text(text)
-    return str(out)
+def _node_name(argv: list[str]) -> str | None:
+    """Which of the graph's node processes a command line starts."""
+    for name, module, script in NODE_PROCESSES:
+        if module in argv or any(Path(a).name == script for a in argv[:2]):
+            return name
+    return None
 
 
-def bench_lockstep(duration_s: float, repeats: int, law: str) -> None:
-    scenario = short_scenario(duration_s) if duration_s != 40.0 else "config/study_paper.yaml"
-    config = GraphStudyConfig(law=law, scenario_file=str(Path(scenario).resolve()))
-    domain = 150 + os.getpid() % 50
-    rows = []
-    for label, runner in (("one process per node", run_multi_process),
-                          ("all nodes in one process", run_in_process)):
-        walls, sims = [], []
-        for _ in range(repeats):
-            started = time.perf_counter()
-            collector = runner(config, domain)
-            walls.append(time.perf_counter() - started)
-            sims.append(len(collector.assembler.complete_stamps()) / config.rate_hz)
-        wall = statistics.median(walls)
-        rows.append((label, statistics.median(sims), wall))
-    print(f"lockstep study over DDS, law {law} (wall time includes start-up)")
-    print(f"{'graph':>26} | {'sim s':>6} | {'wall s':>7} | {'x real time':>11}")
-    for label, sim, wall in rows:
-        print(f"{label:>26} | {sim:6.1f} | {wall:7.2f} | {sim / wall:11.1f}")
-    # Peak RSS of each node process over a short run.
-    procs = start_node_processes(GraphStudyConfig(law=law, scenario_file=config.scenario_file),
-                                 domain)
-    rt.init(args=[], domain_id=domain)
-    from dualarm_controller.graph_study import StudyCollector, _spin_collector
+def node_children() -> dict[str, int]:
+    """{node name: pid} of this process's node children (scanning /proc: no psutil, and
+    /proc/<pid>/task/*/children is not on every kernel)."""
+    me = os.getpid()
+    found = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid != me:
+                continue
+            argv = Path(f"/proc/{entry}/cmdline").read_bytes().decode().split("\0")
+        except (OSError, ValueError, IndexError):
+            continue
+        name = _node_name(argv)
+        if name is not None:
+            found[name] = int(entry)
+    return found
 
-    executor = rt.Executor()
-    collector = StudyCollector(config)
-    executor.add_node(collector.node)
+
+class RssProbe:
+    """The study's progress callback: reads the node processes' VmHWM at each call (the
+    last comes after the loop, before the nodes are stopped)."""
+
+    def __init__(self) -> None:
+        self.pids: dict[str, int] = {}
+        self.rss: dict[str, float] = {}
+
+    def __call__(self, sim_s: float) -> None:
+        if len(self.pids) < len(NODE_PROCESSES):
+            self.pids = node_children()
+        for name, pid in self.pids.items():
+            mb = peak_rss_mb(pid)
+            if mb is not None:
+                self.rss[name] = max(mb, self.rss.get(name, 0.0))
+
+
+def short_scenario(duration_s: float, folder: Path) -> str:
+    """config/study_paper.yaml cut to `duration_s`: phases that would start later are
+    dropped, the last one kept is cut at the end."""
+    doc = yaml.safe_load(resolve_path("config/study_paper.yaml").read_text())
+    params = doc["scenario"]["ros__parameters"]
+    params["duration_s"] = float(duration_s)
+    phases = params.get("phases") or {}
+    for name in list(phases):
+        if phases[name]["t_start_s"] >= duration_s:
+            del phases[name]
+        else:
+            phases[name]["t_end_s"] = min(phases[name]["t_end_s"], float(duration_s))
+    out = folder / "scenario.yaml"
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return str(out.resolve())
+
+
+def _median(values: list) -> float | None:
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+# ------------------------------------------------------------------ lockstep
+
+
+def _study_in_this_process(kind: str, config_fields: dict, domain: int,
+                           bag: str | None) -> dict:
+    """One lockstep study (`kind` multi | in), run in a fresh process (see run_study)."""
+    localhost_discovery()
+    multi = kind == "multi"
+    config = GraphStudyConfig(**config_fields)
+    probe = RssProbe() if multi else None
+    started = time.perf_counter()
+    collector = (run_multi_process if multi else run_in_process)(
+        config, domain, probe, bag_dir=Path(bag) if bag else None)
+    wall = time.perf_counter() - started
+    sim = len(collector.assembler.complete_stamps()) / config.rate_hz
+    # The loop as metrics.json's realtime_factor counts it: first state to last sample.
+    loop_s = collector.last_progress_wall - collector.first_state_wall
+    row = {"sim_s": sim, "wall_s": wall, "factor_total": sim / wall,
+           "factor_loop": sim / loop_s if loop_s else None, "loop_wall_s": loop_s,
+           "diverged_at_s": collector.assembler.diverged_at_s, "main_rss_mb": peak_rss_mb(),
+           "bag_mb": None, "bag_messages": None}
+    if bag:
+        from dualarm_msgs_util.bag import read_bag
+
+        row["bag_mb"] = sum(p.stat().st_size for p in Path(bag).rglob("*")
+                            if p.is_file()) / 2**20
+        row["bag_messages"] = len(read_bag(bag).messages)
+        shutil.rmtree(bag, ignore_errors=True)
+    if probe is not None:
+        row["node_rss_mb"] = dict(probe.rss)
+    return row
+
+
+def run_study(kind: str, config: GraphStudyConfig, domain: int, bag: Path | None,
+              attempts: int = STUDY_ATTEMPTS) -> dict:
+    """A study in a fresh process of its own, as `dualarm study` runs one: the process's
+    VmHWM is that run's alone, and no rclpy context of an earlier run lives on in it (a
+    second run_multi_process in one process lost the controller's topics, or all of them,
+    in about half the runs). A run that fails (GraphStudyError: the graph stalled or never
+    came up) is tried again, up to `attempts` in all; the failures are in the row."""
+    failures: list[str] = []
+    spawn = multiprocessing.get_context("spawn")
+    for _ in range(attempts):
+        if bag is not None:
+            shutil.rmtree(bag, ignore_errors=True)
+        with ProcessPoolExecutor(1, mp_context=spawn) as pool:
+            try:
+                row = pool.submit(_study_in_this_process, kind, dict(config.__dict__), domain,
+                                  str(bag) if bag is not None else None).result()
+            except GraphStudyError as exc:
+                failures.append(str(exc))
+                print(f"  ({kind} run failed, trying again: {exc})", flush=True)
+                continue
+        row["failed_attempts"] = failures
+        return row
+    raise SystemExit(f"{kind}-process study failed {attempts} times; last: {failures[-1]}")
+
+
+def bench_lockstep(duration_s: float, repeats: int, law: str, domain: int) -> dict:
+    folder = Path(tempfile.mkdtemp(prefix="bench_graph_"))
     try:
-        _spin_collector(executor, collector, None, "rss run")
-        rss = {name: peak_rss_mb(proc.pid) for name, proc in procs}
+        scenario = (short_scenario(duration_s, folder) if duration_s != 40.0 else None)
+        config = config_for(law, scenario, None, None, None)
+        runs: dict[str, list[dict]] = {"multi_process": [], "in_process": []}
+        for k in range(repeats):  # alternated, so a busy spell of the machine hits both
+            for label, kind in (("multi_process", "multi"), ("in_process", "in")):
+                runs[label].append(run_study(kind, config, domain, folder / f"{kind}_{k}"))
+                print(f"  {kind}-process run {k + 1}/{repeats}: "
+                      f"{_fmt(runs[label][-1]['factor_loop'], '.1f')}x in the loop", flush=True)
     finally:
-        stop_processes(procs)
-        executor.shutdown(5.0)
-        rt.shutdown()
-    print("peak RSS per node (MB): " + ", ".join(f"{k} {v:.0f}" for k, v in rss.items()))
+        shutil.rmtree(folder, ignore_errors=True)
+    result: dict = {"law": law, "duration_s": duration_s, "repeats": repeats,
+                    "rss_goal_mb": RSS_GOAL_MB}
+    for label, rows in runs.items():
+        result[label] = {
+            "sim_s": _median([r["sim_s"] for r in rows]),
+            "wall_s": _median([r["wall_s"] for r in rows]),
+            "realtime_factor_loop": _median([r["factor_loop"] for r in rows]),
+            "realtime_factor_total": _median([r["factor_total"] for r in rows]),
+            "bag_mb": _median([r["bag_mb"] for r in rows]),
+            "bag_messages": rows[-1]["bag_messages"],
+            "main_process_rss_mb": max(r["main_rss_mb"] or 0.0 for r in rows),
+            "diverged_at_s": rows[-1]["diverged_at_s"],
+            "failed_attempts": sum(len(r["failed_attempts"]) for r in rows),
+            "runs": rows,
+        }
+    rss: dict[str, float] = {}
+    for row in runs["multi_process"]:
+        for name, mb in row["node_rss_mb"].items():
+            rss[name] = max(mb, rss.get(name, 0.0))
+    result["multi_process"]["node_rss_mb"] = rss
+    result["rss_within_goal"] = bool(rss) and all(v <= RSS_GOAL_MB for v in rss.values())
+    print_lockstep(result)
+    return result
 
 
-def bench_realtime(duration_s: float, law: str) -> None:
-    import subprocess
+def print_lockstep(r: dict) -> None:
+    print(f"\nlockstep study over DDS, law {r['law']}, {r['duration_s']:g} s scenario, "
+          f"median of {r['repeats']}, recorder on")
+    print(f"{'graph':>24} | {'sim s':>6} | {'wall s':>7} | {'x rt loop':>9} | "
+          f"{'x rt total':>10} | {'bag MB':>6}")
+    print(f"{'-' * 24}-|-{'-' * 6}-|-{'-' * 7}-|-{'-' * 9}-|-{'-' * 10}-|-{'-' * 6}")
+    for key, label in (("multi_process", "one process per node"),
+                       ("in_process", "all nodes in one process")):
+        m = r[key]
+        print(f"{label:>24} | {m['sim_s']:6.1f} | {m['wall_s']:7.2f} | "
+              f"{_fmt(m['realtime_factor_loop'], '9.1f')} | "
+              f"{m['realtime_factor_total']:10.1f} | {m['bag_mb']:6.1f}")
+    rss = r["multi_process"]["node_rss_mb"]
+    over = [k for k, v in rss.items() if v > RSS_GOAL_MB]
+    print("peak RSS (VmHWM, MB): " + ", ".join(f"{k} {v:.0f}" for k, v in rss.items())
+          + f" (goal <= {RSS_GOAL_MB:g} each: "
+          + (f"{', '.join(over)} over" if over else "met") + "); "
+          f"study process (collector + recorder) {r['multi_process']['main_process_rss_mb']:.0f}"
+          f"; all nodes in one process {r['in_process']['main_process_rss_mb']:.0f}")
+    failed = {k: r[k]["failed_attempts"] for k in ("multi_process", "in_process")}
+    if any(failed.values()):
+        print(f"failed attempts (retried): {failed}")
 
-    study = config_for(law, None, None, None, None)
-    params = study.node_parameters()
-    params["simulator"].update(mode="realtime", wait_for_scenario=False, stop_after_s=0.0)
-    domain = 150 + os.getpid() % 50
+
+# ------------------------------------------------------------------ realtime
+
+
+def _start_realtime_graph(params: dict, domain: int, log_dir: Path) -> list:
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
-    procs = [(name, subprocess.Popen(_executable(module, script) + ros_args(params[name]),
-                                     env=env, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL))
-             for name, module, script in NODE_PROCESSES]
-    rt.init(args=[], domain_id=domain)
-    node = rt.create_node("realtime_probe")
-    js = rt.message_type(topics.JOINT_STATES.ros_type)
-    states: dict[int, float] = {}
-    commands: dict[int, float] = {}
+    procs = []
+    for name, module, script in NODE_PROCESSES:
+        with (log_dir / f"{name}.log").open("w") as log:  # the child keeps its own copy
+            procs.append((name, subprocess.Popen(
+                _executable(module, script) + ros_args(params[name]), env=env, stdout=log,
+                stderr=subprocess.STDOUT)))
+    return procs
 
-    def stamp(msg) -> int:
-        return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
+def bench_realtime(duration_s: float, law: str, domain: int) -> dict:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    params = config_for(law, None, None, None, None).node_parameters()
+    params["simulator"].update(mode="realtime", wait_for_scenario=False, stop_after_s=0.0)
+    # Realtime holds the latest command: the controller answers from the first state (its
+    # default), not once lockstep's readers (this probe has no internals reader) matched.
+    params["controller"]["min_command_subscribers"] = 0
+    rate_hz = float(params["simulator"]["rate_hz"])
+    log_dir = Path(tempfile.mkdtemp(prefix="bench_graph_rt_"))
+    procs = _start_realtime_graph(params, domain, log_dir)
+    rclpy.init(args=[], domain_id=domain)
+    node = Node("realtime_probe")
+    # stamp (ns) -> (source timestamp, reception timestamp), both DDS's (system clock, ns)
+    clock: dict[int, tuple[int, int]] = {}
+    states: dict[int, tuple[int, int]] = {}
+    commands: dict[int, tuple[int, int]] = {}
+    window = {"open": True}
+
+    def stamp_of(t) -> int:
+        return t.sec * NS + t.nanosec
+
+    def keep(table: dict, stamp: int, info: dict, always: bool = False) -> None:
+        if window["open"] or always:
+            table.setdefault(stamp, (info["source_timestamp"], info["received_timestamp"]))
+
+    node.create_subscription(topics.message_class(topics.CLOCK.ros_type), topics.CLOCK.name,
+                             lambda m, i: keep(clock, stamp_of(m.clock), i), topics.CLOCK.qos)
+    js = topics.message_class(topics.JOINT_STATES.ros_type)
     node.create_subscription(js, topics.JOINT_STATES.name,
-                             lambda m: states.setdefault(stamp(m), time.monotonic()),
+                             lambda m, i: keep(states, stamp_of(m.header.stamp), i),
                              topics.JOINT_STATES.qos)
     node.create_subscription(js, topics.EFFORT_COMMANDS.name,
-                             lambda m: commands.setdefault(stamp(m), time.monotonic()),
+                             lambda m, i: keep(commands, stamp_of(m.header.stamp), i, True),
                              topics.EFFORT_COMMANDS.qos)
-    executor = rt.Executor()
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
+
+    def died() -> str | None:
+        for name, proc in procs:
+            if proc.poll() is not None:
+                tail = (log_dir / f"{name}.log").read_text().strip().splitlines()[-5:]
+                return f"the {name} node exited with status {proc.returncode}: " + \
+                    " | ".join(tail)
+        return None
+
+    rss: dict[str, float | None] = {}
     try:
-        executor.spin_until(lambda: len(commands) > 10, 60.0)
-        states.clear()
-        commands.clear()
-        executor.spin_until(lambda: False, duration_s)
+        if not spin_until(executor, lambda: len(commands) > 10 or died() is not None,
+                          RT_STARTUP_S) or died():
+            raise SystemExit(f"realtime graph not answering within {RT_STARTUP_S:g} s: "
+                             f"{died() or f'{len(states)} states, {len(commands)} commands'}")
+        for table in (clock, states, commands):
+            table.clear()
+        started = time.monotonic()
+        spin_until(executor, lambda: died() is not None, duration_s)
+        window["open"] = False
+        observed = time.monotonic() - started
+        spin_until(executor, lambda: False, RT_GRACE_S)
+        if died():
+            raise SystemExit(died())
         rss = {name: peak_rss_mb(proc.pid) for name, proc in procs}
     finally:
         stop_processes(procs)
         executor.shutdown(5.0)
-        rt.shutdown()
-    stamps = sorted(states)
-    if not commands:
-        raise SystemExit(f"no command observed in {duration_s:g} s ({len(states)} states)")
-    walls = np.array([states[s] for s in stamps])
-    sim = (np.array(stamps) - stamps[0]) / NS
-    period = np.diff(walls) - np.diff(sim)
-    # Drift: the slope of arrival wall time against sim time (a least-squares line is
-    # immune to the jitter of the first and last arrival), over the whole run.
-    slope = np.polyfit(sim, walls - walls[0], 1)[0]
-    drift_ms = (slope - 1.0) * sim[-1] * 1e3
-    expected = int(round(sim[-1] * 100)) + 1
-    latency = np.array([commands[s] - states[s] for s in stamps if s in commands]) * 1e6
-    print(f"realtime mode, {duration_s:g} s observed from another process (law {law})")
-    print(f"  states received {len(stamps)} of {expected} expected -> lost "
-          f"{expected - len(stamps)}")
-    print(f"  commands answered {len(latency)} of {len(stamps)} states -> lost "
-          f"{len(stamps) - len(latency)}")
-    print(f"  clock drift (wall - sim, fitted) over {sim[-1]:.0f} s: {drift_ms:+.3f} ms")
-    print(f"  period error |arrival interval - 10 ms|: p50 {np.median(np.abs(period)) * 1e6:.0f} us"
-          f", p99 {np.percentile(np.abs(period), 99) * 1e6:.0f} us")
-    print(f"  state -> command latency: p50 {np.median(latency):.0f} us, "
-          f"p99 {np.percentile(latency, 99):.0f} us")
-    print("  peak RSS per node (MB): " + ", ".join(f"{k} {v:.0f}" for k, v in rss.items()))
+        node.destroy_node()
+        rclpy.try_shutdown()
+        shutil.rmtree(log_dir, ignore_errors=True)
+    result = realtime_metrics(clock, states, commands, rate_hz)
+    result.update(law=law, duration_s=duration_s, observed_wall_s=observed,
+                  node_rss_mb=rss, main_process_rss_mb=peak_rss_mb())
+    print_realtime(result)
+    return result
+
+
+def realtime_metrics(clock: dict, states: dict, commands: dict, rate_hz: float) -> dict:
+    period_ns = int(round(NS / rate_hz))
+    if len(clock) < 3 or not states:
+        raise SystemExit(f"too little observed: {len(clock)} clock, {len(states)} states")
+    stamps = np.array(sorted(clock), dtype=np.int64)
+    sim = (stamps - stamps[0]) / NS
+    arrival = np.array([clock[s][1] for s in stamps], dtype=np.int64)
+    wall = (arrival - arrival[0]) / NS
+    # Drift: slope of arrival wall time against sim time, a least-squares line (immune to
+    # the jitter of the first and last arrival), extrapolated over the whole window.
+    slope = float(np.polyfit(sim, wall, 1)[0])
+    span = float(sim[-1])
+    consecutive = np.diff(stamps) == period_ns
+    period_err = np.abs(np.diff(wall) - np.diff(sim))[consecutive] * 1e6
+    st = np.array(sorted(states), dtype=np.int64)
+    expected_states = int(round((st[-1] - st[0]) / period_ns)) + 1
+    # state published (its source timestamp) -> command received here (a stand-in for
+    # the simulator, which takes it over the same localhost transport)
+    latency = np.array([commands[s][1] - states[s][0] for s in st if s in commands]) / 1e3
+    if latency.size == 0:
+        raise SystemExit(f"no command answered any of {len(st)} states")
+    return {
+        "rate_hz": rate_hz,
+        "sim_span_s": span,
+        "clock_samples": int(stamps.size),
+        "clock_lost": int(round((stamps[-1] - stamps[0]) / period_ns)) + 1 - int(stamps.size),
+        "clock_drift_ms": (slope - 1.0) * span * 1e3,
+        "clock_drift_ppm": (slope - 1.0) * 1e6,
+        "clock_offset_end_ms": float(wall[-1] - sim[-1]) * 1e3,
+        "period_error_us": {"p50": float(np.median(period_err)),
+                            "p99": float(np.percentile(period_err, 99)),
+                            "max": float(period_err.max())},
+        "states_received": int(st.size),
+        "states_expected": expected_states,
+        "states_lost": expected_states - int(st.size),
+        "commands_answered": int(latency.size),
+        "commands_lost": int(st.size - latency.size),
+        "latency_us": {"p50": float(np.median(latency)),
+                       "p99": float(np.percentile(latency, 99)),
+                       "max": float(latency.max())},
+    }
+
+
+def print_realtime(r: dict) -> None:
+    pe, lat = r["period_error_us"], r["latency_us"]
+    print(f"\nrealtime mode at {r['rate_hz']:g} Hz, law {r['law']}: "
+          f"{r['observed_wall_s']:.1f} s observed from another process")
+    print(f"{'measure':>34} | value")
+    print(f"{'-' * 34}-|-{'-' * 30}")
+    rows = [
+        ("clock drift (fitted, wall - sim)", f"{r['clock_drift_ms']:+.3f} ms over "
+         f"{r['sim_span_s']:.0f} s ({r['clock_drift_ppm']:+.1f} ppm)"),
+        ("period error |interval - 10 ms|", f"p50 {pe['p50']:.0f} us, p99 {pe['p99']:.0f} us"
+         f" (max {pe['max']:.0f})"),
+        ("state -> command latency", f"p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us"
+         f" (max {lat['max']:.0f})"),
+        ("states lost", f"{r['states_lost']} of {r['states_expected']}"),
+        ("/clock samples lost", f"{r['clock_lost']} of {r['clock_samples'] + r['clock_lost']}"),
+        ("commands lost (states unanswered)", f"{r['commands_lost']} of {r['states_received']}"),
+        ("peak RSS (MB)", ", ".join(f"{k} {_fmt(v, '.0f')}" for k, v in r["node_rss_mb"].items())
+         + f"; probe {_fmt(r['main_process_rss_mb'], '.0f')}"),
+    ]
+    for label, value in rows:
+        print(f"{label:>34} | {value}")
+
+
+# ------------------------------------------------------------------ main
+
+
+def _meta(domain: int) -> dict:
+    import rclpy
+
+    return {"python": platform.python_version(), "cpus": os.cpu_count(),
+            "load_avg": os.getloadavg(), "domain_id": domain,
+            "rmw": rclpy.get_rmw_implementation_identifier(),
+            "discovery_range": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE"),
+            "argv": sys.argv[1:], "when": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=("lockstep", "realtime"))
-    parser.add_argument("--duration", type=float, default=None)
-    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("what", choices=("lockstep", "realtime", "all"))
+    parser.add_argument("--duration", type=float, default=None,
+                        help="lockstep: scenario length (s, default 40); realtime: "
+                             "observation window (s, default 60)")
+    parser.add_argument("--repeats", type=int, default=1, help="lockstep runs per graph")
     parser.add_argument("--law", default="proposed")
+    parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = parser.parse_args()
-    if args.what == "lockstep":
-        bench_lockstep(args.duration or 40.0, args.repeats, args.law)
-    else:
-        bench_realtime(args.duration or 60.0, args.law)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    localhost_discovery()
+    domain = private_domain()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)  # node processes and rclpy alike
+    out: dict = {"meta": _meta(domain)}
+    if args.what in ("lockstep", "all"):
+        out["lockstep"] = bench_lockstep(args.duration or 40.0, args.repeats, args.law, domain)
+    if args.what in ("realtime", "all"):
+        out["realtime"] = bench_realtime(args.duration or 60.0, args.law, domain)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"\nwrote {args.json}")
 
 
 if __name__ == "__main__":
