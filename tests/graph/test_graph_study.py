@@ -70,3 +70,14 @@ def test_each_node_in_its_own_process(tmp_path, domain_id):
                          run_metrics(headless, spans))
     assert "lockstep" in (logs / "simulator.log").read_text()
     json.dumps(run_metrics(graph, spans), allow_nan=False)
+
+
+def test_back_to_back_runs_in_one_process_all_complete(tmp_path, domain_id):
+    """`dualarm study --controllers a,b` runs one graph after another in one process on
+    one domain: the first run's observers must not linger into the next."""
+    scenario = short_scenario(tmp_path, duration_s=2.0)
+    for k in range(3):
+        collector = run_multi_process(
+            GraphStudyConfig(law="ssmc", scenario_file=str(scenario)), domain_id,
+            bag_dir=tmp_path / f"bag{k}")
+        assert collector.complete == 200, collector.received()

@@ -272,8 +272,18 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
     finally:
         if recorder is not None:
             recorder.close()
+        nodes = executor.get_nodes()
         executor.shutdown(5.0)
+        _destroy_nodes(nodes)
         rclpy.try_shutdown()
+
+
+def _destroy_nodes(nodes: list[Node]) -> None:
+    """Destroy a run's nodes before rclpy shuts down, so the next run on the same domain
+    does not meet their endpoints (a node left alive kept matching, and the next run's
+    lockstep counted it as a reader: its commands were lost)."""
+    for node in nodes:
+        node.destroy_node()
 
 
 def _with_subscribers(config: GraphStudyConfig, bag_dir: Path | None) -> GraphStudyConfig:
@@ -367,12 +377,16 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
     rclpy.init(args=[], domain_id=domain_id)
     procs: list[tuple[str, subprocess.Popen]] = []
     recorder = None
+    observers: list[Node] = []
     try:
         config = _with_subscribers(config, bag_dir)
         collector = StudyCollector(config)
+        observers.append(collector.node)
         recorder = _start_recorder(bag_dir)
+        if recorder is not None:
+            observers.append(recorder.node)
         # Collector and recorder only listen: they take whole batches without an executor.
-        wait = _observer([collector.node] + ([recorder.node] if recorder else []))
+        wait = _observer(observers)
         procs = start_node_processes(config, domain_id, log_dir)
 
         def alive() -> str | None:
@@ -390,6 +404,7 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
         stop_processes(procs)
         if recorder is not None:
             recorder.close()
+        _destroy_nodes(observers)
         rclpy.try_shutdown()
 
 
