@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -81,3 +82,33 @@ def test_back_to_back_runs_in_one_process_all_complete(tmp_path, domain_id):
             GraphStudyConfig(law="ssmc", scenario_file=str(scenario)), domain_id,
             bag_dir=tmp_path / f"bag{k}")
         assert collector.complete == 200, collector.received()
+
+
+def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkeypatch):
+    """The 39.99 s stall: an observer busy for a while (here 1 s, about 600 periods of
+    the lockstep loop) used to lose samples to keep-last-100 history, and the run then
+    waited for parts that never came. Now every sample arrives and the run completes."""
+    from dualarm_controller import graph_study
+
+    take = graph_study.take_all
+    collectors: list = []
+    paused: list[int] = []
+    real_init = graph_study.StudyCollector.__init__
+
+    def remember(self, *args, **kwargs):
+        real_init(self, *args, **kwargs)
+        collectors.append(self)
+
+    def slow_take(nodes):
+        if not paused and collectors and collectors[0].complete >= 50:
+            paused.append(collectors[0].complete)
+            time.sleep(1.0)
+        return take(nodes)
+
+    monkeypatch.setattr(graph_study.StudyCollector, "__init__", remember)
+    monkeypatch.setattr(graph_study, "take_all", slow_take)
+    scenario = short_scenario(tmp_path, duration_s=6.0)
+    collector = run_multi_process(GraphStudyConfig(law="ssmc", scenario_file=str(scenario)),
+                                  domain_id, bag_dir=tmp_path / "bag")
+    assert paused
+    assert collector.complete == 600, collector.received()
