@@ -20,13 +20,12 @@ each in its own process, observed from this one with the DDS timestamps of every
 sample: clock drift (line fitted to /clock stamp vs arrival), period error p50/p99,
 state -> command latency p50/p99, states and commands lost.
 All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) on a
-private domain (200 + pid % 20, claimed with the test suite's lock files).
+private domain (claimed from dualarm_msgs_util.domains.BENCH_DOMAINS).
 """
 
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import multiprocessing
 import os
@@ -56,6 +55,7 @@ from dualarm_controller.graph_study import (
 )
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
 from dualarm_msgs_util.node_main import localhost_discovery, spin_until
 
 NS = 1_000_000_000
@@ -71,26 +71,12 @@ RT_GRACE_S = 0.5
 # ------------------------------------------------------------------ helpers
 
 
-#: The test suite claims its domain ids (20..229) with a lock file each, here: a bench
-#: takes its id the same way, so a bench and tests running beside it never cross.
-DOMAIN_LOCK_DIR = "/tmp/dualarm-test-domains"
-_claimed: list[int] = []
-
-
 def private_domain() -> int:
-    """200 + pid % 20, or the next id in 200..219 whose lock is free; held until exit."""
-    os.makedirs(DOMAIN_LOCK_DIR, exist_ok=True)
-    for k in range(20):
-        did = 200 + (os.getpid() + k) % 20
-        fd = os.open(f"{DOMAIN_LOCK_DIR}/{did}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _claimed.append(fd)  # released when this process exits
-        return did
-    raise SystemExit("no free DDS domain id in 200..219 (tests or other benches hold them)")
+    """A free id of the benchmarks' range (dualarm_msgs_util.domains), held until exit."""
+    try:
+        return claim_domain_id(BENCH_DOMAINS)[0]
+    except NoFreeDomainError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def peak_rss_mb(pid: int | str = "self") -> float | None:

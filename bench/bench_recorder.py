@@ -15,7 +15,7 @@
    `--repeats` of the wall time in the loop (from sim time 0.5 s to the end, start-up
    excluded) and of the whole call.
 All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) on a
-private domain (200 + pid % 20, claimed like bench_graph.py's).
+private domain (claimed like bench_graph.py's).
 """
 
 from __future__ import annotations

@@ -3,7 +3,6 @@ DDS domain on localhost for every test that talks over rclpy."""
 
 from __future__ import annotations
 
-import fcntl
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -12,6 +11,8 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
+from dualarm_msgs_util.domains import TEST_DOMAINS, release_domain_id
+from dualarm_msgs_util.domains import claim_domain_id as claim
 from dualarm_sim.model import build_model, load_description
 
 # Every test's DDS traffic stays on this machine, whatever the caller's environment
@@ -38,31 +39,13 @@ def plant_arms(description):
     return build_model(description, plant=True)
 
 
-_LOCK_DIR = "/tmp/dualarm-test-domains"
 _counter = [0]
 
 
 def claim_domain_id() -> tuple[int, int]:
-    """Claim a domain id in 20..229 with an exclusive file lock, so parallel runs never cross."""
-    os.makedirs(_LOCK_DIR, exist_ok=True)
-    start = (os.getpid() * 13 + _counter[0]) % 210
+    """A test's own domain id (dualarm_msgs_util.domains, the tests' range)."""
     _counter[0] += 1
-    for k in range(210):
-        did = 20 + (start + k) % 210
-        fd = os.open(f"{_LOCK_DIR}/{did}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        return did, fd
-    raise RuntimeError("no free DDS domain id for the test")
-
-
-def release_domain_id(fd: int) -> None:
-    """Give the domain id back."""
-    fcntl.flock(fd, fcntl.LOCK_UN)
-    os.close(fd)
+    return claim(TEST_DOMAINS, os.getpid() * 13 + _counter[0])
 
 
 @pytest.fixture

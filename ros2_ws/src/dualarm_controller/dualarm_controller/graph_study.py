@@ -29,6 +29,7 @@ from std_msgs.msg import String
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import localhost_discovery, take_all
 from dualarm_sim.model import build_model, load_description
@@ -409,11 +410,12 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
 
 
 def default_domain_id() -> int:
-    """ROS_DOMAIN_ID if set, else one derived from the process id so runs do not cross."""
+    """ROS_DOMAIN_ID if set, else a free id of the studies' range, claimed with a lock file
+    for the life of this process so that studies side by side never cross."""
     env = os.environ.get("ROS_DOMAIN_ID")
     if env:
         return int(env)
-    return 100 + os.getpid() % 100
+    return claim_domain_id(STUDY_DOMAINS)[0]
 
 
 def config_for(law: str, scenario: str | None, description: str | None,
