@@ -1,1 +1,1 @@
-"""dualarm shared utilities: configuration, middleware runtime, bags and analysis."""
+"""dualarm shared utilities: configuration, topic contract, node mains, bags and analysis."""
