@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -252,3 +253,25 @@ def test_fault_at_waits_for_sim_time(fault_graph):
     assert 0.3 <= fault.onset_s < 5.0
     assert fault.state.direction_gain[scenario.joints.index("arm2_joint1")] == -0.3
     assert scenario.get_parameter("direction.arm2_joint1").value == -0.3
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_up_ends_at_duration_with_status_0(tmp_path, domain_id, mode) -> None:
+    """`dualarm up --duration` stops every node and exits 0; in lockstep the controller
+    alone is enough for the graph to advance."""
+    dualarm = Path(sys.executable).with_name("dualarm")
+    env = {**os.environ, "ROS_LOG_DIR": str(tmp_path)}
+    done = subprocess.run([str(dualarm), "up", "--mode", mode, "--duration", "1.5",
+                           "--domain-id", str(domain_id)], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=90)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "reached --duration 1.5 s" in done.stderr
+
+
+@pytest.mark.parametrize("value", ["-5", "nan", "inf", "soon"])
+def test_up_refuses_a_bad_duration(value) -> None:
+    dualarm = Path(sys.executable).with_name("dualarm")
+    done = subprocess.run([str(dualarm), "up", "--duration", value], cwd=REPO,
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2
+    assert "--duration" in done.stderr and value in done.stderr

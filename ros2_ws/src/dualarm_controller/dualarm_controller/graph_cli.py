@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -13,6 +14,8 @@ from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.node_main import localhost_discovery
 
 FAULT_MATCH_TIMEOUT_S = 10.0
+#: How often `dualarm up` looks at its node processes and the sim clock (wall s).
+UP_POLL_S = 0.2
 #: The node whose parameters hold the fault state.
 SCENARIO_NODE = "/scenario"
 #: The scenario node's fault parameters: <kind>.<joint or arm>[.<field>].
@@ -29,8 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--gain-set", default="")
     up.add_argument("--domain-id", type=int, default=None,
                     help="DDS domain (default ROS_DOMAIN_ID, else 0)")
-    up.add_argument("--duration", type=float, default=0.0,
-                    help="stop after this much sim time (0: until Ctrl-C)")
+    up.add_argument("--duration", type=_sim_seconds, default=0.0,
+                    help="stop everything once sim time reaches this (s; 0: until Ctrl-C)")
     up.set_defaults(func=_cmd_up)
 
     fault = sub.add_parser("fault", help="set faults on the running graph (the scenario "
@@ -49,6 +52,56 @@ def register(sub: argparse._SubParsersAction) -> None:
     fault.set_defaults(func=_cmd_fault)
 
 
+def _sim_seconds(text: str) -> float:
+    """--duration: a finite number of sim seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+class _SimClockWatch:
+    """Follows /clock from `dualarm up`'s own process, to end the graph at --duration."""
+
+    def __init__(self, domain_id: int | None) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from rosgraph_msgs.msg import Clock
+
+        rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        self.t_s = 0.0
+        self.step_s = 0.0
+        self.node = Node("dualarm_up")
+        self.node.create_subscription(
+            Clock, "/clock", self._on_clock,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def _on_clock(self, msg) -> None:
+        t_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+        if t_s > self.t_s:
+            self.step_s = t_s - self.t_s
+            self.t_s = t_s
+
+    def reached(self, duration_s: float) -> bool:
+        """The simulator has stepped up to ``duration_s``: its last state is one period
+        before it (a simulator stopping at t publishes no state stamped t)."""
+        from dualarm_msgs_util.node_main import take_all
+
+        take_all([self.node])
+        return self.t_s > 0 and self.t_s + self.step_s >= duration_s - 1e-9
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def _cmd_up(args: argparse.Namespace) -> int:
     from .graph_study import NODE_PROCESSES, _executable, config_for, ros_args, stop_processes
 
@@ -59,6 +112,9 @@ def _cmd_up(args: argparse.Namespace) -> int:
                                stop_after_s=args.duration)
     params["controller"]["law"] = args.law
     params["controller"]["publish_ros2_control"] = True
+    # A lockstep graph of its own: the controller is the one reader each side waits for.
+    params["simulator"]["min_state_subscribers"] = 1
+    params["controller"]["min_command_subscribers"] = 1
     localhost_discovery()
     env = dict(os.environ)
     if args.domain_id is not None:
@@ -76,16 +132,26 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
+    watch = _SimClockWatch(args.domain_id) if args.duration > 0 else None
     status = 0
-    while not stopping["now"]:
-        for name, proc in procs:
-            code = proc.poll()
-            if code is not None:
-                print(f"dualarm up: the {name} node exited with status {code}", file=sys.stderr)
+    try:
+        while not stopping["now"]:
+            for name, proc in procs:
+                code = proc.poll()
+                if code is not None:
+                    print(f"dualarm up: the {name} node exited with status {code}",
+                          file=sys.stderr)
+                    stopping["now"] = True
+                    status = code or status
+            if watch is not None and watch.reached(args.duration):
+                print(f"dualarm up: sim time reached --duration {args.duration:g} s",
+                      file=sys.stderr)
                 stopping["now"] = True
-                status = code or status
-        time.sleep(0.2)
-    stop_processes(procs)
+            time.sleep(UP_POLL_S)
+    finally:
+        stop_processes(procs)
+        if watch is not None:
+            watch.close()
     return status
 
 
