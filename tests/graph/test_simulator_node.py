@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from dualarm_controller.controller_node import ControllerNode
+from dualarm_controller.graph_cli import SimulatorStopWatch
 from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
@@ -103,6 +104,31 @@ def test_bad_commands_are_rejected_counted_and_do_not_advance_lockstep(executor,
         "rejected effort command (unknown joints ['arm3_joint1'])"), 10.0), probe.log
     probe.send(JOINTS, [0.0] * 6, stamp)                             # a good one
     assert spin_until(executor, lambda: sim.core.t_ns == 10_000_000, 10.0)
+
+
+def test_a_tool_joining_after_the_run_ended_learns_that_it_stopped(executor, graph):
+    """`dualarm up --duration` hung when a lockstep run ended before its watch was
+    discovered (CI, 1.5 s in 0.2 s of wall time): the end is a latched event."""
+    sim, probe = graph({"mode": "lockstep", "stop_after_s": 0.05})
+    answered: set[int] = set()
+
+    def answer() -> bool:
+        for stamp, _ in probe.states:
+            if stamp not in answered:
+                answered.add(stamp)
+                probe.send(JOINTS, [0.0] * 6, stamp)
+        return sim.finished
+
+    assert spin_until(executor, answer, 10.0)
+    late = Node("late_watch")
+    watch = SimulatorStopWatch(late)
+    executor.add_node(late)
+    try:
+        assert spin_until(executor, lambda: watch.stopped_at_s is not None, 10.0)
+        assert watch.stopped_at_s == pytest.approx(0.05)
+    finally:
+        executor.remove_node(late)
+        late.destroy_node()
 
 
 def test_a_silent_controller_gets_the_safe_torque_in_realtime(executor, graph):

@@ -135,8 +135,8 @@ class ControllerNode(Node):
             t_s = stamp_ns / NS_PER_S
             self.get_logger().error(f"control law failed at t = {t_s:.3f} s: "
                                          f"{self.core.failure}")
-            self.pub_events.publish(String(data=json.dumps({
-                "event": "controller_failure", "t_s": t_s, "reason": self.core.failure})))
+            self.pub_events.publish(String(data=topics.study_event_json(
+                "controller_failure", t_s, reason=self.core.failure)))
 
     def _readers_matched(self) -> bool:
         """Every reader of each command (simulator, study collector, recorder) and of the

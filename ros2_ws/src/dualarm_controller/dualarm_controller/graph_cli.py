@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import signal
@@ -63,46 +64,48 @@ def _sim_seconds(text: str) -> float:
     return value
 
 
-class _SimClockWatch:
-    """Follows /clock from `dualarm up`'s own process, to end the graph at --duration."""
+class SimulatorStopWatch:
+    """Notes the simulator's latched "stopped" event on /study/events (sent when it
+    reaches stop_after_s), for `dualarm up --duration`.
 
-    def __init__(self, domain_id: int | None) -> None:
-        import rclpy
-        from rclpy.node import Node
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from rclpy.signals import SignalHandlerOptions
-        from rosgraph_msgs.msg import Clock
+    Latched, so a lockstep run that ends before the watch is discovered still counts;
+    following /clock (volatile) missed such runs and waited forever.
+    """
 
-        rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        self.t_s = 0.0
-        self.step_s = 0.0
-        self.node = Node("dualarm_up")
-        self.node.create_subscription(
-            Clock, "/clock", self._on_clock,
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    def __init__(self, node) -> None:
+        from std_msgs.msg import String
 
-    def _on_clock(self, msg) -> None:
-        t_s = msg.clock.sec + msg.clock.nanosec * 1e-9
-        if t_s > self.t_s:
-            self.step_s = t_s - self.t_s
-            self.t_s = t_s
+        from dualarm_msgs_util import topics
 
-    def reached(self, duration_s: float) -> bool:
-        """The simulator has stepped up to ``duration_s``: its last state is one period
-        before it (a simulator stopping at t publishes no state stamped t)."""
-        from dualarm_msgs_util.node_main import take_all
+        #: Sim time (s) the simulator stopped at; None while it runs.
+        self.stopped_at_s: float | None = None
+        node.create_subscription(String, topics.STUDY_EVENTS.name, self._on_event,
+                                 topics.STUDY_EVENTS.qos)
 
-        take_all([self.node])
-        return self.t_s > 0 and self.t_s + self.step_s >= duration_s - 1e-9
+    def _on_event(self, msg) -> None:
+        try:
+            event = json.loads(msg.data)
+        except ValueError:
+            return  # not an event of ours
+        if isinstance(event, dict) and event.get("event") == "stopped":
+            self.stopped_at_s = float(event.get("t_s", 0.0))
 
-    def close(self) -> None:
-        import rclpy
 
-        self.node.destroy_node()
-        rclpy.try_shutdown()
+def _watch_node(domain_id: int | None):
+    """`dualarm up`'s own node (its own context, no signal handlers: up handles them)."""
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    return Node("dualarm_up")
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
+    import rclpy
+
+    from dualarm_msgs_util.node_main import take_all
+
     from .graph_study import NODE_PROCESSES, _executable, config_for, ros_args, stop_processes
 
     study = config_for(args.law or "proposed", args.scenario, args.description, args.config,
@@ -132,7 +135,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
-    watch = _SimClockWatch(args.domain_id) if args.duration > 0 else None
+    node = _watch_node(args.domain_id) if args.duration > 0 else None
+    watch = SimulatorStopWatch(node) if node is not None else None
     status = 0
     try:
         while not stopping["now"]:
@@ -143,15 +147,18 @@ def _cmd_up(args: argparse.Namespace) -> int:
                           file=sys.stderr)
                     stopping["now"] = True
                     status = code or status
-            if watch is not None and watch.reached(args.duration):
-                print(f"dualarm up: sim time reached --duration {args.duration:g} s",
-                      file=sys.stderr)
+            if node is not None:
+                take_all([node])
+            if watch is not None and watch.stopped_at_s is not None:
+                print(f"dualarm up: sim time reached --duration {args.duration:g} s "
+                      f"(simulator stopped at {watch.stopped_at_s:g} s)", file=sys.stderr)
                 stopping["now"] = True
             time.sleep(UP_POLL_S)
     finally:
         stop_processes(procs)
-        if watch is not None:
-            watch.close()
+        if node is not None:
+            node.destroy_node()
+            rclpy.try_shutdown()
     return status
 
 

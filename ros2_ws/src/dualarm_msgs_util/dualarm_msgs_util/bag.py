@@ -446,12 +446,6 @@ def controller_info_json(law: str, joints: Sequence[str], n_arms: int, rate_hz: 
                        "signals": list(signals)}, separators=(",", ":"))
 
 
-def study_event_json(event: str, t_s: float, **fields: Any) -> str:
-    """A `/study/events` JSON object: {"event": ..., "t_s": ..., ...}."""
-    return json.dumps({"event": event, "t_s": float(t_s), **fields}, allow_nan=False,
-                      separators=(",", ":"))
-
-
 def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
                        duration_s: float | None = None,
                        gain_set: str = "") -> list[tuple[tp.TopicSpec, int, bytes]]:
@@ -477,7 +471,7 @@ def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
     out.append((tp.CONTROLLER_INFO, 0, _string(controller_info_json(
         log.law, joints, log.n_arms, NS_PER_S / period_ns, gain_set, list(internals)))))
     if duration_s is not None:
-        out.append((tp.STUDY_EVENTS, 0, _string(study_event_json("started", 0.0,
+        out.append((tp.STUDY_EVENTS, 0, _string(tp.study_event_json("started", 0.0,
                                                                  duration_s=duration_s))))
     held = np.zeros(nv)
     for k in range(steps):
@@ -497,7 +491,7 @@ def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
         held = log.torque_nm[k]
     if log.diverged_at_s is not None:
         t_ns = int(round(log.diverged_at_s * NS_PER_S))
-        out.append((tp.STUDY_EVENTS, t_ns, _string(study_event_json(
+        out.append((tp.STUDY_EVENTS, t_ns, _string(tp.study_event_json(
             "diverged", log.diverged_at_s, reason=log.divergence_reason or "diverged"))))
     return out
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -68,7 +69,14 @@ CONTROLLER_INFO = TopicSpec(
 STUDY_EVENTS = TopicSpec(
     "/study/events", "std_msgs/msg/String", QOS_FAULTS,
     'JSON events, e.g. {"event": "diverged", "t_s": 20.42, "reason": "..."} or '
-    '{"event": "controller_failure", ...}')
+    '{"event": "controller_failure", ...} or {"event": "stopped", "t_s": 1.5} (the '
+    'simulator reached stop_after_s)')
+
+
+def study_event_json(event: str, t_s: float, **fields: object) -> str:
+    """A `/study/events` JSON object: {"event": ..., "t_s": ..., ...}."""
+    return json.dumps({"event": event, "t_s": float(t_s), **fields}, allow_nan=False,
+                      separators=(",", ":"))
 
 
 def ros2_control_topic(arm: str) -> TopicSpec:

@@ -114,6 +114,9 @@ class SimulatorNode(Node):
                                                topics.JOINT_STATES.qos)
         self.pub_truth = self.create_publisher(JointState, topics.GROUND_TRUTH.name,
                                                topics.GROUND_TRUTH.qos)
+        # Latched: a tool that joins after a fast lockstep run still learns it ended.
+        self.pub_events = self.create_publisher(String, topics.STUDY_EVENTS.name,
+                                                topics.STUDY_EVENTS.qos)
         self.create_subscription(JointState, topics.EFFORT_COMMANDS.name, self._on_command,
                                  topics.EFFORT_COMMANDS.qos)
         if not self.lockstep:  # ros2_control commands carry no stamp to lock onto
@@ -236,6 +239,8 @@ class SimulatorNode(Node):
             if not self.finished:
                 self.finished = True
                 self.get_logger().info(f"reached stop_after_s = {stop:g} s")
+                self.pub_events.publish(String(data=topics.study_event_json(
+                    "stopped", self.core.t_s, reason=f"reached stop_after_s = {stop:g} s")))
             return True
         return False
 
