@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,6 +18,9 @@ from pathlib import Path
 from dualarm_msgs_util.config import ConfigError
 
 EXIT_USAGE = 2
+#: 128 + the signal's number, as a shell reports a process its signal ended.
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+EXIT_TERMINATED = 128 + signal.SIGTERM
 #: Modules adding verbs: each has `register(subparsers)` setting `func` on its parsers.
 VERB_MODULES: tuple[str, ...] = ("dualarm_msgs_util.bag_cli",)
 
@@ -100,17 +105,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt, so every
+    `finally` runs: node processes are stopped and bags are closed readable."""
+
+
+def _stop_requested(signum: int, _frame: object) -> None:
+    # One stop is enough: a second signal must not interrupt the clean-up it started.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    old = ({sig: signal.signal(sig, _stop_requested) for sig in (signal.SIGINT, signal.SIGTERM)}
+           if threading.current_thread() is threading.main_thread() else {})
     try:
         return args.func(args)
     except (ConfigError, ValueError, OSError, RuntimeError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE
+    except Terminated:
+        sys.stderr.write("dualarm: terminated (SIGTERM); node processes stopped, bags closed\n")
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
-        sys.stderr.write("dualarm: interrupted\n")
-        return 130
+        sys.stderr.write("dualarm: interrupted; node processes stopped, bags closed\n")
+        return EXIT_INTERRUPTED
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 import time
 
@@ -106,7 +105,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
     from dualarm_msgs_util.node_main import take_all
 
-    from .graph_study import NODE_PROCESSES, _executable, config_for, ros_args, stop_processes
+    from .graph_study import config_for, spawn_nodes, stop_processes
 
     study = config_for(args.law or "proposed", args.scenario, args.description, args.config,
                        args.gain_set)
@@ -118,16 +117,10 @@ def _cmd_up(args: argparse.Namespace) -> int:
     # A lockstep graph of its own: the controller is the one reader each side waits for.
     params["simulator"]["min_state_subscribers"] = 1
     params["controller"]["min_command_subscribers"] = 1
-    localhost_discovery()
-    env = dict(os.environ)
-    if args.domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(args.domain_id)
-    procs = []
-    for name, module, script in NODE_PROCESSES:
-        cmd = _executable(module, script) + ros_args(params[name])
-        procs.append((name, subprocess.Popen(cmd, env=env)))
+    procs = spawn_nodes(params, args.domain_id)
+    domain = args.domain_id if args.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "
-          f"{env.get('ROS_DOMAIN_ID', '0')}; Ctrl-C stops them", file=sys.stderr)
+          f"{domain}; Ctrl-C stops them", file=sys.stderr)
     stopping = {"now": False}
 
     def stop(*_: object) -> None:
@@ -233,7 +226,7 @@ def _cmd_fault(args: argparse.Namespace) -> int:
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+    from dualarm_msgs_util.node_main import spin_until
 
     fields = fault_fields_from_args(args)
     localhost_discovery()

@@ -31,7 +31,7 @@ from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import resolve_path
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import localhost_discovery, take_all
+from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
@@ -342,17 +342,26 @@ def ros_args(parameters: dict) -> list[str]:
     return args
 
 
-def start_node_processes(config: GraphStudyConfig, domain_id: int,
-                         log_dir: Path | None = None) -> list[tuple[str, subprocess.Popen]]:
+def spawn_nodes(params: dict[str, dict], domain_id: int | None,
+                log_dir: Path | None = None) -> list[tuple[str, subprocess.Popen]]:
+    """Start the graph's node processes with ``params`` (node name -> parameters).
+
+    Each is supervised: it stops by itself if this process dies, even by SIGKILL.
+    Output goes to ``log_dir/<node>.log``, else to our own stderr.
+    """
     localhost_discovery()
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
-    params = config.node_parameters()
+    env = supervised_env(dict(os.environ))
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
     procs = []
     for name, module, script in NODE_PROCESSES:
-        log = (log_dir / f"{name}.log").open("w") if log_dir else subprocess.DEVNULL
         cmd = _executable(module, script) + ros_args(params[name])
-        procs.append((name, subprocess.Popen(cmd, env=env, stdout=log,
-                                             stderr=subprocess.STDOUT)))
+        if log_dir is None:
+            procs.append((name, subprocess.Popen(cmd, env=env)))
+            continue
+        with (log_dir / f"{name}.log").open("w") as log:
+            procs.append((name, subprocess.Popen(cmd, env=env, stdout=log,
+                                                 stderr=subprocess.STDOUT)))
     return procs
 
 
@@ -388,7 +397,7 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
             observers.append(recorder.node)
         # Collector and recorder only listen: they take whole batches without an executor.
         wait = _observer(observers)
-        procs = start_node_processes(config, domain_id, log_dir)
+        procs = spawn_nodes(config.node_parameters(), domain_id, log_dir)
 
         def alive() -> str | None:
             for name, proc in procs:

@@ -38,6 +38,12 @@ NS_PER_S = 1_000_000_000
 #: The longest a node's spin waits before looking at its context again (s).
 SPIN_POLL_S = 0.1
 DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: Set by a supervisor (`dualarm study`, `dualarm up`) in the environment of the node
+#: processes it starts: its pid. A node whose supervisor is gone stops by itself (a
+#: SIGKILLed study left its nodes re-parented to init, publishing for ever).
+SUPERVISOR_PID_ENV = "DUALARM_SUPERVISOR_PID"
+#: How often a supervised node checks that its supervisor is still its parent (s).
+SUPERVISOR_POLL_S = 0.2
 
 
 class NodeConfigError(ValueError):
@@ -95,6 +101,7 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> No
     node = None
     with stop_on_signals() as stop:
         try:
+            stop_with_supervisor(stop)
             init_rclpy(args, signals=SignalHandlerOptions.NO)
             node = build()
             spin_node(node, stop)
@@ -111,6 +118,35 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> No
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()
+
+
+def supervised_env(env: dict[str, str]) -> dict[str, str]:
+    """``env`` for a node process this process supervises: the node stops when we die."""
+    return {**env, SUPERVISOR_PID_ENV: str(os.getpid())}
+
+
+def stop_with_supervisor(stop: threading.Event) -> None:
+    """Set ``stop`` once the supervisor named in the environment is no longer our parent.
+
+    A parent-death signal (prctl) fires when the spawning *thread* ends, which may be long
+    before its process; polling the parent pid is portable and cannot fire early.
+    """
+    text = os.environ.get(SUPERVISOR_PID_ENV, "")
+    if not text:
+        return
+    try:
+        supervisor = int(text)
+    except ValueError:
+        raise NodeConfigError(f"{SUPERVISOR_PID_ENV}={text!r}: expected a process id") from None
+
+    def watch() -> None:
+        while os.getppid() == supervisor:
+            if stop.wait(SUPERVISOR_POLL_S):
+                return
+        sys.stderr.write(f"supervisor (pid {supervisor}) is gone: stopping\n")
+        stop.set()
+
+    threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()
 
 
 def localhost_discovery() -> None:
