@@ -139,3 +139,16 @@ def test_urdf_without_the_tool_frame_is_named(tmp_path):
     with pytest.raises(ConfigError) as info:
         build_model(load_description(path))
     assert info.value.field == "description.arm1.tool_frame"
+
+
+@pytest.mark.parametrize("text, value", [("1.0e1", 10.0), ("1e1", 10.0), ("100E-1", 10.0)])
+def test_numbers_with_an_exponent_are_numbers(tmp_path, text, value):
+    """YAML 1.1 reads 1.0e1 as a string: it was refused as "expected a number"."""
+    path = _scenario(tmp_path, second_start=text)
+    timeline = load_timeline(path, JOINTS, ARMS)
+    assert timeline.phases[1].t_start_s == value
+
+
+def test_a_quoted_number_is_still_a_string(tmp_path):
+    err = _error(tmp_path, second_start='"1.0e1"')
+    assert err.field == "phases.second.t_start_s" and "expected a number" in err.message

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import site
 import sys
 import sysconfig
@@ -83,6 +84,17 @@ def resolve_path(path: str | os.PathLike[str], base: Path | None = None) -> Path
     return share_root() / p
 
 
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads 1e9 and 1.0e9 as floats, as YAML 1.2 and ROS 2's parameter
+    parser do (YAML 1.1 wants a dot and a signed exponent: 1.0e+9)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"""),
+    list("-+0123456789."))
+
+
 def load_yaml(path: str | os.PathLike[str]) -> Any:
     """Parse a YAML file; a missing file or a syntax error names the file (and line)."""
     p = Path(path)
@@ -90,7 +102,7 @@ def load_yaml(path: str | os.PathLike[str]) -> Any:
         raise ConfigError(p, "", "file not found")
     try:
         with p.open(encoding="utf-8") as fh:
-            return yaml.safe_load(fh)
+            return yaml.load(fh, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f"line {mark.line + 1}" if mark is not None else ""
