@@ -97,6 +97,16 @@ def test_short_study_writes_metrics_and_report(tmp_path):
     assert str(out / "report.md") in result.stdout
 
 
+def test_an_unwritable_out_fails_before_the_run(tmp_path):
+    """It used to fail only after the whole study had run."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = _dualarm("study", "--headless", "--controllers", "proposed",
+                      "--out", str(blocker / "out"))
+    _one_line_error(result, str(blocker / "out"), "cannot write")
+    assert "proposed: " not in result.stderr, "the study ran before the check"
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--direction", "arm1_joint1"], "--direction 'arm1_joint1'"),
     (["--wrench", "arm2=0,0"], "--wrench arm2"),

@@ -33,3 +33,17 @@ def test_figures_are_written_and_not_blank(tmp_path):
         assert pixels.std() > 0.05, f"{path.name} looks blank"
         # Coloured curves, not only black axes on white.
         assert np.any(np.ptp(pixels, axis=-1) > 0.3), f"{path.name} has no coloured data"
+
+
+def test_a_second_run_into_the_same_folder_leaves_no_figure_of_the_first(tmp_path):
+    """A run without an ESO after one with it kept fig_eso_errors.png and the old law's
+    disturbance figure, describing a run that is no longer there."""
+    t = np.linspace(0.0, 4.0, 200)
+    phases = [PhaseSpan("a", 0.0, 4.0, False)]
+    first = write_figures({"proposed": _run(t, 0.01, True)}, phases, tmp_path)
+    assert (tmp_path / "fig_disturbance_proposed.png") in first
+    (tmp_path / "notes.txt").write_text("the user's own file")
+    second = write_figures({"ssmc": _run(t, 0.05, False)}, phases, tmp_path)
+    assert sorted(tmp_path.glob("fig_*.png")) == sorted(second)
+    assert not (tmp_path / "fig_eso_errors.png").exists()
+    assert (tmp_path / "notes.txt").exists()

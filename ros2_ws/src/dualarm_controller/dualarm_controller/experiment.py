@@ -18,6 +18,7 @@ import numpy as np
 
 from dualarm_msgs_util.analysis.figures import write_figures
 from dualarm_msgs_util.analysis.metrics import PhaseSpan, RunSamples, run_metrics
+from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 from dualarm_msgs_util.analysis.report import markdown_report
 from dualarm_msgs_util.config import resolve_path
 from dualarm_sim.model import Description, build_model, load_description
@@ -134,6 +135,7 @@ def headless_study(
             raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
     setup = load_setup(scenario, description)
     arms = build_model(setup.description)
+    prepare_output_dir(out_dir)
     started = time.perf_counter()
     metrics: dict = {}
     samples: dict = {}

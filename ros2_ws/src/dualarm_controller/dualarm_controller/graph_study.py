@@ -456,6 +456,7 @@ def graph_study(
     outputs as the headless study (metrics.json, report.md, figures)."""
     from dualarm_msgs_util.analysis.figures import write_figures
     from dualarm_msgs_util.analysis.metrics import run_metrics
+    from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 
     from .experiment import load_setup, study_meta, write_outputs
     from .gains import load_controller_config
@@ -464,8 +465,7 @@ def graph_study(
     for name in controllers:
         if name not in LAWS:
             raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(out_dir)
     domain = default_domain_id() if domain_id is None else domain_id
     setup = load_setup(scenario, description)
     arms = build_model(setup.description)

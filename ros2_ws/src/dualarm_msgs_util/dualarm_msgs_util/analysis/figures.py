@@ -14,6 +14,8 @@ from .metrics import PhaseSpan, RunSamples
 
 COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 DPI = 110
+#: Every figure this module writes is named like this (stale ones are found by it).
+FIGURE_GLOB = "fig_*.png"
 
 
 def _pyplot():
@@ -128,6 +130,9 @@ def write_figures(runs: Mapping[str, RunSamples], phases: Sequence[PhaseSpan],
     with_eso = {k: r for k, r in runs.items() if eso_error(r) is not None}
     if with_eso:
         written += _disturbance_figures(with_eso, phases, out)
+    # The folder shows one run: figures an earlier run left (its laws, its ESO) go.
+    for stale in set(out.glob(FIGURE_GLOB)) - set(written):
+        stale.unlink()
     return written
 
 

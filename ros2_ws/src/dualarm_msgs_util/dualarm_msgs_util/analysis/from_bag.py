@@ -134,10 +134,12 @@ def report_from_bags(paths: Sequence[str | os.PathLike[str]], out_dir: str | os.
     """
     from .figures import write_figures  # matplotlib only when a report is made
     from .metrics import run_metrics
+    from .output_dir import prepare_output_dir
     from .report import markdown_report
 
     if not paths:
         raise ValueError("give at least one bag")
+    out = prepare_output_dir(out_dir)
     runs = [load_run(p) for p in paths]
     names = [r.name for r in runs]
     if len(set(names)) != len(names):
@@ -160,8 +162,6 @@ def report_from_bags(paths: Sequence[str | os.PathLike[str]], out_dir: str | os.
         "joint_names": list(runs[0].samples.joint_names),
         "phases": [p.name for p in runs[0].phases],
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     (out / "report.md").write_text(markdown_report(metrics, title="dualarm report from bags"))
     if figures:
