@@ -171,7 +171,7 @@ def test_signal_mid_recording_leaves_a_readable_bag(executor: Executor, ros_doma
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0, err
+    assert proc.returncode == 128 + sig, err  # as a shell reports it: 130, 143
     contents = read_bag(bag_dir)
     for name, msgs in sent.items():
         if name == tp.FAULTS.name:  # header-less: stamped with the /clock taken before it

@@ -19,12 +19,14 @@ nodes may import this module cheaply.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import json
 import os
 import sqlite3
 import struct
 import threading
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -60,6 +62,11 @@ _MCAP_MESSAGE = struct.Struct("<BQHIQQ")
 _MCAP_OP_MESSAGE = 0x05
 _MCAP_MESSAGE_FIELDS_BYTES = 2 + 4 + 8 + 8
 _MCAP_CHUNK_BYTES = 2**20
+#: The recorder hands what it has to the operating system at least this often (wall s):
+#: an mcap chunk is closed and written, a sqlite3 transaction committed. A recorder
+#: killed outright (SIGKILL, OOM) then leaves all but the last ~0.25 s on disk, and
+#: `dualarm bag recover` rebuilds a bag from it (bag_recovery.py).
+FLUSH_INTERVAL_S = 0.25
 
 
 @functools.lru_cache(maxsize=1)
@@ -99,8 +106,68 @@ def profile_from_rosbags(qos: Qos) -> QoSProfile:
         QosDurability.TRANSIENT_LOCAL else DurabilityPolicy.VOLATILE)
 
 
+def _lock_storage_file(path: Path) -> int:
+    """Hold an exclusive flock on a storage file while it is written (the kernel drops it
+    when the writer dies), so `dualarm bag recover` can refuse a bag still being written."""
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def _unlock_storage_file(fd: int | None) -> None:
+    if fd is not None:
+        os.close(fd)
+
+
+def storage_file_in_use(path: Path) -> bool:
+    """Whether a live writer holds `path` (see _lock_storage_file)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
 class _JazzyMcapWriter(McapWriter):
-    """rosbags' mcap writer plus `topic_type_hash` in channel metadata, as Jazzy writes it."""
+    """rosbags' mcap writer plus `topic_type_hash` in channel metadata, as Jazzy writes it,
+    and `flush()`: every closed chunk goes to the file at once, so the file always ends
+    with whole records a recovery can stream up to (rosbags buffers the file otherwise)."""
+
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
+        super().__init__(path, compression)
+        self.bio.flush()  # the magic and header: the file is an mcap from the start
+        self._lock_fd: int | None = _lock_storage_file(self.path)
+
+    def close_chunk(self) -> None:
+        if not self.chunk.msgs:  # the mcap spec: a chunk without messages has times 0
+            self.chunk.message_start_time = self.chunk.message_end_time = 0
+        super().close_chunk()
+        self.bio.flush()
+
+    def flush(self) -> None:
+        """Close the pending chunk (if it holds anything) and hand it to the OS."""
+        if self.chunk.bio.tell():
+            self.close_chunk()
+
+    def close(self, version: int, metadata: str) -> None:
+        try:
+            super().close(version, metadata)
+        finally:
+            _unlock_storage_file(self._lock_fd)
+            self._lock_fd = None
+
+    def abort(self) -> None:
+        try:
+            super().abort()
+        finally:
+            _unlock_storage_file(self._lock_fd)
+            self._lock_fd = None
 
     def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
         metadata = BytesIO()
@@ -139,15 +206,46 @@ class _JazzyMcapWriter(McapWriter):
 
 class _AnyThreadSqlite3Writer(Sqlite3Writer):
     """rosbags' sqlite3 writer usable from the executor thread as well as the creating one
-    (the Recorder serialises every call with its lock). Commits only on close."""
+    (the Recorder serialises every call with its lock), in WAL mode while it writes:
+    `flush()` commits, and a writer killed after that leaves the committed rows intact
+    (rolling back only the open transaction). `close()` returns the database to a plain
+    rollback journal, a single .db3 file as rosbags and rosbag2 write it."""
 
     def __init__(self, path: Path, compression: CompressionMode) -> None:
         if compression == CompressionMode.STORAGE:
             raise BagError(f"{path}: the sqlite3 storage has no storage-side compression")
         self.path = path / f"{path.name}.db3"
         self.conn = sqlite3.connect(f"file:{self.path}", uri=True, check_same_thread=False)
+        # NORMAL: a commit is durable against a killed process (not a power cut) without
+        # an fsync per commit; the schema below is committed by executescript itself.
+        self.conn.execute("PRAGMA journal_mode=WAL")
+        self.conn.execute("PRAGMA synchronous=NORMAL")
         self.conn.executescript(self.SQLITE_SCHEMA)
         self.cursor = self.conn.cursor()
+        self._lock_fd: int | None = _lock_storage_file(self.path)
+
+    def flush(self) -> None:
+        """Commit what was written so far."""
+        self.conn.commit()
+
+    def close(self, version: int, metadata: str) -> None:
+        try:
+            self.cursor.execute("INSERT INTO metadata(metadata_version, metadata) "
+                                "VALUES(?, ?)", (version, metadata))
+            self.conn.commit()
+            self.conn.execute("PRAGMA journal_mode=DELETE")  # checkpoints, removes the WAL
+            self.conn.execute("PRAGMA optimize")
+            self.conn.close()
+        finally:
+            _unlock_storage_file(self._lock_fd)
+            self._lock_fd = None
+
+    def abort(self) -> None:
+        try:
+            super().abort()
+        finally:
+            _unlock_storage_file(self._lock_fd)
+            self._lock_fd = None
 
 
 class _JazzyWriter(Writer):
@@ -225,9 +323,11 @@ class Recorder:
     dropped and transient-local topics (fault schedule, controller info) arrive even
     when published before the recorder started. Timestamps: see the module docstring.
     `counts` holds the messages written per topic. `close()` finalises the bag (index,
-    summary, metadata.yaml); until then an mcap bag lacks its index and rosbags'
-    sqlite3 writer has not committed anything (it commits only on close), so a process
-    killed without a chance to close leaves an unreadable bag.
+    summary, metadata.yaml). Until then the bag is flushed at least every
+    FLUSH_INTERVAL_S of wall time (a closed mcap chunk, a sqlite3 commit), checked on each
+    sample and in `flush_if_due()` (call it from an idle loop): a process killed before
+    it could close leaves everything but the last interval on disk, and
+    bag_recovery.recover_bag (`dualarm bag recover`) makes a complete bag of that.
     """
 
     def __init__(self, node: Any, bag_dir: str | os.PathLike[str],
@@ -246,6 +346,7 @@ class Recorder:
         self._clock_ns = 0
         self._closed = False
         self._writer = open_writer(self.path, storage)
+        self._flush_due = time.monotonic() + FLUSH_INTERVAL_S
         self._subs: list[Any] = []
         self._recorded: dict[str, Any] = {}
         # /clock last: an executor batch takes header-less samples before the clock
@@ -255,6 +356,20 @@ class Recorder:
             self._subscribe(spec, add_topic(self._writer, spec))
         if tp.CLOCK.name not in self.counts:
             self._subscribe(tp.CLOCK, None)
+        with self._lock:  # topics and definitions on disk before the first sample
+            self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        self._writer.storage.flush()
+        self._flush_due = time.monotonic() + FLUSH_INTERVAL_S
+
+    def flush_if_due(self) -> None:
+        """Flush when FLUSH_INTERVAL_S has passed since the last flush (cheap otherwise)."""
+        if time.monotonic() < self._flush_due:
+            return
+        with self._lock:
+            if not self._closed:
+                self._flush_locked()
 
     def _subscribe(self, spec: tp.TopicSpec, connection: Any) -> None:
         stamp = stamp_reader(spec.ros_type)
@@ -273,6 +388,8 @@ class Recorder:
                     return
                 self._writer.write(connection, t_ns, data)
                 self.counts[name] += 1
+                if time.monotonic() >= self._flush_due:
+                    self._flush_locked()
 
         sub = self._node.create_subscription(
             tp.message_class(spec.ros_type), spec.name, on_sample, recorder_qos(spec.qos),
@@ -363,7 +480,8 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
         raise BagError(f"{bag}: no such bag")
     if not (bag / "metadata.yaml").is_file():
         raise BagError(f"{bag}: not a rosbag2 bag (no metadata.yaml; was the recording "
-                       "closed?)")
+                       "closed? `dualarm bag recover` rebuilds it)")
+    check_metadata_text(bag / "metadata.yaml")
     try:
         with Reader(bag) as reader:
             infos = {}
@@ -380,6 +498,9 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
             conns = [c for c in reader.connections if c.topic in wanted]
             messages = [(c.topic, int(t), bytes(d)) for c, t, d in reader.messages(conns)] \
                 if conns else []
+    except UnicodeDecodeError:  # a string record of the storage file is garbled
+        raise BagError(f"{_storage_file(bag)}: unreadable bag (a text field is not "
+                       "UTF-8: corrupted)") from None
     except (ValueError, BagError):
         raise
     except Exception as exc:  # ReaderError, struct/sqlite/yaml/zstd errors, short reads
@@ -393,6 +514,19 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
     messages.sort(key=lambda m: m[1])  # stable: equal stamps keep their recorded order
     storage = "sqlite3" if _storage_file(bag).suffix == ".db3" else DEFAULT_STORAGE
     return BagContents(bag, storage, {n: infos[n] for n in wanted}, messages)
+
+
+def check_metadata_text(path: Path) -> None:
+    """BagError naming `path` unless it is UTF-8 text (rosbags would raise a bare codec
+    error that names no file)."""
+    try:
+        path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise BagError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                       f"offset {exc.start}): the bag's metadata is damaged; "
+                       "`dualarm bag recover` rebuilds it from the storage file") from None
+    except OSError as exc:
+        raise BagError(f"{path}: cannot read the bag's metadata: {exc.strerror}") from None
 
 
 def _storage_file(bag: Path) -> Path:

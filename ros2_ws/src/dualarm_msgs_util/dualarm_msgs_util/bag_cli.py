@@ -1,4 +1,4 @@
-"""`dualarm record | replay | report`: the bag verbs of the command line.
+"""`dualarm record | replay | report | bag info | bag recover`: the bag verbs of the CLI.
 
 Registered through dualarm_controller.cli.VERB_MODULES; bad input raises
 ConfigError/ValueError/OSError (BagError, ReplayError), which the CLI turns into one
@@ -36,8 +36,31 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bag_info(args: argparse.Namespace) -> int:
+    from .bag import NS_PER_S, bag_counts, read_bag
+
+    contents = read_bag(args.bag)
+    counts = bag_counts(contents)
+    stamps = [t for _, t, _ in contents.messages]
+    span = f", {(stamps[-1] - stamps[0]) / NS_PER_S:.3f} s from t = " \
+        f"{stamps[0] / NS_PER_S:.3f} s" if stamps else ""
+    print(f"{contents.path}: {contents.storage}, complete, {len(stamps)} messages{span}")
+    width = max((len(n) for n in counts), default=0)
+    type_width = max((len(t.ros_type) for t in contents.topics.values()), default=0)
+    for name, topic in contents.topics.items():
+        print(f"  {name:<{width}}  {topic.ros_type:<{type_width}}  {counts[name]:>8}")
+    return 0
+
+
+def _cmd_bag_recover(args: argparse.Namespace) -> int:
+    from .bag_recovery import recover_bag
+
+    print(recover_bag(args.bag).describe())
+    return 0
+
+
 def register(subparsers: Any) -> None:
-    """Add the record, replay and report verbs."""
+    """Add the record, replay, report and bag verbs."""
     record = subparsers.add_parser("record", help="record the graph's topics to a bag")
     add_record_arguments(record)
     record.set_defaults(func=_cmd_record)
@@ -49,4 +72,20 @@ def register(subparsers: Any) -> None:
     report.add_argument("--out", help="output folder (default runs/report-<timestamp>)")
     report.add_argument("--no-figures", action="store_true", help="metrics and report only")
     report.set_defaults(func=_cmd_report)
+    bag = subparsers.add_parser("bag", help="inspect a bag, or complete one whose recorder "
+                                            "was killed")
+    verbs = bag.add_subparsers(dest="bag_verb", required=True)
+    info = verbs.add_parser("info", help="storage, topics and message counts (reads it all)")
+    info.add_argument("bag", metavar="BAG", help="bag folder")
+    info.set_defaults(func=_cmd_bag_info)
+    recover = verbs.add_parser(
+        "recover", help="rebuild a complete bag (index, metadata.yaml) from what a killed "
+                        "recorder wrote; a bag that reads fully is left alone",
+        description="Rebuild a complete, readable bag from what a killed recorder wrote: "
+                    "every whole mcap chunk (or committed sqlite3 row) is kept, the "
+                    "incomplete end is discarded and counted; the damaged file stays "
+                    "beside the new one as <file>.damaged. A bag that reads fully is left "
+                    "alone.")
+    recover.add_argument("bag", metavar="BAG", help="bag folder (or its .mcap/.db3 file)")
+    recover.set_defaults(func=_cmd_bag_recover)
 

@@ -50,6 +50,11 @@ class NodeConfigError(ValueError):
     """A node cannot start with the parameters it was given; the message names which."""
 
 
+class StartRefused(NodeConfigError):
+    """Raised from a running node's callback when it finds it must not start after all
+    (another simulator on the domain): reported like a start-up error, exit 2."""
+
+
 #: What a node's constructor raises for bad input: reported in one line, exit 2.
 STARTUP_ERRORS: tuple[type[BaseException], ...] = (
     ConfigError, NodeConfigError, ParameterException, InvalidParameterTypeException,
@@ -106,7 +111,7 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> No
             node = build()
             spin_node(node, stop)
         except STARTUP_ERRORS as exc:
-            if node is not None:
+            if node is not None and not isinstance(exc, StartRefused):
                 raise
             sys.stderr.write(f"error: {first_line(exc)}\n")
             rclpy.try_shutdown()
@@ -227,18 +232,42 @@ def run_tool(prog: str, description: str,
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: A process ended by signal N exits with 128 + N, as a shell reports it (130, 143).
+SIGNAL_EXIT_BASE = 128
+
+
+class StopEvent(threading.Event):
+    """Set by the first SIGINT/SIGTERM; remembers which, so a tool can exit as a shell
+    expects (130 after Ctrl-C, 143 after SIGTERM) and say why it stopped."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signum: int | None = None
+
+    def on_signal(self, signum: int, _frame: object = None) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self.set()
+
+    @property
+    def signal_name(self) -> str | None:
+        return None if self.signum is None else signal.Signals(self.signum).name
+
+    def exit_status(self) -> int:
+        """128 + the signal that stopped the tool, 0 if none did."""
+        return 0 if self.signum is None else SIGNAL_EXIT_BASE + self.signum
 
 
 @contextlib.contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """An Event that SIGINT/SIGTERM set while inside; the old handlers come back on exit.
+def stop_on_signals() -> Iterator[StopEvent]:
+    """A StopEvent that SIGINT/SIGTERM set while inside; the old handlers come back on exit.
 
     For tools that own their loop (recorder, replayer): call ``rclpy.init`` with
     ``signal_handler_options=SignalHandlerOptions.NO`` inside, so rclpy leaves these
     handlers alone and the loop decides how to finish (a bag must be closed).
     """
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in STOP_SIGNALS}
+    stop = StopEvent()
+    old = {s: signal.signal(s, stop.on_signal) for s in STOP_SIGNALS}
     try:
         yield stop
     finally:

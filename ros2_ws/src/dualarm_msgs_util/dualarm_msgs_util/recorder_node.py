@@ -1,8 +1,12 @@
 """`recorder` / `dualarm record`: record the graph's topics to a rosbag2 bag until stopped.
 
-Runs until SIGINT/SIGTERM or `--duration` (wall seconds), then takes what is still
-queued in its readers and finalises the bag, so a stopped recording is always a
-readable bag. See bag.Recorder for timestamps and QoS.
+Runs until SIGINT/SIGTERM or `--duration` (wall seconds). On a signal it stops taking
+new samples at once, takes what its readers already hold (at most DRAIN_LIMIT_S, so a
+graph that keeps publishing cannot hold it up), finalises the bag and exits within
+about a second: status 130 after SIGINT, 143 after SIGTERM (like `dualarm study`), 0 at
+the end of `--duration`, with one line saying what the bag kept. Killed outright
+(SIGKILL), it leaves a bag flushed up to bag.FLUSH_INTERVAL_S before the kill, which
+`dualarm bag recover` completes. See bag.Recorder for timestamps and QoS.
 """
 
 from __future__ import annotations
@@ -28,13 +32,23 @@ from .node_main import (
     init_rclpy,
     run_tool,
     stop_on_signals,
+    take_all,
 )
 
 NODE_NAME = "recorder"
 DEFAULT_DESCRIPTION = "config/dualarm.yaml"
+#: The longest the loop waits for a sample before it looks at the stop flag again (s).
 SPIN_S = 0.1
-#: After a stop, keep taking samples until one poll of this length brings none.
-DRAIN_POLL_S = 0.2
+#: After a stop: the most time spent taking what the readers already hold (s; the
+#: stop-to-exit goal is 1 s, bench/bench_recorder.py), and how long the readers must
+#: stay empty to count as drained (samples published before the signal and still in
+#: flight on this machine arrive well within it).
+DRAIN_LIMIT_S = 0.4
+DRAIN_QUIET_S = 0.05
+#: rmw message info key: the writer's send time (ns, system clock).
+SOURCE_STAMP = "source_timestamp"
+
+
 def description_arms(path: str | os.PathLike[str] | None) -> list[str]:
     """Arm names of the description (for the ros2_control topics); [] if there is none."""
     try:
@@ -67,12 +81,55 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                                                f"(default {DEFAULT_DESCRIPTION})")
 
 
-def _drain(executor: Any, recorder: Recorder) -> None:
-    while True:
-        before = sum(recorder.counts.values())
-        executor.spin_once(DRAIN_POLL_S)
-        if sum(recorder.counts.values()) == before:
+def _drain(node: Node, stop_ns: int, limit_s: float = DRAIN_LIMIT_S) -> None:
+    """Take (and record) what the readers hold of what was sent before `stop_ns` (system
+    clock): a reader is done once it hands over a sample sent later, the others once
+    they stayed empty for DRAIN_QUIET_S; at most `limit_s` in all, so a graph that keeps
+    publishing cannot hold the recorder up."""
+    deadline = time.monotonic() + limit_s
+    pending = list(node.subscriptions)
+    quiet_since = None
+    while pending and time.monotonic() < deadline:
+        took = False
+        for sub in list(pending):
+            while True:
+                with sub.handle:
+                    info = sub.handle.take_message(sub.msg_type, sub.raw)
+                if info is None:
+                    break
+                took = True
+                sub.callback(info[0])
+                if info[1].get(SOURCE_STAMP, 0) > stop_ns:
+                    pending.remove(sub)
+                    break
+        now = time.monotonic()
+        if took or quiet_since is None:
+            quiet_since = now
+        elif now - quiet_since >= DRAIN_QUIET_S:
             return
+        time.sleep(DRAIN_QUIET_S / 5)
+
+
+def _record_loop(executor: Any, node: Node, recorder: Recorder, stop: Any,
+                 deadline: float | None) -> None:
+    """Wait for a sample (or SPIN_S), then take every sample queued, until stopped.
+
+    The executor wakes the loop and serves the node's services; the batch take
+    (node_main.take_all) keeps up with kHz streams, which one callback per executor
+    round does not.
+    """
+    while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+        executor.spin_once(SPIN_S)
+        if not stop.is_set():
+            take_all([node])
+        recorder.flush_if_due()
+
+
+def _summary(recorder: Recorder, out: Path, storage: str, stop: Any) -> str:
+    counts = ", ".join(f"{k} {v}" for k, v in recorder.counts.items() if v) or "no messages"
+    why = f"stopped by {stop.signal_name}" if stop.signal_name else "done"
+    return (f"recorder {why}: kept {sum(recorder.counts.values())} messages in {out} "
+            f"({storage}, complete): {counts}")
 
 
 def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
@@ -93,23 +150,20 @@ def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
             print(f"recording {len(specs)} topics to {out} ({args.storage}); stop with Ctrl-C",
                   file=sys.stderr, flush=True)
             deadline = None if args.duration is None else time.monotonic() + args.duration
-            while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-                executor.spin_once(SPIN_S)
-            _drain(executor, recorder)
+            _record_loop(executor, node, recorder, stop, deadline)
+            _drain(node, time.time_ns())
         finally:
             ignore_stop_signals()
             try:
                 if recorder is not None:
                     recorder.close()
-                    total = sum(recorder.counts.values())
-                    print(f"bag {out}: {total} messages "
-                          + ", ".join(f"{k} {v}" for k, v in recorder.counts.items() if v),
-                          file=sys.stderr, flush=True)
+                    print(_summary(recorder, out, args.storage, stop), file=sys.stderr,
+                          flush=True)
             finally:
                 if executor is not None:
                     executor.shutdown(SPIN_S * 10)
                 rclpy.try_shutdown()
-    return 0
+    return stop.exit_status()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
