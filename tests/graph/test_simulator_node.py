@@ -183,8 +183,10 @@ def test_the_controller_answers_once_every_command_reader_is_matched(executor, g
     controller = ControllerNode(parameter_overrides=overrides({
         "scenario_file": "config/study_paper.yaml", "publish_ros2_control": False,
         "min_command_subscribers": 2}))
+    # The probe is a second writer of commands (it never sends here): expected.
     sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml",
-                        "min_state_subscribers": 2, "republish_period_s": 0.05}, controller)
+                        "min_state_subscribers": 2, "republish_period_s": 0.05,
+                        "max_command_writers": 2}, controller)
     assert spin_until(executor, lambda: len(probe.states) >= 3, 10.0)  # re-sent, unanswered
     assert sim.core.t_ns == 0
     stamps: list[int] = []

@@ -103,6 +103,7 @@ def _watch_node(domain_id: int | None):
 def _cmd_up(args: argparse.Namespace) -> int:
     import rclpy
 
+    from dualarm_msgs_util.graph_guard import check_domain_free
     from dualarm_msgs_util.node_main import take_all
 
     from .graph_study import config_for, spawn_nodes, stop_processes
@@ -117,6 +118,8 @@ def _cmd_up(args: argparse.Namespace) -> int:
     # A lockstep graph of its own: the controller is the one reader each side waits for.
     params["simulator"]["min_state_subscribers"] = 1
     params["controller"]["min_command_subscribers"] = 1
+    localhost_discovery()
+    check_domain_free(args.domain_id)
     procs = spawn_nodes(params, args.domain_id)
     domain = args.domain_id if args.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "

@@ -30,6 +30,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import resolve_path
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
+from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
 from dualarm_sim.model import build_model, load_description
@@ -467,6 +468,8 @@ def graph_study(
             raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
     out = prepare_output_dir(out_dir)
     domain = default_domain_id() if domain_id is None else domain_id
+    localhost_discovery()
+    check_domain_free(domain)
     setup = load_setup(scenario, description)
     arms = build_model(setup.description)
     metrics: dict = {}
