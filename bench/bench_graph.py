@@ -32,7 +32,6 @@ import os
 import platform
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -46,11 +45,10 @@ from dualarm_controller.graph_study import (
     NODE_PROCESSES,
     GraphStudyConfig,
     GraphStudyError,
-    _executable,
     config_for,
-    ros_args,
     run_in_process,
     run_multi_process,
+    spawn_nodes,
     stop_processes,
 )
 from dualarm_msgs_util import topics
@@ -286,17 +284,6 @@ def print_lockstep(r: dict) -> None:
 # ------------------------------------------------------------------ realtime
 
 
-def _start_realtime_graph(params: dict, domain: int, log_dir: Path) -> list:
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
-    procs = []
-    for name, module, script in NODE_PROCESSES:
-        with (log_dir / f"{name}.log").open("w") as log:  # the child keeps its own copy
-            procs.append((name, subprocess.Popen(
-                _executable(module, script) + ros_args(params[name]), env=env, stdout=log,
-                stderr=subprocess.STDOUT)))
-    return procs
-
-
 def bench_realtime(duration_s: float, law: str, domain: int) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -309,7 +296,7 @@ def bench_realtime(duration_s: float, law: str, domain: int) -> dict:
     params["controller"]["min_command_subscribers"] = 0
     rate_hz = float(params["simulator"]["rate_hz"])
     log_dir = Path(tempfile.mkdtemp(prefix="bench_graph_rt_"))
-    procs = _start_realtime_graph(params, domain, log_dir)
+    procs = spawn_nodes(params, domain, log_dir)
     rclpy.init(args=[], domain_id=domain)
     node = Node("realtime_probe")
     # stamp (ns) -> (source timestamp, reception timestamp), both DDS's (system clock, ns)
