@@ -94,3 +94,20 @@ def test_cli_exit_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[
     # a bag without the controller's topics cannot be reported on
     assert dualarm(["report", str(good), "--out", str(tmp_path / "r2")]) == 2
     _one_line(capsys, str(good), tp.EFFORT_COMMANDS.name)
+
+
+def test_metadata_that_is_not_utf8_is_named(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    bag = _bag(tmp_path / "b", "mcap")
+    meta = bag / "metadata.yaml"
+    text = meta.read_text().replace("ros_distro: rosbags", "ros_distro: jazzy-café")
+    meta.write_bytes(text.encode("latin-1"))  # what an editor saving Latin-1 leaves
+    assert b"\xe9" in meta.read_bytes()
+    with pytest.raises(BagError, match=f"{meta}: not UTF-8"):
+        read_bag(bag)
+    assert dualarm(["report", str(bag), "--out", str(tmp_path / "r")]) == 2
+    _one_line(capsys, str(meta), "UTF-8")
+    # the storage file is intact: recover rebuilds the metadata from it
+    assert dualarm(["bag", "recover", str(bag)]) == 0
+    capsys.readouterr()
+    assert len(read_bag(bag).messages) == 2 * N
