@@ -3,25 +3,61 @@
 The node wraps this class; tests drive it directly. It owns the plant, the fault
 schedule and the command gate: a command is accepted only if it names exactly the
 simulated joints with finite values, otherwise it is rejected with a reason and
-counted. Without a valid recent command the drive applies a defined safe torque,
-dynamic braking tau = -D dq (what a drive does when it loses its set-point).
+counted by kind (`rejected`, a fixed set of keys whatever the input).
+
+Stamps: with `max_command_age_ns` set (realtime mode), a named command must answer a
+state the simulator has published, not long ago: a stamp after the current sim time
+("future stamp": another clock, a replay) or older than the limit ("stale stamp": a
+controller that was frozen, a queue that drained late) is refused. The limit is never
+shorter than one control period, so the answer to the previous state always counts
+as fresh. A zero stamp means "unstamped" and is not checked, like the ros2_control
+Float64MultiArray commands, which carry no stamp at all. Lockstep leaves the limit
+unset: there the node advances only on the exact stamp of the state it published.
+
+Without a valid recent command the drive applies the safe action (safe_action.py;
+by default it stops the arm on a ramp and holds it with a PD plus gravity
+compensation from the nominal model). The effort reported with a state is the
+torque really applied over the period that led to it, after saturation: the
+command, or the safe torque while the safe action is in force.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
 from .faults import FaultMessage
+from .model import MultiArmModel, build_model
 from .plant import MultiArmPlant
+from .safe_action import SafeAction, SafeSettings
 from .scenario import FaultState, healthy_faults
 from .study import ns_to_s
 
+#: Realtime: a named command answering a state older than this is stale (s). A
+#: controller answering the latest state produces an age of about its latency: 0 or
+#: 1 period at 100 Hz; 5 periods leave room for a loaded machine.
+DEFAULT_MAX_COMMAND_AGE_S = 0.05
+#: A refusal lists at most this many joint names (a command may name thousands).
+MAX_LISTED_NAMES = 6
+
 
 class CommandRejected(ValueError):
-    """An effort command that cannot be applied; the message says why."""
+    """An effort command that cannot be applied; the message says why, `kind` says which
+    of a fixed set of reasons it is (for counting and throttled logging)."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def _listed(names: list[str]) -> str:
+    """Joint names for a message, the first MAX_LISTED_NAMES of them."""
+    if len(names) <= MAX_LISTED_NAMES:
+        return str(names)
+    return f"{names[:MAX_LISTED_NAMES]} (+{len(names) - MAX_LISTED_NAMES} more)"
 
 
 @dataclass(frozen=True)
@@ -39,7 +75,12 @@ class SimulatorCore:
     """Plant + fault schedule + command gate, advanced one control period at a time."""
 
     def __init__(self, plant: MultiArmPlant, period_ns: int, safe_damping_nm_s_rad: float,
-                 q0_rad: np.ndarray) -> None:
+                 q0_rad: np.ndarray, *, safe: SafeSettings | None = None,
+                 nominal: MultiArmModel | None = None,
+                 max_command_age_ns: int | None = None) -> None:
+        """`safe` sets the safe action's policy and hold gains (its brake damping is
+        `safe_damping_nm_s_rad`); `nominal` is the model it compensates gravity with
+        (default: built from the plant's description without the plant's errors)."""
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
         self.plant = plant
@@ -47,7 +88,13 @@ class SimulatorCore:
         self.joint_names = list(plant.arms.joint_names)
         self.arm_names = plant.arms.description.arm_names
         self._index = {n: i for i, n in enumerate(self.joint_names)}
-        self.safe_damping = float(safe_damping_nm_s_rad)
+        nominal = nominal or build_model(plant.arms.description)
+        if nominal.joint_names != self.joint_names:
+            raise ValueError("the nominal model's joints differ from the plant's")
+        self.safe = SafeAction(nominal, dataclasses.replace(
+            safe or SafeSettings(), safe_damping_nm_s_rad=float(safe_damping_nm_s_rad)))
+        self.max_command_age_ns = max_command_age_ns
+        self.applied_nm = np.zeros(len(self.joint_names))  # torque of the last period
         self.t_ns = 0
         self.step_count = 0
         self.faults: FaultState = healthy_faults(len(self.joint_names), len(self.arm_names))
@@ -69,18 +116,19 @@ class SimulatorCore:
         """The command in simulator joint order; CommandRejected names what is wrong."""
         values = np.asarray(efforts, dtype=float).reshape(-1)
         if len(names) != values.size:
-            raise CommandRejected(f"{len(names)} joint names but {values.size} efforts")
+            raise CommandRejected("length", f"{len(names)} joint names but {values.size} "
+                                            f"efforts")
         unknown = [n for n in names if n not in self._index]
         if unknown:
-            raise CommandRejected(f"unknown joints {unknown}")
+            raise CommandRejected("unknown joint", f"unknown joints {_listed(unknown)}")
         if len(set(names)) != len(names):
-            raise CommandRejected("a joint is named twice")
+            raise CommandRejected("duplicate joint", "a joint is named twice")
         missing = [n for n in self.joint_names if n not in names]
         if missing:
-            raise CommandRejected(f"missing joints {missing}")
+            raise CommandRejected("missing joint", f"missing joints {_listed(missing)}")
         bad = [n for n, v in zip(names, values, strict=True) if not np.isfinite(v)]
         if bad:
-            raise CommandRejected(f"non-finite effort for joints {bad}")
+            raise CommandRejected("non-finite", f"non-finite effort for joints {_listed(bad)}")
         out = np.empty(len(self.joint_names))
         out[[self._index[n] for n in names]] = values
         return out
@@ -89,25 +137,42 @@ class SimulatorCore:
                       stamp_ns: int | None) -> None:
         """Take a named command (answering the state stamped `stamp_ns`) or count why not."""
         try:
-            self.command_nm = self.validate_named(names, efforts)
+            command = self.validate_named(names, efforts)
+            if self.max_command_age_ns is not None and stamp_ns:  # 0: unstamped
+                self.check_stamp(stamp_ns)
         except CommandRejected as exc:
-            self.rejected[str(exc)] += 1
+            self.rejected[exc.kind] += 1
             raise
+        self.command_nm = command
         self.command_stamp_ns = stamp_ns
+
+    def check_stamp(self, stamp_ns: int) -> None:
+        """CommandRejected unless `stamp_ns` is a state of the last `max_command_age_ns`."""
+        if stamp_ns > self.t_ns:
+            raise CommandRejected("future stamp", f"future stamp: answers t = "
+                                  f"{ns_to_s(stamp_ns):.6g} s, the simulator is at "
+                                  f"t = {self.t_s:.6g} s")
+        limit_ns = max(self.max_command_age_ns or 0, self.period_ns)
+        if self.t_ns - stamp_ns > limit_ns:
+            raise CommandRejected("stale stamp", f"stale stamp: answers t = "
+                                  f"{ns_to_s(stamp_ns):.6g} s, {ns_to_s(self.t_ns - stamp_ns):.6g}"
+                                  f" s before the simulator's t = {self.t_s:.6g} s (limit "
+                                  f"{ns_to_s(limit_ns):g} s)")
 
     def offer_arm_command(self, joints: list[str], data: list[float] | np.ndarray) -> None:
         """A ros2_control-style command for one arm (`joints` order); other arms keep theirs."""
         values = np.asarray(data, dtype=float).reshape(-1)
         try:
             if len(joints) != values.size:
-                raise CommandRejected(f"{values.size} values for {len(joints)} joints")
+                raise CommandRejected("length", f"{values.size} values for {len(joints)} "
+                                                f"joints")
             unknown = [n for n in joints if n not in self._index]
             if unknown:
-                raise CommandRejected(f"unknown joints {unknown}")
+                raise CommandRejected("unknown joint", f"unknown joints {_listed(unknown)}")
             if not np.all(np.isfinite(values)):
-                raise CommandRejected("non-finite effort")
+                raise CommandRejected("non-finite", "non-finite effort")
         except CommandRejected as exc:
-            self.rejected[str(exc)] += 1
+            self.rejected[exc.kind] += 1
             raise
         base = self.command_nm.copy() if self.command_nm is not None else np.zeros(
             len(self.joint_names))
@@ -148,18 +213,22 @@ class SimulatorCore:
 
     # -- one period --------------------------------------------------------------------------
     def reported_effort_nm(self) -> np.ndarray:
-        """What a current-based drive reports: the commanded torque after saturation."""
-        if self.command_nm is None:
-            return np.zeros(len(self.joint_names))
-        return self.plant.saturate(self.command_nm)
+        """What a current-based drive reports: the torque it applied over the last period
+        (the command or the safe torque, after saturation; zeros before the first)."""
+        return self.applied_nm.copy()
 
     def step(self, use_command: bool = True) -> StepResult:
         """Advance one period with the held command, or the safe torque."""
         self._apply_due_faults()
         plant = self.plant
         safe = not use_command or self.command_nm is None
-        torque = (-self.safe_damping * plant.dq_rad_s) if safe else self.command_nm
+        if safe:
+            torque = self.safe.torque_nm(plant.q_rad, plant.dq_rad_s, self.t_s)
+        else:
+            self.safe.release()
+            torque = self.command_nm
         torque = plant.saturate(torque)
+        self.applied_nm = torque
         drive = plant.drive_torque_nm(torque)
         true_accel = plant.acceleration(plant.q_rad, plant.dq_rad_s, drive)
         result = StepResult(self.t_ns, torque, true_accel, plant.direction_gain.copy(), safe)

@@ -1,15 +1,23 @@
 """`simulator` node: the dual-arm plant on the graph.
 
-Publishes /clock then /joint_states (q, dq, effort = commanded torque after
-saturation) each control period, and the simulator's truth on
+Publishes /clock then /joint_states (q, dq, effort = the torque applied over the
+period that led to the state, after saturation: the command, or the safe torque
+while it is in force) each control period, and the simulator's truth on
 /simulator/ground_truth for analysis. Takes named effort commands on
 /effort_commands and ros2_control commands on /<arm>_effort_controller/commands,
 and fault messages on /scenario/faults.
 
 Modes: `lockstep` advances one period only when the command answering the current
 state (same stamp) has arrived; `realtime` runs a drift-free wall-clock loop and
-holds the latest command, falling back to the safe torque when the controller
-stays silent for `command_timeout_s`.
+holds the latest command, falling back to the safe action (`safe_action`: hold
+by default, see dualarm_sim.safe_action) when no valid command came for
+`command_timeout_s`. In realtime mode a named command must also answer a recent
+state: a stamp older than `max_command_age_s` or after the current sim time is
+refused; a zero stamp (unstamped, like the ros2_control commands) is accepted.
+
+Every repeated warning (rejected commands by reason, bad fault messages, realtime
+overruns, entering and leaving the safe action) goes through ThrottledReasons: at
+most one line per reason per second, each with its counts.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from std_msgs.msg import Float64MultiArray, String
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import ConfigError, Fields
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
+from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
 from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, run_node
 from dualarm_msgs_util.parameters import declare
 
@@ -40,8 +49,17 @@ from .faults import FaultMessage
 from .faults import decode as decode_fault
 from .model import build_model, load_description
 from .plant import MultiArmPlant
+from .safe_action import (
+    BRAKE_DAMPING_NM_S_RAD,
+    DEFAULT_SAFE_ACTION,
+    HOLD_DECEL_RAD_S2,
+    HOLD_KD_NM_S_RAD,
+    HOLD_KP_NM_RAD,
+    SAFE_ACTIONS,
+    SafeSettings,
+)
 from .scenario import apply_fault_fields, load_timeline
-from .simulator import CommandRejected, SimulatorCore
+from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, SimulatorCore
 from .study import period_ns_of
 
 MODES = ("lockstep", "realtime")
@@ -51,7 +69,13 @@ MAX_CATCH_UP_PERIODS = 10
 LOCKSTEP_WATCH_S = 0.05
 #: Parameters that may change while the node runs; every other one is read-only.
 _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
-            "stop_after_s")
+            "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
+            "hold_decel_rad_s2")
+#: Tunable too, but a string (one of SAFE_ACTIONS).
+_SAFE_ACTION = "safe_action"
+#: How often pending counts of throttled warnings are looked at (wall s): a burst that
+#: stopped is still reported, at most this long after its reason's period ended.
+LOG_FLUSH_PERIOD_S = 0.25
 
 
 class SimulatorNode(Node):
@@ -74,8 +98,24 @@ class SimulatorNode(Node):
             "command_timeout_s": declare(self, "command_timeout_s", 0.1,
                                          "realtime: apply the safe torque after this long "
                                          "without a valid command (s)", low=1e-6),
-            "safe_damping_nm_s_rad": declare(self, "safe_damping_nm_s_rad", 5.0,
-                                             "safe torque: -D dq (N*m*s/rad)", low=0.0),
+            "safe_damping_nm_s_rad": declare(self, "safe_damping_nm_s_rad",
+                                             BRAKE_DAMPING_NM_S_RAD,
+                                             "safe_action brake: tau = -D dq (N*m*s/rad)",
+                                             low=0.0),
+            "safe_action": declare(self, _SAFE_ACTION, DEFAULT_SAFE_ACTION,
+                                   "without a valid command: hold (stop, then hold with a "
+                                   "PD plus nominal gravity) | brake | zero"),
+            "hold_kp_nm_rad": declare(self, "hold_kp_nm_rad", HOLD_KP_NM_RAD,
+                                      "safe_action hold: stiffness (N*m/rad)", low=0.0),
+            "hold_kd_nm_s_rad": declare(self, "hold_kd_nm_s_rad", HOLD_KD_NM_S_RAD,
+                                        "safe_action hold: damping (N*m*s/rad)", low=0.0),
+            "hold_decel_rad_s2": declare(self, "hold_decel_rad_s2", HOLD_DECEL_RAD_S2,
+                                         "safe_action hold: deceleration of the stop "
+                                         "(rad/s^2)", low=1e-6),
+            "max_command_age_s": declare(self, "max_command_age_s", DEFAULT_MAX_COMMAND_AGE_S,
+                                         "realtime: refuse a command answering a state "
+                                         "older than this (s; at least one period; "
+                                         "unstamped commands are not checked)", low=0.0),
             "wait_for_scenario": declare(self, "wait_for_scenario", False,
                                          "lockstep: hold the first state until the whole "
                                          "fault schedule has arrived", read_only=True),
@@ -92,6 +132,10 @@ class SimulatorNode(Node):
         if p["mode"] not in MODES:
             raise NodeConfigError(f"simulator: parameter 'mode' must be one of "
                                   f"{', '.join(MODES)}, got {p['mode']!r}")
+        try:
+            safe = self._safe_settings()
+        except ValueError as exc:
+            raise NodeConfigError(f"simulator: parameter {exc}") from None
         description = load_description(p["description_file"])
         arms = build_model(description, plant=True)
         q0 = np.zeros(arms.nv)
@@ -99,9 +143,12 @@ class SimulatorNode(Node):
             timeline = load_timeline(p["scenario_file"], arms.joint_names,
                                      description.arm_names)
             q0 = timeline.reference.evaluate(0.0)[0]
-        self.core = SimulatorCore(MultiArmPlant(arms, p["substep_s"]), period_ns_of(p["rate_hz"]),
-                                  p["safe_damping_nm_s_rad"], q0)
         self.lockstep = p["mode"] == "lockstep"
+        # The safe action holds with the nominal robot's gravity, as a real drive would.
+        self.core = SimulatorCore(MultiArmPlant(arms, p["substep_s"]), period_ns_of(p["rate_hz"]),
+                                  p["safe_damping_nm_s_rad"], q0, safe=safe,
+                                  nominal=build_model(description),
+                                  max_command_age_ns=self._max_age_ns())
         self.arm_joints = {
             arm: list(declare(self, f"joints.{arm}", names,
                               f"ros2_control joint order of {arm}'s commands", read_only=True))
@@ -127,6 +174,7 @@ class SimulatorNode(Node):
                                          spec.qos)
         self.create_subscription(String, topics.FAULTS.name, self._on_fault, topics.FAULTS.qos)
 
+        self.reasons = ThrottledReasons()
         self._clock_msg = Clock()
         self._last_command_wall = None
         self._silent = False
@@ -138,6 +186,7 @@ class SimulatorNode(Node):
         self.finished = False
         # The simulator owns sim time: its own loops run on the steady wall clock.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=steady)
         if self.lockstep:
             self.create_timer(min(p["republish_period_s"], LOCKSTEP_WATCH_S),
                               self._lockstep_watch, clock=steady)
@@ -147,21 +196,37 @@ class SimulatorNode(Node):
             f"simulating {len(self.core.joint_names)} joints of {', '.join(description.arm_names)}"
             f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
 
+    def _safe_settings(self) -> SafeSettings:
+        """The safe action from the parameters; ValueError names a bad one."""
+        return SafeSettings(**{f.name: self.params[f.name]
+                               for f in dataclasses.fields(SafeSettings)})
+
+    def _max_age_ns(self) -> int | None:
+        """Realtime checks stamps; lockstep needs the exact stamp anyway."""
+        return None if self.lockstep else int(round(self.params["max_command_age_s"] * NS_PER_S))
+
     def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Refuse a non-finite tunable value (rclpy already checked type, range, read-only)."""
+        """Refuse a non-finite tunable value or an unknown safe action (rclpy already
+        checked type, range, read-only)."""
         for param in params:
             if param.name in _TUNABLE and not math.isfinite(param.value):
                 return SetParametersResult(successful=False,
                                            reason=f"{param.name} must be finite, got "
                                                   f"{param.value}")
+            if param.name == _SAFE_ACTION and param.value not in SAFE_ACTIONS:
+                return SetParametersResult(successful=False,
+                                           reason=f"safe_action must be one of "
+                                                  f"{', '.join(SAFE_ACTIONS)}, got "
+                                                  f"{param.value!r}")
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
         """A change that was accepted acts from the next control period."""
         for param in params:
-            if param.name in _TUNABLE:
+            if param.name in _TUNABLE or param.name == _SAFE_ACTION:
                 self.params[param.name] = param.value
-        self.core.safe_damping = float(self.params["safe_damping_nm_s_rad"])
+        self.core.safe.settings = self._safe_settings()
+        self.core.max_command_age_ns = self._max_age_ns()
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
@@ -169,7 +234,8 @@ class SimulatorNode(Node):
         try:
             self.core.offer_command(msg.name, msg.effort, stamp)
         except CommandRejected as exc:
-            self._warn_rejected(str(exc))
+            self._note(f"{topics.EFFORT_COMMANDS.name} {exc.kind}",
+                       f"rejected effort command ({exc})")
             return
         self._last_command_wall = time.monotonic()
         if self.lockstep and stamp == self._published_ns and not self.finished:
@@ -179,14 +245,26 @@ class SimulatorNode(Node):
         try:
             self.core.offer_arm_command(self.arm_joints[arm], list(msg.data))
         except CommandRejected as exc:
-            self._warn_rejected(f"{topics.ros2_control_topic(arm).name}: {exc}")
+            topic = topics.ros2_control_topic(arm).name
+            self._note(f"{topic} {exc.kind}", f"rejected effort command ({topic}: {exc})")
             return
         self._last_command_wall = time.monotonic()
 
-    def _warn_rejected(self, reason: str) -> None:
-        total = sum(self.core.rejected.values())
-        self.get_logger().warning(f"rejected effort command ({reason}); {total} rejected "
-                                  f"so far", throttle_duration_sec=1.0)
+    # -- throttled log lines ----------------------------------------------------------------
+    def _note(self, key: str, message: str, count: int = 1, severity: str = "warning") -> None:
+        """Log `message` unless its reason `key` had a line within the last second."""
+        report = self.reasons.record(key, message, count, severity)
+        if report is not None:
+            self._emit(report)
+
+    def _emit(self, report: Report) -> None:
+        log = self.get_logger()
+        (log.info if report.severity == "info" else log.warning)(report.line)
+
+    def _flush_log(self) -> None:
+        """Report what the throttle held back once each reason's second has passed."""
+        for report in self.reasons.due():
+            self._emit(report)
 
     def _on_fault(self, msg) -> None:
         core = self.core
@@ -195,7 +273,7 @@ class SimulatorNode(Node):
             if not fault.complete:
                 fault = self._after_pending(fault)
         except ConfigError as exc:
-            self.get_logger().warning(f"rejected fault message: {exc}")
+            self._note("rejected fault message", f"rejected fault message: {exc}")
             return
         core.add_fault(fault)
         self.get_logger().info(
@@ -271,11 +349,12 @@ class SimulatorNode(Node):
         fresh = (self._last_command_wall is not None
                  and now - self._last_command_wall <= self.params["command_timeout_s"])
         if not fresh and self._last_command_wall is not None and not self._silent:
-            self.get_logger().warning(
-                f"no valid command for {self.params['command_timeout_s']:g} s: applying the "
-                f"safe torque (damping {self.params['safe_damping_nm_s_rad']:g} N*m*s/rad)")
+            self._note("safe action", f"no valid command for "
+                       f"{self.params['command_timeout_s']:g} s: applying the safe torque "
+                       f"({self.core.safe.settings.describe()})")
         if fresh and self._silent:
-            self.get_logger().info("commands are back: leaving the safe torque")
+            self._note("commands back", "commands are back: leaving the safe torque",
+                       severity="info")
         self._silent = not fresh and self._last_command_wall is not None
         # Drift-free: sim time follows the wall clock. A late tick (a busy machine) runs
         # the periods it owes, up to MAX_CATCH_UP_PERIODS; beyond that it resynchronises
@@ -286,9 +365,9 @@ class SimulatorNode(Node):
         owed = int(round((now - self._rt_origin) * self.params["rate_hz"])) + 1 - self._rt_steps
         if owed > MAX_CATCH_UP_PERIODS:
             self.overruns += owed - 1
-            self.get_logger().warning(
-                f"realtime overrun: {owed - 1} periods late; resynchronising to the wall clock",
-                throttle_duration_sec=1.0)
+            self._note("realtime overrun", f"realtime overrun: {owed - 1} periods late; "
+                       "resynchronising to the wall clock (counts are periods lost)",
+                       count=owed - 1)
             self._rt_origin = now - self.core.t_s
             self._rt_steps = int(self.core.t_s * self.params["rate_hz"] + 1e-6)
             owed = 1
