@@ -47,8 +47,8 @@ CLOCK = TopicSpec("/clock", "rosgraph_msgs/msg/Clock", QOS_CLOCK_WRITER,
                   "simulation time, published by the simulator before each state")
 JOINT_STATES = TopicSpec(
     "/joint_states", "sensor_msgs/msg/JointState", QOS_STREAM,
-    "q (rad), dq (rad/s), effort = torque commanded to the drive after saturation (N*m); "
-    "stamped with sim time")
+    "q (rad), dq (rad/s), effort = torque the drive applied over the period before the "
+    "stamp, after saturation: the command or the safe action's (N*m); stamped with sim time")
 EFFORT_COMMANDS = TopicSpec(
     "/effort_commands", "sensor_msgs/msg/JointState", QOS_STREAM,
     "named effort commands (N*m); header.stamp = stamp of the joint state they answer")
