@@ -8,6 +8,10 @@
       # complete | chain | ring (identical for two arms).
       coupling: complete
       gravity_m_s2: [0.0, 0.0, -9.81]
+      # The URDF's joint limits on the plant: position limits are inelastic stops
+      # (stop | ignore), velocity limits are held by the drive (clamp | ignore). Hits are
+      # counted per joint (metrics.json joint_limit_hits, /study/events "joint_limit").
+      joint_limits: {position: stop, velocity: clamp}
       arm1:
         urdf: urdf/rrr_arm.urdf        # relative to the repository / share root
         joint_prefix: arm1_            # arm1_joint1, arm1_joint2, ...

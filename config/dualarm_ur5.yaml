@@ -6,6 +6,10 @@
       arm_names: [left, right]
       coupling: complete
       gravity_m_s2: [0.0, 0.0, -9.81]
+      # The URDF's joint limits on the plant: position limits are inelastic stops
+      # (stop | ignore), velocity limits are held by the drive (clamp | ignore). Hits are
+      # counted per joint (metrics.json joint_limit_hits, /study/events "joint_limit").
+      joint_limits: {position: stop, velocity: clamp}
       left:
         urdf: example-robot-data:robots/ur_description/urdf/ur5_robot.urdf
         joint_prefix: left_

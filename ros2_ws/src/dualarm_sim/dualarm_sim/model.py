@@ -21,6 +21,17 @@ from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, resol
 
 COUPLINGS = ("complete", "chain", "ring")
 EXAMPLE_ROBOT_DATA = "example-robot-data:"
+#: description.joint_limits policies: URDF position limits act as inelastic stops, or not;
+#: URDF velocity limits are enforced by the drive (clamp), or not. The first is the default.
+POSITION_LIMIT_POLICIES = ("stop", "ignore")
+VELOCITY_LIMIT_POLICIES = ("clamp", "ignore")
+#: Smallest eigenvalue (kg*m^2) the joint-space mass matrix may have: a gram at a millimetre.
+#: Below it a 100 N*m drive would accelerate a joint by 1e11 rad/s^2 (a massless chain).
+MIN_MASS_EIGENVALUE_KGM2 = 1e-9
+#: Random configurations (besides the neutral one) at which the mass matrix is checked.
+MASS_CHECK_SAMPLES = 8
+#: Seed of those configurations: the check is deterministic.
+MASS_CHECK_SEED = 11
 
 
 def locate_urdf(value: str, base: Path | None) -> Path:
@@ -61,6 +72,8 @@ class Description:
     coupling: str = "complete"
     gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81)
     source: str = "<description>"
+    position_limits: str = POSITION_LIMIT_POLICIES[0]
+    velocity_limits: str = VELOCITY_LIMIT_POLICIES[0]
 
     @property
     def arm_names(self) -> list[str]:
@@ -83,6 +96,18 @@ def description_from_parameters(data: object, source: str) -> Description:
     if coupling not in COUPLINGS:
         raise f.error("coupling", f"must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
     gravity = tuple(f.numbers("gravity_m_s2", [0.0, 0.0, -9.81], length=3))
+    limits = f.sub("joint_limits")
+    for key in limits.keys():
+        if key not in ("position", "velocity"):
+            raise limits.error(key, "unknown field (expected position, velocity)")
+    position = limits.string("position", POSITION_LIMIT_POLICIES[0])
+    if position not in POSITION_LIMIT_POLICIES:
+        raise limits.error("position", f"must be one of {', '.join(POSITION_LIMIT_POLICIES)}, "
+                                       f"got {position!r}")
+    velocity = limits.string("velocity", VELOCITY_LIMIT_POLICIES[0])
+    if velocity not in VELOCITY_LIMIT_POLICIES:
+        raise limits.error("velocity", f"must be one of {', '.join(VELOCITY_LIMIT_POLICIES)}, "
+                                       f"got {velocity!r}")
     base = Path(source).resolve().parent.parent if Path(source).is_file() else None
     arms = []
     for name in names:
@@ -105,7 +130,7 @@ def description_from_parameters(data: object, source: str) -> Description:
     prefixes = [a.joint_prefix for a in arms]
     if len(set(prefixes)) != len(prefixes):
         raise f.error("joint_prefix", "every arm needs its own joint_prefix")
-    return Description(tuple(arms), coupling, gravity, source)
+    return Description(tuple(arms), coupling, gravity, source, position, velocity)
 
 
 @dataclass
@@ -120,6 +145,10 @@ class MultiArmModel:
     effort_limit_nm: np.ndarray
     arm_joint_ids: list[list[int]] = field(repr=False)
     nominal_inertias: list[pin.Inertia] = field(repr=False)
+    #: The URDF's joint ranges (rad) and speed limits (rad/s); +-inf where a URDF gives none.
+    position_lower_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    position_upper_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    velocity_limit_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n_arms(self) -> int:
@@ -184,6 +213,52 @@ def _load_arm(spec: ArmSpec, source: str) -> pin.Model:
     return arm
 
 
+def _urdf_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, speed) of every joint; a missing or non-finite bound is +-inf, and a
+    speed limit of 0 (URDFs write it for "not given") is none."""
+    lower = np.array(model.lowerPositionLimit, dtype=float)
+    upper = np.array(model.upperPositionLimit, dtype=float)
+    speed = np.array(model.velocityLimit, dtype=float)
+    lower[~np.isfinite(lower)] = -np.inf
+    upper[~np.isfinite(upper)] = np.inf
+    speed[~(np.isfinite(speed) & (speed > 0.0))] = np.inf
+    return lower, upper, speed
+
+
+def check_mass_matrix(arms: MultiArmModel) -> None:
+    """Refuse a model whose mass matrix is not positive definite (massless links without
+    rotor inertia): at the neutral configuration and a few random ones within the joint
+    ranges. A singular M would otherwise surface as a 'diverged' control law."""
+    model, data = arms.model, arms.model.createData()
+    rng = np.random.default_rng(MASS_CHECK_SEED)
+    lower = np.maximum(arms.position_lower_rad, -np.pi)
+    upper = np.minimum(arms.position_upper_rad, np.pi)
+    configurations = [pin.neutral(model)] + [rng.uniform(lower, upper)
+                                             for _ in range(MASS_CHECK_SAMPLES)]
+    for q in configurations:
+        m = pin.crba(model, data, q)
+        m = np.triu(m) + np.triu(m, 1).T
+        for arm, ids in enumerate(arms.arm_joint_ids):
+            idx = [model.joints[j].idx_v for j in ids]
+            block = m[np.ix_(idx, idx)]
+            if float(np.linalg.eigvalsh(block)[0]) > MIN_MASS_EIGENVALUE_KGM2:
+                continue
+            spec = arms.description.arms[arm]
+            weak = [k for k, i in enumerate(idx) if m[i, i] <= MIN_MASS_EIGENVALUE_KGM2]
+            joints = [arms.arm_joint_names[arm][k] for k in weak] or arms.arm_joint_names[arm]
+            links = [f.name[len(spec.joint_prefix):] for f in model.frames
+                     if f.type == pin.FrameType.BODY and f.parentJoint in
+                     [ids[k] for k in weak]]
+            raise ConfigError(
+                arms.description.source, f"description.{spec.name}",
+                f"the mass matrix of {spec.name} is not positive definite at q = "
+                f"{np.round(q[idx], 3).tolist()} rad: joints {', '.join(joints)} move no mass"
+                + (f" (links {', '.join(links)} of {spec.urdf_path.name} are massless)"
+                   if links else "")
+                + "; give those links mass and inertia in the URDF or set "
+                  f"description.{spec.name}.rotor_inertia_kgm2 > 0")
+
+
 def build_model(description: Description, plant: bool = False) -> MultiArmModel:
     """The combined model: nominal (the controller's) or, with `plant=True`, mass-scaled."""
     combined = pin.Model()
@@ -224,6 +299,14 @@ def build_model(description: Description, plant: bool = False) -> MultiArmModel:
         arm_joint_ids=arm_joint_ids,
         nominal_inertias=[pin.Inertia(i) for i in combined.inertias],
     )
+    lower, upper, speed = _urdf_limits(combined)
+    bad = [n for n, lo, hi in zip(names, lower, upper, strict=True) if lo > hi]
+    if bad:
+        raise ConfigError(description.source, "description",
+                          f"joints {', '.join(bad)}: URDF lower position limit above the upper")
+    result.position_lower_rad, result.position_upper_rad = lower, upper
+    result.velocity_limit_rad_s = speed
     if plant:
         result.set_mass_scales([a.plant_mass_scale for a in description.arms])
+    check_mass_matrix(result)
     return result

@@ -1,4 +1,4 @@
-"""The simulated multi-arm plant, integrated with fixed-step RK4.
+"""The simulated multi-arm plant: fixed-step RK4, or implicit friction when friction is stiff.
 
     M(q) q'' + C(q, q') q' + G(q) + tau_f(q') = Pi * sat(tau) + J(q)^T w_ext
 
@@ -7,13 +7,29 @@ in LOCAL_WORLD_ALIGNED (so w_ext = (force, torque) is expressed in world axes at
 the tool origin); sat clips to the URDF effort limits; Pi is the per-joint
 control-direction gain. Only the simulator sees Pi, the true masses and w_ext.
 
-RK4 with 1 ms sub-steps: the smoothed Coulomb term is stiff (slope F_c / eps =
-30 N*m*s/rad with the paper's numbers), and RK4's real stability bound
-(h |lambda| < 2.78) keeps a 1 ms step well inside it once rotor inertia is present,
-while being 4th-order accurate for the energy checks.
+Integration, per sub-step h (default 1 ms):
+
+- RK4 (4th order, the energy checks rely on it) when there is no friction, or when
+  friction is mild: its stiffness h * max(F_v + F_c / eps) / min(rotor inertia) is at
+  most RK4_FRICTION_STIFFNESS_MAX, well inside RK4's real stability bound (2.78), where
+  RK4 damps like the true flow. The paper's friction (slope 30 N*m*s/rad on 0.1 kg*m^2
+  of rotor inertia) gives 0.3.
+- Otherwise semi-implicit Euler with friction taken implicitly (like a physics engine's
+  implicit damping): v+ = argmin 1/2 |u - v_free|_M^2 + h Phi(u), Phi the convex
+  friction potential (tau_f = grad Phi), then q+ = q + h v+. The minimiser cannot gain
+  kinetic energy (1/2 |v+|_M^2 <= 1/2 |v_free|_M^2 for any coefficients), so any F_v,
+  F_c and eps the validator accepts stay finite, and a stuck joint does not creep.
+
+Joint limits (description.joint_limits): a URDF position limit is an inelastic stop
+(position clamped, the velocity into the stop removed by a joint impulse, which can only
+take kinetic energy away); a URDF velocity limit is clamped the same way. Hits are counted
+per joint. A step that would still leave a non-finite state is refused: the plant keeps
+its last finite state and `step` returns the reason (a plant fault, not a law's failure).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -22,6 +38,21 @@ from .model import MultiArmModel
 from .scenario import FaultState
 
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: RK4 integrates friction only while h * (friction slope) / (smallest rotor inertia) is at
+#: most this (RK4 is stable up to 2.78 on a real decay; 1 keeps its decay monotone and
+#: accurate); stiffer friction goes to the implicit path.
+RK4_FRICTION_STIFFNESS_MAX = 1.0
+#: Newton iterations of the implicit friction solve before it settles for its iterate
+#: (kinetic energy is still capped); a few suffice, even at eps = 1e-12 rad/s.
+FRICTION_NEWTON_MAX_ITER = 50
+#: The friction solve has converged when its Newton step is below this (rad/s) ...
+FRICTION_STEP_TOL_RAD_S = 1e-12
+#: ... or below this fraction of the free velocity.
+FRICTION_STEP_RTOL = 1e-12
+#: A Newton step whose predicted decrease is below this fraction of the objective is taken
+#: whole and ends the solve: F's rounding could not confirm it in a line search.
+FRICTION_DECREASE_RTOL = 1e-13
+LIMIT_KINDS = ("position", "velocity")
 
 
 class MultiArmPlant:
@@ -47,6 +78,37 @@ class MultiArmPlant:
         self._mass_scale = np.array([a.plant_mass_scale for a in arms.description.arms])
         self._wrenches: list[tuple[int, np.ndarray]] = []
         self._has_friction = False
+        self._friction_rate = 0.0
+        armature = np.array(self.model.armature, dtype=float)
+        #: A lower bound of M(q)'s eigenvalues for every q: M = M_links + diag(rotor inertia).
+        self._min_inertia = float(armature.min()) if armature.size else 0.0
+        self._setup_limits(arms)
+        self.fault: str | None = None
+
+    def _setup_limits(self, arms: MultiArmModel) -> None:
+        description = arms.description
+        nv = self.model.nv
+        inf = np.full(nv, np.inf)
+        stops = description.position_limits == "stop"
+        clamp = description.velocity_limits == "clamp"
+        self.position_lower_rad = arms.position_lower_rad.copy() if stops else -inf
+        self.position_upper_rad = arms.position_upper_rad.copy() if stops else inf.copy()
+        self.velocity_limit_rad_s = arms.velocity_limit_rad_s.copy() if clamp else inf.copy()
+        finite = np.isfinite(self.position_lower_rad) & np.isfinite(self.position_upper_rad)
+        lower = np.where(finite, self.position_lower_rad, 0.0)
+        upper = np.where(finite, self.position_upper_rad, 0.0)
+        self._centre = 0.5 * (lower + upper)
+        self._half_range = np.where(finite, 0.5 * (upper - lower), np.inf)
+        one_sided = ~finite & (np.isfinite(self.position_lower_rad)
+                               | np.isfinite(self.position_upper_rad))
+        self._one_sided = bool(one_sided.any())
+        self._limited = bool(np.isfinite(self.position_lower_rad).any()
+                             or np.isfinite(self.position_upper_rad).any()
+                             or np.isfinite(self.velocity_limit_rad_s).any())
+        self.limit_hits = {k: np.zeros(nv, dtype=int) for k in LIMIT_KINDS}
+        self._at_limit = {k: np.zeros(nv, dtype=bool) for k in LIMIT_KINDS}
+        self.new_limit_hits: list[tuple[int, str]] = []
+        self._touching = False  # some joint was at a limit in the last sub-step
 
     # -- state and faults -------------------------------------------------------------------
     def reset(self, q_rad: np.ndarray, dq_rad_s: np.ndarray | None = None,
@@ -54,6 +116,10 @@ class MultiArmPlant:
         self.q_rad = np.array(q_rad, dtype=float)
         self.dq_rad_s = np.zeros(self.model.nv) if dq_rad_s is None else np.array(dq_rad_s, float)
         self.t_s = float(t_s)
+        self.fault = None
+        for k in LIMIT_KINDS:
+            self.limit_hits[k][:] = 0
+        self._clear_at_limit()
 
     def apply_faults(self, faults: FaultState) -> None:
         """Take a scenario fault state (NaN mass scale keeps the description's value)."""
@@ -66,6 +132,9 @@ class MultiArmPlant:
                           zip(self.arms.tool_frame_ids, self.wrench_world, strict=True)
                           if np.any(w)]
         self._has_friction = bool(np.any(self.viscous) or np.any(self.coulomb))
+        slope = float(np.max(self.viscous + self.coulomb * self.inv_eps))
+        self._friction_rate = (slope / self._min_inertia if self._min_inertia > 0.0
+                               else (math.inf if slope > 0.0 else 0.0))
         scale = np.where(np.isnan(faults.mass_scale),
                          [a.plant_mass_scale for a in self.arms.description.arms],
                          faults.mass_scale)
@@ -98,19 +167,52 @@ class MultiArmPlant:
             drive_nm = drive_nm + self.external_torque_nm(q)
         return pin.aba(self.model, self.data, q, dq, drive_nm)
 
-    def step(self, torque_cmd_nm: np.ndarray, duration_s: float) -> None:
+    def implicit_friction(self, h: float) -> bool:
+        """True when a sub-step of h seconds integrates friction implicitly (see module doc)."""
+        return self._has_friction and h * self._friction_rate > RK4_FRICTION_STIFFNESS_MAX
+
+    def step(self, torque_cmd_nm: np.ndarray, duration_s: float) -> str | None:
         """Advance by `duration_s` holding the commanded torque (zero-order hold).
 
-        The loop inlines `acceleration`: numpy call overhead, not ABA, dominates here.
+        Returns None, or the reason of a plant fault: the step could not be integrated to a
+        finite state, so the plant kept its state (time still advances).
         """
         n = max(1, int(round(duration_s / self.substep_s)))
         h = duration_s / n
         drive = self.drive_torque_nm(np.asarray(torque_cmd_nm, dtype=float))
+        self.new_limit_hits = []
+        q0, v0 = self.q_rad, self.dq_rad_s
+        try:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                if self.implicit_friction(h):
+                    q, v = self._implicit_steps(q0, v0, drive, h, n)
+                else:
+                    q, v = self._rk4_steps(q0, v0, drive, h, n)
+            # Non-finite iff an entry is non-finite or beyond 1e154 (no joint state either).
+            finite = math.isfinite(float(q @ q + v @ v))
+            reason = None if finite else "the state became non-finite"
+        except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+            reason = f"{type(exc).__name__}: {exc}"
+        self.t_s += duration_s
+        if reason is not None:
+            self.fault = (f"plant step at t = {self.t_s - duration_s:.3f} s failed ({reason}); "
+                          "the last finite state is kept")
+            return self.fault
+        self.fault = None
+        self.q_rad, self.dq_rad_s = q, v
+        return None
+
+    def _rk4_steps(self, q: np.ndarray, v: np.ndarray, drive: np.ndarray, h: float,
+                   n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n RK4 sub-steps. The loop inlines `acceleration`: numpy call overhead, not ABA,
+        dominates here."""
         model, data, aba = self.model, self.data, pin.aba
         fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
         friction = self._has_friction
         wrenches = self._wrenches
-        tanh = np.tanh
+        tanh, absolute, count_nonzero = np.tanh, np.abs, np.count_nonzero
+        limited, centre, half_range = self._limited, self._centre, self._half_range
+        vmax = self.velocity_limit_rad_s
 
         def acc(q: np.ndarray, v: np.ndarray) -> np.ndarray:
             tau = drive - fv * v - fc * tanh(v * inv_eps) if friction else drive
@@ -119,7 +221,6 @@ class MultiArmPlant:
                                                               LOCAL_WORLD_ALIGNED)
             return aba(model, data, q, v, tau)
 
-        q, v = self.q_rad, self.dq_rad_s
         half = 0.5 * h
         sixth = h / 6.0
         for _ in range(n):
@@ -132,12 +233,169 @@ class MultiArmPlant:
             a4 = acc(q + h * v3, v4)
             q = q + sixth * (v + 2.0 * (v2 + v3) + v4)
             v = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-        self.q_rad, self.dq_rad_s = q, v
-        self.t_s += duration_s
+            # count_nonzero: the cheapest numpy test of "any" on six numbers.
+            if limited and (count_nonzero(absolute(q - centre) > half_range)
+                            or count_nonzero(absolute(v) > vmax) or self._one_sided):
+                q, v = self._enforce_limits(q, v)
+            elif self._touching:
+                self._clear_at_limit()
+        return q, v
 
+    def _implicit_steps(self, q: np.ndarray, v: np.ndarray, drive: np.ndarray, h: float,
+                        n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n semi-implicit Euler sub-steps with implicit friction (see module doc)."""
+        model, data = self.model, self.data
+        for _ in range(n):
+            tau = drive + self.external_torque_nm(q) if self._wrenches else drive
+            v_free = v + h * pin.aba(model, data, q, v, tau)
+            m = pin.crba(model, data, q)
+            m = np.triu(m) + np.triu(m, 1).T
+            v = self.friction_velocity(m, v_free, h)
+            q = q + h * v
+            if self._limited:
+                q, v = self._enforce_limits(q, v)
+        return q, v
+
+    def friction_velocity(self, m: np.ndarray, v_free: np.ndarray, h: float) -> np.ndarray:
+        """The velocity after a sub-step of implicit friction: the minimiser of the convex
+        F(u) = 1/2 (u - v_free)' M (u - v_free) + h Phi(u), by Newton's method with an exact
+        search over the points where a joint's velocity crosses zero (Coulomb's kink)."""
+        fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
+        eps = 1.0 / inv_eps
+        base = m + np.diag(h * fv)
+        momentum_free = m @ v_free
+        u = np.linalg.solve(base, momentum_free)  # exact when there is no Coulomb friction
+        if np.any(fc):
+            def objective(x: np.ndarray) -> float:
+                d = x - v_free
+                a = np.abs(x)
+                coulomb = a + eps * (np.log1p(np.exp(-2.0 * a * inv_eps)) - math.log(2.0))
+                return float(0.5 * d @ m @ d + h * np.sum(0.5 * fv * x * x + fc * coulomb))
+
+            tol = FRICTION_STEP_TOL_RAD_S + FRICTION_STEP_RTOL * float(np.max(np.abs(v_free)))
+            value = objective(u)
+            scale = float(v_free @ momentum_free)
+            guess = self._stick_slip_guess(momentum_free, base, v_free, h)
+            guess_value = objective(guess)
+            if guess_value < value:
+                u, value = guess, guess_value
+            for _ in range(FRICTION_NEWTON_MAX_ITER):
+                x = u * inv_eps
+                e = np.exp(-2.0 * np.abs(x))
+                grad = m @ (u - v_free) + h * (fv * u + fc * np.tanh(x))
+                sech2 = 4.0 * e / (1.0 + e) ** 2
+                step = -np.linalg.solve(base + np.diag(h * fc * inv_eps * sech2), grad)
+                if float(np.max(np.abs(step))) <= tol:
+                    break
+                if -float(grad @ step) <= FRICTION_DECREASE_RTOL * (abs(value) + scale):
+                    u = u + step  # F's rounding hides so small a decrease: take the step
+                    break
+                crossings = -u / np.where(step != 0.0, step, np.inf)
+                ts = sorted(t for t in crossings if 0.0 < t < 1.0) + [1.0]
+                best_t, best = 0.0, value
+                for t in ts:  # F is convex along the line: stop at the first rise
+                    f = objective(u + t * step)
+                    if f >= best:
+                        break
+                    best_t, best = t, f
+                if best_t == 0.0:  # no candidate decreases F: halve towards u
+                    t = ts[0]
+                    while t > 1e-12:
+                        t *= 0.5
+                        f = objective(u + t * step)
+                        if f < value:
+                            best_t, best = t, f
+                            break
+                    if best_t == 0.0:
+                        break
+                u, value = u + best_t * step, best
+        # An inexact minimiser could in principle gain energy: cap it (defence in depth).
+        before, after = float(v_free @ m @ v_free), float(u @ m @ u)
+        if after > before:
+            u = u * math.sqrt(before / after)
+        return u
+
+    def _stick_slip_guess(self, momentum: np.ndarray, base: np.ndarray, v_free: np.ndarray,
+                          h: float) -> np.ndarray:
+        """The eps -> 0 answer for a guessed contact state, Newton's starting point: a joint
+        sticks (u = 0) if the friction impulse h F_c could stop it alone, the others slip
+        with the full Coulomb torque against their motion."""
+        slip = np.abs(momentum) > h * self.coulomb
+        u = np.zeros_like(v_free)
+        if slip.any():
+            idx = np.flatnonzero(slip)
+            rhs = momentum[idx] - h * self.coulomb[idx] * np.sign(v_free[idx])
+            u[idx] = np.linalg.solve(base[np.ix_(idx, idx)], rhs)
+        return u
+
+    # -- joint limits -----------------------------------------------------------------------
+    def _enforce_limits(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Inelastic stops and velocity clamps after a sub-step; counts new hits."""
+        lower, upper = self.position_lower_rad, self.position_upper_rad
+        vmax = self.velocity_limit_rad_s
+        below, above = q < lower, q > upper
+        stopped = below | above
+        if stopped.any():
+            q = np.minimum(np.maximum(q, lower), upper)
+        into = (below & (v < 0.0)) | (above & (v > 0.0))
+        fast = ~into & (np.abs(v) > vmax)
+        if into.any() or fast.any():
+            v, fast = self._joint_impulse(q, v, into, fast, stopped)
+        self._count("position", stopped)
+        self._count("velocity", fast)
+        self._touching = bool(stopped.any() or fast.any())
+        return q, v
+
+    def _joint_impulse(self, q: np.ndarray, v: np.ndarray, into: np.ndarray, fast: np.ndarray,
+                       stopped: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint-torque impulses that stop the joints moving `into` a stop and bring the
+        `fast` ones to their speed limit: v+ = v + M^-1 B lam with v+ at its target on those
+        joints. Stopping a joint this way removes 1/2 v' (B' M^-1 B)^-1 v of kinetic energy
+        (an inelastic impact). Through M an impulse can push another stopped joint into its
+        stop or another joint past its speed: it joins the set, which is solved again.
+        Returns the new velocity and the joints held at their speed limit."""
+        vmax = self.velocity_limit_rad_s
+        minv = pin.computeMinverse(self.model, self.data, q)
+        minv = np.triu(minv) + np.triu(minv, 1).T
+        v_new = v
+        for _ in range(self.model.nv):
+            active = into | fast
+            target = np.where(fast, np.sign(v_new) * vmax, 0.0)
+            idx = np.flatnonzero(active)
+            lam = np.linalg.solve(minv[np.ix_(idx, idx)], target[idx] - v[idx])
+            v_new = v + minv[:, idx] @ lam
+            v_new[idx] = target[idx]
+            pushed = stopped & ~active & (((q <= self.position_lower_rad) & (v_new < 0.0))
+                                          | ((q >= self.position_upper_rad) & (v_new > 0.0)))
+            over = ~active & (np.abs(v_new) > vmax)
+            if not (pushed.any() or over.any()):
+                break
+            into, fast = into | pushed, fast | over
+        return v_new, fast
+
+    def _count(self, kind: str, now: np.ndarray) -> None:
+        """A hit is a joint that reaches its limit (it was not at it the sub-step before)."""
+        new = now & ~self._at_limit[kind]
+        if new.any():
+            self.limit_hits[kind] += new
+            self.new_limit_hits += [(int(i), kind) for i in np.flatnonzero(new)]
+        self._at_limit[kind] = now
+
+    def _clear_at_limit(self) -> None:
+        for k in LIMIT_KINDS:
+            self._at_limit[k][:] = False
+        self._touching = False
+
+    # -- outputs ----------------------------------------------------------------------------
     def drive_torque_nm(self, torque_cmd_nm: np.ndarray) -> np.ndarray:
         """What the actuators really apply: Pi * sat(tau) (simulator truth)."""
         return self.direction_gain * self.saturate(torque_cmd_nm)
+
+    def limit_hit_counts(self) -> dict[str, dict[str, int]]:
+        """Hits per kind (position stop, velocity clamp) and joint name since the reset."""
+        names = self.arms.joint_names
+        return {k: {n: int(c) for n, c in zip(names, self.limit_hits[k], strict=True)}
+                for k in LIMIT_KINDS}
 
     def energy_j(self) -> float:
         """Kinetic plus potential energy (rotor inertia included in the kinetic part)."""

@@ -24,6 +24,16 @@ from dualarm_msgs_util.config import (
 FRICTION_DEFAULT_KEY = "default"
 #: A tool force beyond this (N) is no disturbance a 100 N*m arm could meet: refused.
 MAX_TOOL_FORCE_N = 1000.0
+#: Friction the plant integrates (implicitly) and still honours. Far beyond any joint (a
+#: 1e12 N*m*s/rad joint is welded); larger values would only risk overflow.
+MAX_VISCOUS_NM_S_RAD = 1e12
+MAX_COULOMB_NM = 1e12
+#: Smoothing velocity floor: 1e-12 rad/s is already an ideal Coulomb law at double
+#: precision; below it F_c / eps (the friction slope) could overflow.
+MIN_EPSILON_RAD_S = 1e-12
+#: A plant mass factor outside this range is no modelling error but another robot.
+MIN_MASS_SCALE = 1e-3
+MAX_MASS_SCALE = 1e3
 
 
 @dataclass(frozen=True)
@@ -192,11 +202,12 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
             if k not in ("viscous_nm_s_rad", "coulomb_nm", "epsilon_rad_s"):
                 raise entry.error(k, "unknown friction field")
         if entry.has("viscous_nm_s_rad"):
-            fv[idx] = entry.number("viscous_nm_s_rad", low=0.0)
+            fv[idx] = entry.number("viscous_nm_s_rad", low=0.0, high=MAX_VISCOUS_NM_S_RAD)
         if entry.has("coulomb_nm"):
-            fc[idx] = entry.number("coulomb_nm", low=0.0)
+            fc[idx] = entry.number("coulomb_nm", low=0.0, high=MAX_COULOMB_NM)
         if entry.has("epsilon_rad_s"):
-            eps[idx] = entry.number("epsilon_rad_s", strictly_positive=True)
+            eps[idx] = entry.number("epsilon_rad_s", strictly_positive=True,
+                                    low=MIN_EPSILON_RAD_S)
 
     w = f.sub("wrench")
     for arm in w.keys():
@@ -218,7 +229,8 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
     for arm in m.keys():
         if arm not in arms:
             raise m.error(arm, f"unknown arm (arms: {', '.join(arms)})")
-        scale[arms.index(arm)] = m.number(arm, strictly_positive=True)
+        scale[arms.index(arm)] = m.number(arm, strictly_positive=True, low=MIN_MASS_SCALE,
+                                          high=MAX_MASS_SCALE)
 
     return FaultState(gain, fv, fc, eps, wrench, scale)
 
