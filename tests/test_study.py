@@ -68,6 +68,15 @@ def test_nominal_phase_tracks_within_a_degree(first_two_phases):
     assert first_two_phases["proposed"]["diverged_at_s"] is None
 
 
+def test_the_paper_study_stays_inside_the_urdf_limits(first_two_phases):
+    """The limits must not shape the paper's results: no joint reaches one."""
+    for law, metrics in first_two_phases.items():
+        hits = metrics["joint_limit_hits"]
+        assert set(hits) == {"position", "velocity"}
+        assert not any(n for kind in hits.values() for n in kind.values()), (law, hits)
+        assert metrics["plant_fault"] is None
+
+
 def test_a_diverging_run_is_reported_not_raised():
     """CTC has no direction adaptation: a reversed actuator loses the arm. The run must stop
     cleanly, list every phase, and keep metrics up to the divergence time."""
@@ -102,6 +111,9 @@ def test_metrics_json_contract(tmp_path):
             assert np.shape(phase[key]) == (2, 3), key
         assert np.shape(phase["rms_sync_error_deg"]) == (3,)
         assert phase["recovery_s"] is None  # no direction fault in this phase
+        assert on_disk[law]["plant_fault"] is None
+        assert set(on_disk[law]["joint_limit_hits"]["position"]) == set(
+            on_disk["meta"]["joint_names"])
 
 
 def test_two_ur5_arms_stay_bounded():

@@ -80,6 +80,9 @@ def log_samples(log: StudyLog) -> RunSamples:
         eso_disturbance=ints.get("eso_disturbance") if "eso_disturbance" in ints else None,
         true_disturbance=log.true_disturbance, diverged_at_s=log.diverged_at_s,
         q_rad=log.q_rad, q_d_rad=log.q_d_rad, joint_names=tuple(log.joint_names),
+        plant_fault=(None if log.plant_fault_at_s is None else
+                     {"t_s": log.plant_fault_at_s, "reason": log.plant_fault_reason}),
+        joint_limit_hits=log.joint_limit_hits,
     )
 
 

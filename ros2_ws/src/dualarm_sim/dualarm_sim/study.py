@@ -57,6 +57,11 @@ class StudyLog:
     divergence_reason: str | None = None
     wall_time_s: float = 0.0
     meta: dict = field(default_factory=dict)
+    #: The plant could not integrate (its fault, not the law's): the run stops there.
+    plant_fault_at_s: float | None = None
+    plant_fault_reason: str | None = None
+    #: {"position": {joint: hits}, "velocity": {joint: hits}} over the run (plant truth).
+    joint_limit_hits: dict | None = None
 
     @property
     def e_rad(self) -> np.ndarray:
@@ -71,7 +76,8 @@ def run_study(
     limits: DivergenceLimits | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> StudyLog:
-    """Run the timeline to its end or to divergence; never raises on a lost arm."""
+    """Run the timeline to its end, to divergence or to a plant fault; never raises on a
+    lost arm."""
     limits = limits or DivergenceLimits()
     dt = 1.0 / rate_hz
     period_ns = period_ns_of(rate_hz)
@@ -87,6 +93,7 @@ def run_study(
     law.reset(plant.q_rad, plant.dq_rad_s)
     max_err = np.deg2rad(limits.max_abs_error_deg)
     diverged_at, reason = None, None
+    fault_at, fault = None, None
     phase = -2
     started = time.perf_counter()
     report_every = max(1, steps // 100)
@@ -115,7 +122,10 @@ def run_study(
         if nominal is not None:
             true_accel = plant.acceleration(q, dq, drive)
             arrays["dist"][k] = true_accel - nominal
-        plant.step(tau, dt)
+        fault = plant.step(tau, dt)
+        if fault is not None:
+            fault_at, done = ns_to_s((k + 1) * period_ns), k + 1
+            break
         if progress is not None and k % report_every == 0:
             progress(t)
     if progress is not None:
@@ -139,6 +149,9 @@ def run_study(
         diverged_at_s=diverged_at,
         divergence_reason=reason,
         wall_time_s=time.perf_counter() - started,
+        plant_fault_at_s=fault_at,
+        plant_fault_reason=fault,
+        joint_limit_hits=plant.limit_hit_counts(),
     )
 
 

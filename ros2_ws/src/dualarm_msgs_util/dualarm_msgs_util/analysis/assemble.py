@@ -63,6 +63,14 @@ class RunAssembler:
                 return str(e.get("reason", e.get("event")))
         return None
 
+    @property
+    def plant_fault(self) -> dict | None:
+        """The simulator's first "plant_fault" event ({"t_s", "reason"}), if any."""
+        for e in self.events:
+            if e.get("event") == "plant_fault":
+                return {"t_s": float(e["t_s"]), "reason": str(e.get("reason", ""))}
+        return None
+
     def complete_stamps(self) -> list[int]:
         """Stamps with a state, its command and the controller's internals, before divergence."""
         stamps = sorted(s for s in self.states if s in self.commands and s in self.internals)
@@ -105,6 +113,7 @@ class RunAssembler:
             q_rad=q,
             q_d_rad=q_d,
             joint_names=tuple(self.joint_names),
+            plant_fault=self.plant_fault,
         )
 
     def phases(self, end_s: float) -> list[PhaseSpan]:

@@ -45,6 +45,10 @@ class RunSamples:
     q_d_rad: np.ndarray | None = None
     joint_names: tuple[str, ...] = ()
     effort_limit_nm: np.ndarray | float | None = None
+    #: {"t_s", "reason"} when the plant could not integrate (the run stops; not the law's).
+    plant_fault: dict | None = None
+    #: {"position": {joint: hits}, "velocity": {joint: hits}}: joints reaching a URDF limit.
+    joint_limit_hits: dict | None = None
 
 
 def longest_saturation_s(t_s: np.ndarray, torque_nm: np.ndarray,
@@ -154,9 +158,12 @@ def phase_metrics(run: RunSamples, phase: PhaseSpan) -> dict:
 
 
 def run_metrics(run: RunSamples, phases: Sequence[PhaseSpan]) -> dict:
-    """`{"phases": [...], "diverged_at_s": ...}` for one controller."""
+    """`{"phases": [...], "diverged_at_s": ..., "plant_fault": ..., "joint_limit_hits": ...}`
+    for one controller (the last two are None where the run does not know them)."""
     return {"phases": [phase_metrics(run, p) for p in phases],
-            "diverged_at_s": run.diverged_at_s}
+            "diverged_at_s": run.diverged_at_s,
+            "plant_fault": run.plant_fault,
+            "joint_limit_hits": run.joint_limit_hits}
 
 
 def worst(values: list[list[float]] | list[float] | None) -> float | None:

@@ -43,6 +43,15 @@ def markdown_report(metrics: dict, title: str = "dualarm study") -> str:
         if t is not None:
             why = metrics[name].get("divergence_reason") or "diverged"
             lines.append(f"- **{name} diverged at t = {t:.2f} s** ({why}); metrics stop there.")
+        fault = metrics[name].get("plant_fault")
+        if fault:
+            lines.append(f"- **plant fault in the {name} run at t = {fault['t_s']:.2f} s** "
+                         f"({fault['reason']}); metrics stop there.")
+        hits = metrics[name].get("joint_limit_hits") or {}
+        listed = [f"{joint} {kind} x{n}" for kind, joints in hits.items()
+                  for joint, n in joints.items() if n]
+        if listed:
+            lines.append(f"- {name}: joints reached their URDF limits: {', '.join(listed)}.")
     lines += ["", "Errors are worst joint over all arms; `—` means not applicable or not reached.",
               "Recovery: time from a direction change until every |e| < 1 deg for 1 s. The last",
               "column is the gain the law applies to tau0 (N(zeta) in `paper` mode).", ""]
