@@ -74,7 +74,7 @@ def register(subparsers: Any) -> None:
     report.set_defaults(func=_cmd_report)
     bag = subparsers.add_parser("bag", help="inspect a bag, or complete one whose recorder "
                                             "was killed")
-    verbs = bag.add_subparsers(dest="bag_verb", required=True)
+    verbs = bag.add_subparsers(dest="bag_verb", metavar="{info,recover}", required=True)
     info = verbs.add_parser("info", help="storage, topics and message counts (reads it all)")
     info.add_argument("bag", metavar="BAG", help="bag folder")
     info.set_defaults(func=_cmd_bag_info)
