@@ -69,6 +69,10 @@ class StepResult:
     true_accel: np.ndarray       # q'' of the plant at the start of the period (truth)
     direction_gain: np.ndarray   # Pi during the period (truth)
     safe: bool                   # True when the safe torque was applied
+    #: Why the plant could not integrate this period (it kept its last finite state), or None.
+    plant_fault: str | None = None
+    #: (joint, "position" | "velocity") of each joint that reached a limit in this period.
+    limit_hits: tuple[tuple[str, str], ...] = ()
 
 
 class SimulatorCore:
@@ -97,6 +101,7 @@ class SimulatorCore:
         self.applied_nm = np.zeros(len(self.joint_names))  # torque of the last period
         self.t_ns = 0
         self.step_count = 0
+        self.plant_faults = 0  # periods the plant could not integrate (state kept)
         self.faults: FaultState = healthy_faults(len(self.joint_names), len(self.arm_names))
         self._schedule: list[FaultMessage] = []
         self.schedule_expected: int | None = None
@@ -231,8 +236,12 @@ class SimulatorCore:
         self.applied_nm = torque
         drive = plant.drive_torque_nm(torque)
         true_accel = plant.acceleration(plant.q_rad, plant.dq_rad_s, drive)
-        result = StepResult(self.t_ns, torque, true_accel, plant.direction_gain.copy(), safe)
-        plant.step(torque, ns_to_s(self.period_ns))
+        gain = plant.direction_gain.copy()
+        fault = plant.step(torque, ns_to_s(self.period_ns))
+        if fault is not None:
+            self.plant_faults += 1
+        hits = tuple((self.joint_names[i], kind) for i, kind in plant.new_limit_hits)
+        result = StepResult(self.t_ns, torque, true_accel, gain, safe, fault, hits)
         self.t_ns += self.period_ns
         self.step_count += 1
         return result

@@ -182,6 +182,8 @@ class SimulatorNode(Node):
         self._rt_origin: float | None = None  # wall time (monotonic) of sim time 0
         self._rt_steps = 0
         self.overruns = 0
+        self._plant_faulted = False  # the last period was a plant fault (state kept)
+        self._limits_reported: set[tuple[str, str]] = set()  # (joint, kind) announced
         self._last_publish_wall = 0.0
         self.finished = False
         # The simulator owns sim time: its own loops run on the steady wall clock.
@@ -305,6 +307,8 @@ class SimulatorNode(Node):
         self._last_publish_wall = time.monotonic()
 
     def _publish_truth(self, result) -> None:
+        if not np.all(np.isfinite(result.true_accel)):
+            return  # a plant fault (reported on /study/events): no truth to tell
         names, values = topics.pack_signal_array(
             {"true_accel": result.true_accel, "direction_gain": result.direction_gain},
             self.core.joint_names)
@@ -322,8 +326,27 @@ class SimulatorNode(Node):
             return True
         return False
 
+    def _report_step(self, result) -> None:
+        """A plant fault (the state is kept, the node serves on) and each joint's first limit
+        hit go to /study/events; the plant counts every hit."""
+        if result.plant_fault is not None and not self._plant_faulted:
+            self.get_logger().error(f"plant fault: {result.plant_fault}",
+                                    throttle_duration_sec=1.0)
+            self.pub_events.publish(String(data=topics.study_event_json(
+                "plant_fault", self.core.t_s, reason=result.plant_fault)))
+        self._plant_faulted = result.plant_fault is not None
+        for joint, kind in result.limit_hits:
+            if (joint, kind) in self._limits_reported:
+                continue
+            self._limits_reported.add((joint, kind))
+            self.get_logger().warning(f"{joint} reached its {kind} limit at t = "
+                                      f"{self.core.t_s:.3f} s (later hits are counted)")
+            self.pub_events.publish(String(data=topics.study_event_json(
+                "joint_limit", self.core.t_s, joint=joint, kind=kind)))
+
     def _advance(self) -> None:
         result = self.core.step()
+        self._report_step(result)
         if not self._done():
             self.publish_state()  # first: the controller can work while we write the truth
         self._publish_truth(result)
@@ -373,6 +396,7 @@ class SimulatorNode(Node):
             owed = 1
         for _ in range(max(owed, 0)):
             result = self.core.step(use_command=fresh)
+            self._report_step(result)
             self._rt_steps += 1
             self._publish_truth(result)
             if self._done():
