@@ -1,5 +1,6 @@
 """A stopped `dualarm study` leaves no node behind: SIGTERM is a clean stop (exit 143,
-readable bag), and after SIGKILL its node processes notice and stop by themselves."""
+readable bag); after SIGKILL its node processes notice and stop by themselves, and
+`dualarm bag recover` makes its bag readable."""
 
 from __future__ import annotations
 
@@ -74,11 +75,16 @@ def test_a_stopped_study_leaves_no_node_running(tmp_path, domain_id, sig) -> Non
         if sig == signal.SIGTERM:
             assert code == 128 + signal.SIGTERM, rest
             assert "terminated" in rest and "Traceback" not in rest, rest
-            with Reader(out / "bags" / "proposed") as bag:
-                states = [c for c in bag.connections if c.topic == topics.JOINT_STATES.name]
-                assert states and sum(c.msgcount for c in states) > 0
         else:
             assert code == -signal.SIGKILL
+            # The study's own recorder died with it: its bag is rebuilt from what was flushed.
+            done = subprocess.run([sys.executable, "-m", "dualarm_controller.cli", "bag",
+                                   "recover", str(out / "bags" / "proposed")], cwd=REPO,
+                                  capture_output=True, text=True, timeout=60)
+            assert done.returncode == 0, done.stderr
+        with Reader(out / "bags" / "proposed") as bag:
+            states = [c for c in bag.connections if c.topic == topics.JOINT_STATES.name]
+            assert states and sum(c.msgcount for c in states) > 0
     finally:
         if proc.poll() is None:
             proc.kill()
