@@ -195,3 +195,24 @@ def test_a_plant_fault_in_the_headless_study_is_reported_as_such(tmp_path):
     assert "non-finite" in metrics["plant_fault"]["reason"]
     assert metrics["diverged_at_s"] is None and metrics["divergence_reason"] is None
     assert np.all(np.isfinite(log.q_rad))
+
+
+def test_a_graph_run_takes_limit_hits_and_plant_faults_from_the_simulator_events():
+    from dualarm_msgs_util import topics
+    from dualarm_msgs_util.analysis.assemble import RunAssembler
+
+    run = RunAssembler(JOINTS, 2)
+    for text in (topics.study_event_json("joint_limit", 0.5, joint="arm1_joint2",
+                                         kind="position", count=1),
+                 topics.study_event_json("joint_limit", 1.7, joint="arm1_joint2",
+                                         kind="position", count=4),
+                 topics.study_event_json("joint_limit", 0.9, joint="arm2_joint1",
+                                         kind="velocity", count=1),
+                 topics.study_event_json("plant_fault", 2.0, reason="the state became "
+                                                                    "non-finite")):
+        run.add_event(text)
+    hits = run.joint_limit_hits
+    assert hits["position"]["arm1_joint2"] == 4 and hits["velocity"]["arm2_joint1"] == 1
+    assert sum(hits["position"].values()) + sum(hits["velocity"].values()) == 5
+    assert run.plant_fault == {"t_s": 2.0, "reason": "the state became non-finite"}
+    assert run.diverged_at_s is None  # a plant fault is no divergence of the law

@@ -137,9 +137,15 @@ def test_the_node_reports_limit_hits_and_a_plant_fault_on_study_events(executor,
     sim, probe = lockstep(np.full(6, 1e12))
     assert spin_until(executor, lambda: len(probe.events_named("joint_limit")) >= 12, 30.0), \
         probe.events
-    hits = {(e["joint"], e["kind"]) for e in probe.events_named("joint_limit")}
-    assert hits == {(j, k) for j in JOINTS for k in ("position", "velocity")}
-    assert len(probe.events_named("joint_limit")) == 12  # the first hit of each, only
+    events = probe.events_named("joint_limit")
+    assert {(e["joint"], e["kind"]) for e in events} == {
+        (j, k) for j in JOINTS for k in ("position", "velocity")}
+    firsts = {}
+    for e in events:
+        firsts.setdefault((e["joint"], e["kind"]), e)
+    assert all(e["count"] == 1 for e in firsts.values())  # each joint's first hit at once
+    counts = sim.core.plant.limit_hit_counts()
+    assert all(e["count"] <= counts[e["kind"]][e["joint"]] for e in events)
     sim.core.plant.model.gravity = _nan_gravity()  # a plant broken from outside
     t_fault = sim.core.t_s
     assert spin_until(executor, lambda: probe.events_named("plant_fault"), 20.0), probe.events

@@ -67,6 +67,8 @@ MODES = ("lockstep", "realtime")
 MAX_CATCH_UP_PERIODS = 10
 #: The lockstep watchdog looks this often (wall s) whether a state went unanswered.
 LOCKSTEP_WATCH_S = 0.05
+#: Joint limit hits after a joint's first go to /study/events at most this often (wall s).
+LIMIT_EVENT_PERIOD_S = 1.0
 #: Parameters that may change while the node runs; every other one is read-only.
 _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
             "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
@@ -183,7 +185,7 @@ class SimulatorNode(Node):
         self._rt_steps = 0
         self.overruns = 0
         self._plant_faulted = False  # the last period was a plant fault (state kept)
-        self._limits_reported: set[tuple[str, str]] = set()  # (joint, kind) announced
+        self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
         self._last_publish_wall = 0.0
         self.finished = False
         # The simulator owns sim time: its own loops run on the steady wall clock.
@@ -327,8 +329,9 @@ class SimulatorNode(Node):
         return False
 
     def _report_step(self, result) -> None:
-        """A plant fault (the state is kept, the node serves on) and each joint's first limit
-        hit go to /study/events; the plant counts every hit."""
+        """A plant fault (the state is kept, the node serves on) and joint limit hits go to
+        /study/events: a joint's first hit at once, later ones at most once per
+        LIMIT_EVENT_PERIOD_S per joint and kind, each event with the plant's count so far."""
         if result.plant_fault is not None and not self._plant_faulted:
             self.get_logger().error(f"plant fault: {result.plant_fault}",
                                     throttle_duration_sec=1.0)
@@ -336,13 +339,17 @@ class SimulatorNode(Node):
                 "plant_fault", self.core.t_s, reason=result.plant_fault)))
         self._plant_faulted = result.plant_fault is not None
         for joint, kind in result.limit_hits:
-            if (joint, kind) in self._limits_reported:
+            now = time.monotonic()
+            last = self._limits_reported.get((joint, kind))
+            if last is not None and now - last < LIMIT_EVENT_PERIOD_S:
                 continue
-            self._limits_reported.add((joint, kind))
-            self.get_logger().warning(f"{joint} reached its {kind} limit at t = "
-                                      f"{self.core.t_s:.3f} s (later hits are counted)")
+            self._limits_reported[(joint, kind)] = now
+            count = int(self.core.plant.limit_hits[kind][self.core.joint_names.index(joint)])
+            if last is None:
+                self.get_logger().warning(f"{joint} reached its {kind} limit at t = "
+                                          f"{self.core.t_s:.3f} s (hits are counted)")
             self.pub_events.publish(String(data=topics.study_event_json(
-                "joint_limit", self.core.t_s, joint=joint, kind=kind)))
+                "joint_limit", self.core.t_s, joint=joint, kind=kind, count=count)))
 
     def _advance(self) -> None:
         result = self.core.step()

@@ -16,6 +16,7 @@ from .metrics import PhaseSpan, RunSamples
 
 NS = 1_000_000_000
 GAP_PREFIX = "after_"  # see dualarm_sim.faults.schedule_messages
+LIMIT_KINDS = ("position", "velocity")  # see dualarm_sim.plant.LIMIT_KINDS
 
 
 @dataclass
@@ -71,6 +72,17 @@ class RunAssembler:
                 return {"t_s": float(e["t_s"]), "reason": str(e.get("reason", ""))}
         return None
 
+    @property
+    def joint_limit_hits(self) -> dict[str, dict[str, int]]:
+        """Hits per kind and joint, from the simulator's "joint_limit" events (each carries
+        the count so far; a joint's later hits are reported at most once a second)."""
+        out = {kind: {j: 0 for j in self.joint_names} for kind in LIMIT_KINDS}
+        for e in self.events:
+            kind, joint = e.get("kind"), e.get("joint")
+            if e.get("event") == "joint_limit" and kind in out and joint in out[kind]:
+                out[kind][joint] = max(out[kind][joint], int(e.get("count", 1)))
+        return out
+
     def complete_stamps(self) -> list[int]:
         """Stamps with a state, its command and the controller's internals, before divergence."""
         stamps = sorted(s for s in self.states if s in self.commands and s in self.internals)
@@ -114,6 +126,7 @@ class RunAssembler:
             q_d_rad=q_d,
             joint_names=tuple(self.joint_names),
             plant_fault=self.plant_fault,
+            joint_limit_hits=self.joint_limit_hits,
         )
 
     def phases(self, end_s: float) -> list[PhaseSpan]:
