@@ -39,9 +39,10 @@ from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import ConfigError, Fields
+from dualarm_msgs_util.graph_guard import conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
-from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, run_node
+from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, StartRefused, run_node
 from dualarm_msgs_util.parameters import declare
 
 from .faults import SOURCE as FAULTS_SOURCE
@@ -67,6 +68,11 @@ MODES = ("lockstep", "realtime")
 MAX_CATCH_UP_PERIODS = 10
 #: The lockstep watchdog looks this often (wall s) whether a state went unanswered.
 LOCKSTEP_WATCH_S = 0.05
+#: How often the simulator looks for another graph's writers on its topics (wall s).
+GRAPH_CHECK_PERIOD_S = 0.5
+#: A conflict found this soon after start (wall s) makes this simulator the newcomer: it
+#: refuses to start. Later, the other one is the newcomer: this one holds the arms.
+GRAPH_REFUSAL_WINDOW_S = 5.0
 #: Joint limit hits after a joint's first go to /study/events at most this often (wall s).
 LIMIT_EVENT_PERIOD_S = 1.0
 #: Parameters that may change while the node runs; every other one is read-only.
@@ -129,6 +135,14 @@ class SimulatorNode(Node):
             "republish_period_s": declare(self, "republish_period_s", 0.5,
                                           "lockstep: re-send an unanswered state after this "
                                           "long (wall s)", low=1e-3),
+            "graph_check_s": declare(self, "graph_check_s", 1.0,
+                                     "look this long for another simulator on the domain "
+                                     "before the first state (wall s)", read_only=True,
+                                     low=0.0, high=60.0),
+            "max_command_writers": declare(self, "max_command_writers", 1,
+                                           "writers of each effort-command topic expected "
+                                           "(more: a second controller; commands are then "
+                                           "ignored)", read_only=True, low=1),
         }
         self.params = p
         if p["mode"] not in MODES:
@@ -188,9 +202,18 @@ class SimulatorNode(Node):
         self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
         self._last_publish_wall = 0.0
         self.finished = False
+        self._started_wall = time.monotonic()
+        #: Why commands are ignored (another graph on the domain), None while alone.
+        self.conflict: str | None = None
+        command_topics = [topics.EFFORT_COMMANDS.name] + [
+            topics.ros2_control_topic(arm).name for arm in description.arm_names]
+        self._expected_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1,
+                                  **{t: p["max_command_writers"] for t in command_topics}}
+        self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
         # The simulator owns sim time: its own loops run on the steady wall clock.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=steady)
+        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_graph, clock=steady)
         if self.lockstep:
             self.create_timer(min(p["republish_period_s"], LOCKSTEP_WATCH_S),
                               self._lockstep_watch, clock=steady)
@@ -199,6 +222,26 @@ class SimulatorNode(Node):
         self.get_logger().info(
             f"simulating {len(self.core.joint_names)} joints of {', '.join(description.arm_names)}"
             f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
+
+    def _check_graph(self) -> None:
+        """Another simulator or controller on this domain: refuse to start if we are the
+        newcomer, else ignore commands (safe action) until it is gone."""
+        found = "; ".join(conflicts(self, self._expected_writers, self._own_writers)) or None
+        if found == self.conflict:
+            return
+        log = self.get_logger()
+        if found and time.monotonic() - self._started_wall < GRAPH_REFUSAL_WINDOW_S:
+            raise StartRefused(f"simulator: another graph is on this domain ({found}); stop "
+                               "it or choose another ROS_DOMAIN_ID")
+        if found:
+            log.error(f"another graph is on this domain ({found}): ignoring commands, "
+                      "applying the safe action until it is gone")
+            event = topics.study_event_json("graph_conflict", self.core.t_s, reason=found)
+        else:
+            log.info("the other graph is gone: taking commands again")
+            event = topics.study_event_json("graph_conflict_cleared", self.core.t_s)
+        self.conflict = found
+        self.pub_events.publish(String(data=event))
 
     def _safe_settings(self) -> SafeSettings:
         """The safe action from the parameters; ValueError names a bad one."""
@@ -234,6 +277,8 @@ class SimulatorNode(Node):
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
+        if self.conflict:
+            return
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         try:
             self.core.offer_command(msg.name, msg.effort, stamp)
@@ -246,6 +291,8 @@ class SimulatorNode(Node):
             self._advance()
 
     def _on_arm_command(self, arm: str, msg) -> None:
+        if self.conflict:
+            return
         try:
             self.core.offer_arm_command(self.arm_joints[arm], list(msg.data))
         except CommandRejected as exc:
@@ -364,6 +411,8 @@ class SimulatorNode(Node):
         if self.finished:
             return
         if self._published_ns is None:
+            if time.monotonic() - self._started_wall < self.params["graph_check_s"]:
+                return
             if self.params["wait_for_scenario"] and not self.core.schedule_complete:
                 return
             if self.pub_state.get_subscription_count() < self.params["min_state_subscribers"]:
@@ -376,7 +425,9 @@ class SimulatorNode(Node):
         if self.finished:
             return
         now = time.monotonic()
-        fresh = (self._last_command_wall is not None
+        if self._rt_origin is None and now - self._started_wall < self.params["graph_check_s"]:
+            return
+        fresh = (self.conflict is None and self._last_command_wall is not None
                  and now - self._last_command_wall <= self.params["command_timeout_s"])
         if not fresh and self._last_command_wall is not None and not self._silent:
             self._note("safe action", f"no valid command for "
