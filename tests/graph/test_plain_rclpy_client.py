@@ -23,11 +23,11 @@ def test_plain_rclpy_client_sees_reads_and_sets_faults(domain_id: int) -> None:
     try:
         client = subprocess.run([sys.executable, str(CLIENT)], cwd="/", env=env,
                                 capture_output=True, text=True, timeout=120)
-        assert client.returncode == 0, client.stderr
-        seen = json.loads(client.stdout.strip().splitlines()[-1])
     finally:
         up.send_signal(signal.SIGINT)
-        up.wait(30)
+        _, up_log = up.communicate(timeout=30)
+    assert client.returncode == 0, f"{client.stderr}\n--- dualarm up:\n{up_log[-3000:]}"
+    seen = json.loads(client.stdout.strip().splitlines()[-1])
     assert {"/simulator", "/controller", "/scenario"} <= set(seen["nodes"])
     assert sorted(seen["joint_state_names"]) == sorted(JOINTS)
     params = set(seen["scenario_parameters"])

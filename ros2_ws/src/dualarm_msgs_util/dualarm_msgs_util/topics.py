@@ -69,8 +69,9 @@ CONTROLLER_INFO = TopicSpec(
 STUDY_EVENTS = TopicSpec(
     "/study/events", "std_msgs/msg/String", QOS_FAULTS,
     'JSON events, e.g. {"event": "diverged", "t_s": 20.42, "reason": "..."} or '
-    '{"event": "controller_failure", ...} or {"event": "stopped", "t_s": 1.5} (the '
-    'simulator reached stop_after_s)')
+    '{"event": "controller_failure", ...}; from the simulator "stopped" (reached '
+    'stop_after_s), "plant_fault", "joint_limit" (joint, kind, hits), "graph_conflict" '
+    'and "graph_conflict_cleared"')
 
 
 def study_event_json(event: str, t_s: float, **fields: object) -> str:
