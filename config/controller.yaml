@@ -3,7 +3,7 @@
 # arm) or one per joint stacked arm1-then-arm2 (K * n).
 controller:
   ros__parameters:
-    law: proposed                  # proposed | ssmc | ctc
+    law: proposed                  # proposed | ssmc | ssmc_tde | ctc
     rate_hz: 100.0
     gain_set: tuned
     gains:
@@ -17,6 +17,13 @@ controller:
         omega0_rad_s: 100.0
         ctc_kp: [100.0]
         ctc_kd: [20.0]
+        # SSMC-TDE baseline (not in the paper's Table 1; the same values in both sets).
+        # k: reaching gain inside M (1/s); eta: switching gain (N*m); phi: boundary
+        # layer of sat(s / phi) (rad/s), so the switching term does not chatter.
+        ssmc_tde:
+          k: [10.0]
+          eta: [0.5]
+          phi: [0.05]
       # Our default. Differs from Table 1 only in omega0: at 100 Hz, omega0 = 100
       # puts omega0 * dt at 1 and the ESO then hurts tracking (paper.md: 3.0 deg vs
       # 1.7 deg worst-joint RMS in phase 1), while omega0 = 30 tracks to ~0.2 deg.
@@ -29,6 +36,10 @@ controller:
         omega0_rad_s: 30.0
         ctc_kp: [100.0]
         ctc_kd: [20.0]
+        ssmc_tde:
+          k: [10.0]
+          eta: [0.5]
+          phi: [0.05]
     # Above this |zeta| the Nussbaum gain exp(zeta^2) is declared overflowed
     # instead of returning inf (exp(26^2) ~ 1e293 is still finite).
     nussbaum_zeta_limit: 26.0

@@ -84,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--headless", action="store_true",
                        help="run plant and laws in one process, without middleware")
     study.add_argument("--controllers", default="proposed,ssmc",
-                       help="comma-separated laws (proposed, ssmc, ctc); default proposed,ssmc")
+                       help="comma-separated laws (proposed, ssmc, ssmc_tde, ctc); "
+                            "default proposed,ssmc")
     study.add_argument("--scenario", help="scenario file (default config/study_paper.yaml)")
     study.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
     study.add_argument("--config", help="controller parameters (default config/controller.yaml)")

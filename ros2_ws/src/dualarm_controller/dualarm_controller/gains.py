@@ -11,6 +11,22 @@ from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, per_j
 
 from .direction import DIRECTION_MODES, DirectionConfig
 
+#: Defaults of a gain set's `ssmc_tde` section (config/controller.yaml explains them): the
+#: reaching gain (1/s, inside M), the switching gain (N*m) and its boundary layer (rad/s).
+DEFAULT_TDE_K_S = 10.0
+DEFAULT_TDE_ETA_NM = 0.5
+DEFAULT_TDE_PHI_RAD_S = 0.05
+TDE_FIELDS = ("k", "eta", "phi")
+
+
+@dataclass(frozen=True)
+class TdeGains:
+    """Gains of the SSMC-TDE baseline, per joint (length K * n)."""
+
+    k_s: np.ndarray
+    eta_nm: np.ndarray
+    phi_rad_s: np.ndarray
+
 
 @dataclass(frozen=True)
 class Gains:
@@ -26,6 +42,16 @@ class Gains:
     ctc_kd: np.ndarray
     zeta_limit: float = 26.0
     direction: DirectionConfig = DirectionConfig()
+    #: The `ssmc_tde` section of the gain set; None: the DEFAULT_TDE_* values.
+    tde: TdeGains | None = None
+
+    def tde_gains(self) -> TdeGains:
+        """The SSMC-TDE gains, the defaults where the gain set has no section."""
+        if self.tde is not None:
+            return self.tde
+        nv = self.lam.size
+        return TdeGains(np.full(nv, DEFAULT_TDE_K_S), np.full(nv, DEFAULT_TDE_ETA_NM),
+                        np.full(nv, DEFAULT_TDE_PHI_RAD_S))
 
 
 @dataclass(frozen=True)
@@ -90,8 +116,26 @@ def controller_config_from_parameters(
         ctc_kd=vec("ctc_kd", [20.0]),
         zeta_limit=f.number("nussbaum_zeta_limit", 26.0, strictly_positive=True, high=26.6),
         direction=direction_config(f),
+        tde=tde_gains(g, n_arms, n_joints) if g.has("ssmc_tde") else None,
     )
     return ControllerConfig(law_name, rate, set_name, gains, source)
+
+
+def tde_gains(g: Fields, n_arms: int, n_joints: int) -> TdeGains:
+    """The `ssmc_tde` section of a gain set: k (1/s) and phi (rad/s) > 0, eta (N*m) >= 0,
+    each 1, n or K * n values; a missing field takes its default."""
+    t = g.sub("ssmc_tde")
+    for key in t.keys():
+        if key not in TDE_FIELDS:
+            raise t.error(key, f"unknown field (expected one of {', '.join(TDE_FIELDS)})")
+
+    def vec(key: str, default: float, positive: bool) -> np.ndarray:
+        values = t.numbers(key, [default], strictly_positive=positive, low=0.0)
+        return np.array(per_joint(values, n_arms, n_joints, t.source, t.field(key)))
+
+    return TdeGains(k_s=vec("k", DEFAULT_TDE_K_S, True),
+                    eta_nm=vec("eta", DEFAULT_TDE_ETA_NM, False),
+                    phi_rad_s=vec("phi", DEFAULT_TDE_PHI_RAD_S, True))
 
 
 def direction_config(f: Fields) -> DirectionConfig:

@@ -3,6 +3,7 @@
 - `proposed`: cross-coupled sliding mode + ESO + Nussbaum gain (Tran, Dao & Ahn 2023)
       tau0 = M (ddq_d - lambda de - x3_hat) + C dq + G - K s - eta sign(s)
 - `ssmc`: the paper's eq. 27, the same without the ESO term
+- `ssmc_tde`: SSMC with time-delay estimation of the lumped dynamics (SsmcTdeLaw)
 - `ctc`: computed-torque PD, tau = M (ddq_d - Kd de - Kp e) + C dq + G
 
 Sliding-mode laws apply tau = sat(g tau0) elementwise, where the direction gain g is
@@ -190,6 +191,82 @@ class SsmcLaw(SlidingModeLaw):
     use_eso = False
 
 
+class SsmcTdeLaw(SlidingModeLaw):
+    """SSMC with time-delay estimation (TDE), the baseline of the same group's follow-up.
+
+    The plant is read as M_bar ddq + H = tau, H lumping everything the nominal inertia
+    does not explain (C dq + G, friction, tool force, mass error). TDE takes H from the
+    last period, where the measured motion answers the torque applied then:
+
+        H_hat[k] = tau_drive[k-1] - M_bar(q[k-1]) (dq[k] - dq[k-1]) / dt
+        tau0[k]  = M_bar(q[k]) (ddq_d - lambda de - k s) + H_hat[k] - eta sat(s / phi)
+
+    Signs are the project's (surface.py, paper.md): e = q - q_d, e_c = (I + alpha T) e,
+    s = de_c + lambda e_c, so -k s and -eta sat(s/phi) both push s to 0; k is in 1/s
+    (inside M_bar, unlike the torque gain K of `ssmc`). ddq[k-1] is the backward
+    difference of the measured dq over the period that tau[k-1] was held (zero-order
+    hold), the pairing that makes H_hat exact for a constant H. M_bar is the nominal
+    model's M(q), not a constant diagonal: it keeps |I - M_true^-1 M_bar| (the TDE
+    stability margin) at the mass error's size. tau_drive is the drive torque the
+    direction handling predicts for the saturated command (the command itself in
+    `paper` mode), so a corrected direction estimate corrects H_hat at once. The first
+    period, with no history, uses the model's own C dq + G. Direction handling
+    (robust estimate or Nussbaum gain) is the other sliding-mode laws'. Only measured
+    q, dq, the law's own commands and the nominal model are used.
+
+    `eso_disturbance` reports the estimate in the ESO's units (unexplained
+    acceleration), M_bar^-1 (C dq + G - H_hat), so that the analysis compares it with
+    the true disturbance like the ESO's x3.
+    """
+
+    name = "ssmc_tde"
+    use_eso = False
+
+    def __init__(self, arms: MultiArmModel, gains: Gains, dt_s: float) -> None:
+        super().__init__(arms, gains, dt_s)
+        self.tde = gains.tde_gains()
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.h_hat = np.zeros(self.nv)
+
+    def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
+        super().reset(q, dq)
+        self._last = None
+        self.h_hat = np.zeros(self.nv)
+
+    def estimate(self, dq: np.ndarray, nle: np.ndarray) -> np.ndarray:
+        """H_hat from the previous period (after `observe`, so with the current
+        direction estimate); the model's C dq + G before there is one."""
+        if self._last is None:
+            return nle.copy()
+        dq_prev, m_prev, tau_prev = self._last
+        return self.modelled_drive(tau_prev) - m_prev @ ((dq - dq_prev) / self.dt_s)
+
+    def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
+                ddq_d: np.ndarray) -> np.ndarray:
+        t = self.tde
+        m, nle = self.dynamics.evaluate(q, dq)
+        sv = self.surface.evaluate(q, dq, q_d, dq_d)
+        self.observe(q, dq, m, nle)
+        self.h_hat = self.estimate(dq, nle)
+        k = t.k_s if self.direction is None else np.maximum(t.k_s, self.direction.reaching_rate)
+        tau0 = (m @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
+                - t.eta_nm * np.clip(sv.s / t.phi_rad_s, -1.0, 1.0))
+        tau0 = tau0 + self.excitation(sv.s)
+        gain = self.direction_gain(sv.s, tau0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            tau = self.saturate(gain * tau0)
+        tau = np.where(np.isfinite(tau), tau, 0.0)
+        self.internals = {
+            "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
+            "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,
+            "eso_disturbance": np.linalg.solve(m, nle - self.h_hat),
+            "nominal_accel": np.linalg.solve(m, self.modelled_drive(tau) - nle),
+        }
+        self.adapt(sv.s, tau0, tau)
+        self._last = (dq.copy(), m, tau.copy())
+        return tau
+
+
 class ComputedTorqueLaw(ControlLaw):
     name = "ctc"
     internal_names = ("e", "e_s", "e_c", "s", "nominal_accel")
@@ -206,7 +283,7 @@ class ComputedTorqueLaw(ControlLaw):
 
 
 LAWS: dict[str, type[ControlLaw]] = {
-    cls.name: cls for cls in (ProposedLaw, SsmcLaw, ComputedTorqueLaw)
+    cls.name: cls for cls in (ProposedLaw, SsmcLaw, SsmcTdeLaw, ComputedTorqueLaw)
 }
 
 
