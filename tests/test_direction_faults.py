@@ -3,33 +3,21 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from dualarm_controller import sweep
 from dualarm_controller.direction import DirectionConfig, DirectionEstimator
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
 from dualarm_msgs_util.analysis.metrics import direction_switches
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_direction_sweep.py"
 
-
-def _bench():
-    """The sweep module, registered under its name so that worker processes can
-    unpickle its functions."""
-    if "bench_direction_sweep" in sys.modules:
-        return sys.modules["bench_direction_sweep"]
-    spec = importlib.util.spec_from_file_location("bench_direction_sweep", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+@pytest.fixture(scope="module")
+def sweep_config() -> sweep.SweepConfig:
+    return sweep.load_sweep_config()
 
 
 def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
@@ -128,20 +116,19 @@ def test_robust_mode_is_the_default():
     assert cfg.gains.direction.mode == "robust"
 
 
-def test_seeded_sweep_of_reversals_recovers_within_goals():
+def test_seeded_sweep_of_reversals_recovers_within_goals(sweep_config):
     """Reversals (gain -1) of 1-3 joints, either arm, random times, restored, swapped or
     cumulative, half with 5-30 N tool forces and half with +-50 % mass errors."""
-    bench = _bench()
-    rng = np.random.default_rng(11)
-    cases = [bench.make_case(rng, i, (-1.0,)) for i in range(12)]
-    for case in cases:
-        r = bench.evaluate(case)
+    config = dataclasses.replace(sweep_config, fault_gain_choices=(-1.0,))
+    goals = config.goals
+    for case in sweep.draw_cases(12, 11, config):
+        r = sweep.evaluate(case, config=config)
         assert r["diverged_at_s"] is None, case
-        assert r["saturation_max_s"] <= bench.GOAL_SATURATION_S, case
+        assert r["saturation_max_s"] <= goals.saturation_s, case
         for ev in r["events"]:
-            assert ev["recovery_s"] is not None and ev["recovery_s"] <= bench.GOAL_RECOVERY_S, \
+            assert ev["recovery_s"] is not None and ev["recovery_s"] <= goals.recovery_s, \
                 (case, ev)
-            assert ev["peak_deg"] < bench.GOAL_PEAK_DEG, (case, ev)
+            assert ev["peak_deg"] < goals.peak_deg, (case, ev)
 
 
 # Former misses of the sweeps (seed 7 unless noted) and the change that fixed each
@@ -174,31 +161,28 @@ WEAK_CASES = [
 
 
 @pytest.mark.parametrize("case", WEAK_CASES, ids=lambda c: f"case{c['id']}")
-def test_former_weak_actuator_misses_now_meet_the_goals(case):
-    bench = _bench()
-    r = bench.evaluate(case)
-    assert bench.passes(r), r["events"]
+def test_former_weak_actuator_misses_now_meet_the_goals(case, sweep_config):
+    r = sweep.evaluate(case, config=sweep_config)
+    assert r["passed"] and sweep.passes(r, sweep_config.goals), r["events"]
 
 
 @pytest.mark.parametrize("force", [[0.0, 0.0, 30.0], [30.0, 0.0, 0.0], [0.0, 30.0, 0.0],
                                    [0.0, 0.0, -30.0]])
 @pytest.mark.parametrize("mass", [None, [0.5, 1.5], [1.5, 0.5]])
-def test_no_false_switch_under_forces_and_mass_errors(force, mass):
-    bench = _bench()
+def test_no_false_switch_under_forces_and_mass_errors(force, mass, sweep_config):
     case = {"id": 0, "kind": "none", "mass": mass, "t1": 4.0, "t2": 6.0, "s1": {}, "s2": {},
             "wrench": {"arm": 0, "force_n": force, "t_s": 1.0}}
-    r = bench.evaluate(case)
+    r = sweep.evaluate(case, config=sweep_config)
     assert r["diverged_at_s"] is None and r["false_switches"] == 0
 
 
 @pytest.mark.slow
-def test_large_sweep_including_weak_actuators():
+def test_large_sweep_including_weak_actuators(sweep_config):
     """200 cases with gains in {-1, -0.3, +0.3}: never lost, no false switch, goals met
     in >= 98 % (docs/direction-faults.md lists the misses)."""
-    bench = _bench()
-    rng = np.random.default_rng(7)
-    results = bench.sweep([bench.make_case(rng, i) for i in range(200)], "robust", 2)
-    s = bench.summary(results)
+    cases = sweep.draw_cases(200, 7, sweep_config)
+    results = sweep.run_sweep(cases, ["proposed"], sweep_config, jobs=2)["proposed"]["results"]
+    s = sweep.summary(results)
     assert s["diverged"] == 0
     assert s["false_switches"] == 0
     assert s["passed"] >= 0.98 * s["cases"]  # 198 / 200 measured (173 at first)

@@ -43,6 +43,7 @@ THIRD_PARTY: dict[str, tuple[str | None, str | None]] = {
     "matplotlib": ("matplotlib", "python3-matplotlib"),  # the report's figures only
     "pinocchio": ("pin", None),  # pip-only: Pinocchio 4 from PyPI, no rosdep key
     "rosbags": ("rosbags", None),  # pip-only
+    "distributed": ("distributed", None),  # pip-only: Dask, for `dualarm sweep --cluster`
     # An optional import (share_root() falls back without it); on PyPI it is the wheel
     # ros-ament-index-python, in a Jazzy install ament_index_python: no pip requirement.
     "ament_index_python": (None, "ament_index_python"),
@@ -56,7 +57,7 @@ DATA_REQUIRES = {"dualarm_sim": {"example-robot-data"}}  # the UR5 URDFs, via im
 #: `pkg/msg/Type` strings in them count as imports of `pkg`.
 DYNAMIC_MSG_IMPORTS = {"dualarm_msgs_util": ["dualarm_msgs_util/topics.py"]}
 MSG_TYPE = re.compile(r"^([a-z][a-z0-9_]*)/msg/[A-Z][A-Za-z0-9]*$")
-PIP_ONLY = {"pin", "example-robot-data", "rosbags"}
+PIP_ONLY = {"pin", "example-robot-data", "rosbags", "distributed"}
 #: Parameters each node takes from a launch file (the node modules declare them).
 NODE_PARAMS = {
     "simulator": {"description_file", "scenario_file", "mode", "rate_hz", "substep_s"},

@@ -16,7 +16,9 @@ setup(
     # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
     install_requires=[
         "dualarm_msgs_util", "dualarm_sim", "rclpy", "sensor_msgs", "std_msgs",
-        "numpy", "pin",
+        "numpy", "pin", "PyYAML", "matplotlib",
+        # `dualarm sweep --cluster` only (imported there): Dask's scheduler client.
+        "distributed",
     ],
     zip_safe=True,
     description=(
