@@ -112,3 +112,30 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
                                   domain_id, bag_dir=tmp_path / "bag")
     assert paused
     assert collector.complete == 600, collector.received()
+
+
+def test_lockstep_with_noisy_delayed_sensors_reproduces_the_headless_run(tmp_path, domain_id):
+    """The issue's sensor block plus noise (17 bit, difference velocity, a period of
+    delay each way): the same seed gives the same run over the graph and headless."""
+    from ..test_sensors import NOISY, no_reversal_scenario, sensor_description
+
+    scenario = no_reversal_scenario(tmp_path, duration_s=2.0)
+    description = sensor_description(tmp_path, NOISY)
+    collector = run_in_process(GraphStudyConfig(law="ctc", scenario_file=str(scenario),
+                                                description_file=str(description)),
+                               domain_id)
+    graph = collector.assembler.samples()
+    setup = experiment.load_setup(scenario, description)
+    log = experiment.run_controller(setup, "ctc", load_controller_config(None, 2, 3, law="ctc"))
+    headless = experiment.log_samples(log)
+    assert len(graph.t_s) == len(headless.t_s) == 200
+    # Bit for bit: the same readings, hence the same commands and the same true motion.
+    np.testing.assert_array_equal(graph.torque_nm, headless.torque_nm)
+    np.testing.assert_array_equal(graph.q_rad, headless.q_rad)
+    # /joint_states carried the reading, not the truth the metrics use.
+    measured = np.array([collector.assembler.states[s][0] for s in sorted(
+        collector.assembler.states)][:200])
+    assert not np.array_equal(measured, graph.q_rad)
+    spans = experiment.phase_spans(setup.timeline)
+    _assert_same_metrics(run_metrics(graph, collector.assembler.phases(2.0)),
+                         run_metrics(headless, spans), tol=0.0)

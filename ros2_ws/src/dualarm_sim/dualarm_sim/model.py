@@ -19,6 +19,8 @@ import pinocchio as pin
 
 from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, resolve_path
 
+from .sensors import SensorConfig, sensors_from_fields
+
 COUPLINGS = ("complete", "chain", "ring")
 EXAMPLE_ROBOT_DATA = "example-robot-data:"
 #: description.joint_limits policies: URDF position limits act as inelastic stops, or not;
@@ -74,6 +76,8 @@ class Description:
     source: str = "<description>"
     position_limits: str = POSITION_LIMIT_POLICIES[0]
     velocity_limits: str = VELOCITY_LIMIT_POLICIES[0]
+    #: The `sensors` block (sensors.py); None: the exact state, without delay.
+    sensors: SensorConfig | None = None
 
     @property
     def arm_names(self) -> list[str]:
@@ -130,7 +134,8 @@ def description_from_parameters(data: object, source: str) -> Description:
     prefixes = [a.joint_prefix for a in arms]
     if len(set(prefixes)) != len(prefixes):
         raise f.error("joint_prefix", "every arm needs its own joint_prefix")
-    return Description(tuple(arms), coupling, gravity, source, position, velocity)
+    sensors = sensors_from_fields(f.sub("sensors")) if f.has("sensors") else None
+    return Description(tuple(arms), coupling, gravity, source, position, velocity, sensors)
 
 
 @dataclass
@@ -306,6 +311,8 @@ def build_model(description: Description, plant: bool = False) -> MultiArmModel:
                           f"joints {', '.join(bad)}: URDF lower position limit above the upper")
     result.position_lower_rad, result.position_upper_rad = lower, upper
     result.velocity_limit_rad_s = speed
+    if description.sensors is not None:
+        description.sensors.for_joints(names)  # a per-joint entry must name a joint
     if plant:
         result.set_mass_scales([a.plant_mass_scale for a in description.arms])
     check_mass_matrix(result)

@@ -10,8 +10,9 @@ state the simulator has published, not long ago: a stamp after the current sim t
 ("future stamp": another clock, a replay) or older than the limit ("stale stamp": a
 controller that was frozen, a queue that drained late) is refused. The limit is never
 shorter than one control period, so the answer to the previous state always counts
-as fresh. A zero stamp means "unstamped" and is not checked, like the ros2_control
-Float64MultiArray commands, which carry no stamp at all. Lockstep leaves the limit
+as fresh. A zero stamp is the state at t = 0, checked like any other (a hostile
+publisher sending stamp 0 bypassed the check when zero meant "unstamped"); only the
+ros2_control Float64MultiArray commands carry no stamp at all. Lockstep leaves the limit
 unset: there the node advances only on the exact stamp of the state it published.
 
 Without a valid recent command the drive applies the safe action (safe_action.py;
@@ -19,6 +20,11 @@ by default it stops the arm on a ramp and holds it with a PD plus gravity
 compensation from the nominal model). The effort reported with a state is the
 torque really applied over the period that led to it, after saturation: the
 command, or the safe torque while the safe action is in force.
+
+Sensors (sensors.py, the description's `sensors` block): the state to publish is
+the sensor's reading (`measured_q_rad`, `measured_dq_rad_s`, taken once per period),
+and the torque applied is the command the actuation delay releases; StepResult keeps
+the truth. Without the block both are exact, as before.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from .model import MultiArmModel, build_model
 from .plant import MultiArmPlant
 from .safe_action import SafeAction, SafeSettings
 from .scenario import FaultState, healthy_faults
+from .sensors import make_sensor
 from .study import ns_to_s
 
 #: Realtime: a named command answering a state older than this is stale (s). A
@@ -73,6 +80,9 @@ class StepResult:
     plant_fault: str | None = None
     #: (joint, "position" | "velocity") of each joint that reached a limit in this period.
     limit_hits: tuple[tuple[str, str], ...] = ()
+    #: The true state at the start of the period (what the metrics use).
+    q_rad: np.ndarray | None = None
+    dq_rad_s: np.ndarray | None = None
 
 
 class SimulatorCore:
@@ -111,6 +121,14 @@ class SimulatorCore:
         self.command_stamp_ns: int | None = None
         plant.reset(q0_rad)
         plant.apply_faults(self.faults)
+        self.sensor = make_sensor(plant.arms.description.sensors, self.joint_names,
+                                  ns_to_s(self.period_ns))
+        self._measure()
+
+    def _measure(self) -> None:
+        """Read the sensor once for the state just reached (publishing may repeat)."""
+        q, dq = self.sensor.measure(self.plant.q_rad, self.plant.dq_rad_s)
+        self.measured_q_rad, self.measured_dq_rad_s = np.array(q), np.array(dq)
 
     @property
     def t_s(self) -> float:
@@ -143,7 +161,7 @@ class SimulatorCore:
         """Take a named command (answering the state stamped `stamp_ns`) or count why not."""
         try:
             command = self.validate_named(names, efforts)
-            if self.max_command_age_ns is not None and stamp_ns:  # 0: unstamped
+            if self.max_command_age_ns is not None and stamp_ns is not None:
                 self.check_stamp(stamp_ns)
         except CommandRejected as exc:
             self.rejected[exc.kind] += 1
@@ -228,20 +246,23 @@ class SimulatorCore:
         plant = self.plant
         safe = not use_command or self.command_nm is None
         if safe:
-            torque = self.safe.torque_nm(plant.q_rad, plant.dq_rad_s, self.t_s)
+            # The drive's own action, not delayed; it fills the actuation delay line.
+            torque = plant.saturate(self.safe.torque_nm(plant.q_rad, plant.dq_rad_s, self.t_s))
+            self.sensor.actuate(torque)
         else:
             self.safe.release()
-            torque = self.command_nm
-        torque = plant.saturate(torque)
+            torque = plant.saturate(self.sensor.actuate(self.command_nm))
         self.applied_nm = torque
         drive = plant.drive_torque_nm(torque)
-        true_accel = plant.acceleration(plant.q_rad, plant.dq_rad_s, drive)
+        q, dq = plant.q_rad.copy(), plant.dq_rad_s.copy()
+        true_accel = plant.acceleration(q, dq, drive)
         gain = plant.direction_gain.copy()
         fault = plant.step(torque, ns_to_s(self.period_ns))
         if fault is not None:
             self.plant_faults += 1
         hits = tuple((self.joint_names[i], kind) for i, kind in plant.new_limit_hits)
-        result = StepResult(self.t_ns, torque, true_accel, gain, safe, fault, hits)
+        result = StepResult(self.t_ns, torque, true_accel, gain, safe, fault, hits, q, dq)
         self.t_ns += self.period_ns
         self.step_count += 1
+        self._measure()
         return result

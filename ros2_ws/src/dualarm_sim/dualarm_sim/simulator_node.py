@@ -1,9 +1,10 @@
 """`simulator` node: the dual-arm plant on the graph.
 
-Publishes /clock then /joint_states (q, dq, effort = the torque applied over the
-period that led to the state, after saturation: the command, or the safe torque
-while it is in force) each control period, and the simulator's truth on
-/simulator/ground_truth for analysis. Takes named effort commands on
+Publishes /clock then /joint_states (q, dq as the description's sensors read them,
+exact without a `sensors` block; effort = the torque applied over the period that
+led to the state, after saturation: the command, or the safe torque while it is in
+force) each control period, and the simulator's truth (true q, dq, acceleration and
+direction gain) on /simulator/ground_truth for analysis. Takes named effort commands on
 /effort_commands and ros2_control commands on /<arm>_effort_controller/commands,
 and fault messages on /scenario/faults.
 
@@ -348,9 +349,9 @@ class SimulatorNode(Node):
         clock = self._clock_msg.clock
         clock.sec, clock.nanosec = divmod(t_ns, NS_PER_S)
         self.pub_clock.publish(self._clock_msg)
-        plant = core.plant
+        # What the sensors read (sensors.py); the truth goes to /simulator/ground_truth.
         self.pub_state.publish(arrays_to_joint_state(
-            JointState, core.joint_names, plant.q_rad, plant.dq_rad_s,
+            JointState, core.joint_names, core.measured_q_rad, core.measured_dq_rad_s,
             core.reported_effort_nm(), t_ns))
         self._published_ns = t_ns
         self._last_publish_wall = time.monotonic()
@@ -359,8 +360,8 @@ class SimulatorNode(Node):
         if not np.all(np.isfinite(result.true_accel)):
             return  # a plant fault (reported on /study/events): no truth to tell
         names, values = topics.pack_signal_array(
-            {"true_accel": result.true_accel, "direction_gain": result.direction_gain},
-            self.core.joint_names)
+            {"true_accel": result.true_accel, "direction_gain": result.direction_gain,
+             "q": result.q_rad, "dq": result.dq_rad_s}, self.core.joint_names)
         self.pub_truth.publish(arrays_to_joint_state(JointState, names, values,
                                                      stamp_ns=result.t_ns))
 

@@ -1,8 +1,10 @@
 """Headless closed loop: the very plant and law objects the nodes wrap, in one process.
 
 Each control period: measure (q, dq) -> law -> hold the torque over the period
-while the plant integrates its sub-steps. The simulator's truth (fault state,
-true acceleration) is logged for analysis only; the law never sees it.
+while the plant integrates its sub-steps. The measurement and the torque applied
+go through the description's sensor model (sensors.py), exactly as in the
+simulator node. The simulator's truth (q, dq, fault state, true acceleration) is
+logged and used by the metrics; the law never sees it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 
 from .plant import MultiArmPlant
 from .scenario import Timeline
+from .sensors import make_sensor
 
 
 class Law(Protocol):
@@ -90,7 +93,9 @@ def run_study(
 
     q_d, _, _ = timeline.reference.evaluate(0.0)
     plant.reset(q_d)  # at rest at q_d(0), as in the paper
-    law.reset(plant.q_rad, plant.dq_rad_s)
+    sensor = make_sensor(plant.arms.description.sensors, plant.arms.joint_names, dt)
+    q_m, dq_m = sensor.measure(plant.q_rad, plant.dq_rad_s)
+    law.reset(q_m, dq_m)
     max_err = np.deg2rad(limits.max_abs_error_deg)
     diverged_at, reason = None, None
     fault_at, fault = None, None
@@ -105,15 +110,18 @@ def run_study(
             plant.apply_faults(timeline.faults_at(t))
             phase = current
         q, dq = plant.q_rad, plant.dq_rad_s
+        if k > 0:  # the reading at k = 0 was taken for the law's reset
+            q_m, dq_m = sensor.measure(q, dq)
         q_d, dq_d, ddq_d = timeline.reference.evaluate(t)
         reason = _lost(q, dq, q_d, max_err, limits.max_abs_velocity_rad_s)
         if reason is None:
-            tau = law.compute(q, dq, q_d, dq_d, ddq_d)
+            tau = law.compute(q_m, dq_m, q_d, dq_d, ddq_d)
             reason = law.failure
         if reason is not None:
             diverged_at, done = t, k
             break
-        drive = plant.drive_torque_nm(tau)
+        applied = sensor.actuate(tau)
+        drive = plant.drive_torque_nm(applied)
         arrays["q"][k], arrays["dq"][k], arrays["qd"][k] = q, dq, q_d
         arrays["tau"][k], arrays["pi"][k] = tau, plant.direction_gain
         for name in law.internal_names:
@@ -122,7 +130,7 @@ def run_study(
         if nominal is not None:
             true_accel = plant.acceleration(q, dq, drive)
             arrays["dist"][k] = true_accel - nominal
-        fault = plant.step(tau, dt)
+        fault = plant.step(applied, dt)
         if fault is not None:
             fault_at, done = ns_to_s((k + 1) * period_ns), k + 1
             break

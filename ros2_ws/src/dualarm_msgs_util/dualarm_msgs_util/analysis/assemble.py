@@ -103,7 +103,9 @@ class RunAssembler:
                 return None
             return stack([source[s][name] for s in stamps])
 
-        q = stack([self.states[s][0] for s in stamps])
+        # The metrics use the truth: the simulator's true q where its ground truth for the
+        # stamp carries it (/joint_states has what the sensors read, sensors.py).
+        q = stack([self.truth.get(s, {}).get("q", self.states[s][0]) for s in stamps])
         q_d = signal("q_d", self.internals)
         if q_d is None:
             q_d = np.full_like(q, np.nan)
