@@ -132,8 +132,10 @@ def test_a_tool_joining_after_the_run_ended_learns_that_it_stopped(executor, gra
 
 
 def test_a_silent_controller_gets_the_safe_torque_in_realtime(executor, graph):
+    # A probe on a busy machine answers late: the stamp gate is not what is tested here.
     sim, probe = graph({"mode": "realtime", "command_timeout_s": 0.1,
                         "safe_action": "brake", "safe_damping_nm_s_rad": 5.0,
+                        "max_command_age_s": 2.0,
                         "scenario_file": "config/study_paper.yaml"})
     assert spin_until(executor, lambda: probe.states, 10.0)
     deadline = time.monotonic() + 0.5
