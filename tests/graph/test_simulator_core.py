@@ -214,9 +214,14 @@ def test_fresh_stamps_are_applied(realtime_core, age_ns):
     np.testing.assert_array_equal(core.step().torque_nm, np.ones(6))
 
 
-def test_an_unstamped_command_is_not_checked(realtime_core):
-    realtime_core.offer_command(realtime_core.joint_names, [1.0] * 6, 0)
-    assert not realtime_core.rejected and realtime_core.command_nm is not None
+def test_a_zero_stamp_is_the_state_at_t0_and_goes_stale(realtime_core):
+    """Stamp 0 once meant "unstamped" and was never checked: the soak's hostile publisher
+    drove the arms with 1e12 N*m commands stamped 0 for as long as it liked."""
+    core = realtime_core
+    assert core.t_ns > 50_000_000
+    with pytest.raises(CommandRejected, match="stale stamp"):
+        core.offer_command(core.joint_names, [1e12] * 6, 0)
+    assert core.command_nm is None
 
 
 def test_the_age_limit_is_never_shorter_than_one_period(realtime_core):
