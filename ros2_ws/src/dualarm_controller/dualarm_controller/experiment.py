@@ -22,7 +22,7 @@ from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 from dualarm_msgs_util.analysis.report import markdown_report
 from dualarm_msgs_util.config import resolve_path
 from dualarm_sim.model import Description, build_model, load_description
-from dualarm_sim.plant import MultiArmPlant
+from dualarm_sim.plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from dualarm_sim.scenario import Timeline, load_timeline
 from dualarm_sim.study import DivergenceLimits, StudyLog, run_study
 
@@ -52,7 +52,7 @@ def load_setup(scenario: str | os.PathLike[str] | None = None,
 
 def run_controller(setup: StudySetup, law_name: str, config: ControllerConfig,
                    progress: Callable[[float], None] | None = None,
-                   substep_s: float = 1e-3,
+                   substep_s: float = DEFAULT_SUBSTEP_S,
                    limits: DivergenceLimits | None = None) -> StudyLog:
     """One headless run of `law_name` over the setup's timeline."""
     plant = MultiArmPlant(build_model(setup.description, plant=True), substep_s=substep_s)

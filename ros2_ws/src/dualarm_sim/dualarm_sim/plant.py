@@ -7,7 +7,7 @@ in LOCAL_WORLD_ALIGNED (so w_ext = (force, torque) is expressed in world axes at
 the tool origin); sat clips to the URDF effort limits; Pi is the per-joint
 control-direction gain. Only the simulator sees Pi, the true masses and w_ext.
 
-Integration, per sub-step h (default 1 ms):
+Integration, per sub-step h (DEFAULT_SUBSTEP_S, 2.5 ms):
 
 - RK4 (4th order, the energy checks rely on it) when there is no friction, or when
   friction is mild: its stiffness h * max(F_v + F_c / eps) / min(rotor inertia) is at
@@ -53,12 +53,23 @@ FRICTION_STEP_RTOL = 1e-12
 #: whole and ends the solve: F's rounding could not confirm it in a line search.
 FRICTION_DECREASE_RTOL = 1e-13
 LIMIT_KINDS = ("position", "velocity")
+#: The physics sub-step every path uses unless told otherwise (plant, headless study,
+#: simulator node, launch file): the largest that keeps the paper study within 0.001 deg
+#: of an RK4 reference at 0.1 ms (bench/bench_substeps.py).
+DEFAULT_SUBSTEP_S = 2.5e-3
+#: A step refines its sub-steps so that no joint turns more than this (rad) in one: the
+#: Coriolis terms' stiffness grows with the speed, and a free joint spun to 1,000 rad/s
+#: would leave RK4's stability at 2.5 ms. At the default sub-step the refinement starts at
+#: 20 rad/s, twice the URDF speed limit, so a plant that clamps speeds never refines.
+MAX_SUBSTEP_ROTATION_RAD = 0.05
+#: ... with at most this many sub-steps per step (beyond that a plant fault is reported).
+MAX_SUBSTEPS_PER_STEP = 1000
 
 
 class MultiArmPlant:
     """State, faults and integration of the arms; pure Python over Pinocchio."""
 
-    def __init__(self, arms: MultiArmModel, substep_s: float = 1e-3) -> None:
+    def __init__(self, arms: MultiArmModel, substep_s: float = DEFAULT_SUBSTEP_S) -> None:
         if not substep_s > 0.0:
             raise ValueError(f"substep_s must be > 0, got {substep_s}")
         self.arms = arms
@@ -171,13 +182,23 @@ class MultiArmPlant:
         """True when a sub-step of h seconds integrates friction implicitly (see module doc)."""
         return self._has_friction and h * self._friction_rate > RK4_FRICTION_STIFFNESS_MAX
 
+    def substeps(self, duration_s: float) -> int:
+        """Sub-steps for a step of `duration_s`: of about `substep_s`, finer while a joint is
+        fast (MAX_SUBSTEP_ROTATION_RAD)."""
+        n = max(1, int(round(duration_s / self.substep_s)))
+        speed = float(np.max(np.abs(self.dq_rad_s))) if self.dq_rad_s.size else 0.0
+        turn = duration_s * speed
+        if turn > n * MAX_SUBSTEP_ROTATION_RAD:
+            n = min(MAX_SUBSTEPS_PER_STEP, max(n, math.ceil(turn / MAX_SUBSTEP_ROTATION_RAD)))
+        return n
+
     def step(self, torque_cmd_nm: np.ndarray, duration_s: float) -> str | None:
         """Advance by `duration_s` holding the commanded torque (zero-order hold).
 
         Returns None, or the reason of a plant fault: the step could not be integrated to a
         finite state, so the plant kept its state (time still advances).
         """
-        n = max(1, int(round(duration_s / self.substep_s)))
+        n = self.substeps(duration_s)
         h = duration_s / n
         drive = self.drive_torque_nm(np.asarray(torque_cmd_nm, dtype=float))
         self.new_limit_hits = []

@@ -50,7 +50,7 @@ from .faults import SOURCE as FAULTS_SOURCE
 from .faults import FaultMessage
 from .faults import decode as decode_fault
 from .model import build_model, load_description
-from .plant import MultiArmPlant
+from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from .safe_action import (
     BRAKE_DAMPING_NM_S_RAD,
     DEFAULT_SAFE_ACTION,
@@ -102,7 +102,7 @@ class SimulatorNode(Node):
             "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
             "rate_hz": declare(self, "rate_hz", 100.0, "control rate (Hz)", read_only=True,
                                low=1.0, high=10000.0),
-            "substep_s": declare(self, "substep_s", 0.001, "physics sub-step (s)",
+            "substep_s": declare(self, "substep_s", DEFAULT_SUBSTEP_S, "physics sub-step (s)",
                                  read_only=True, low=1e-6, high=1.0),
             "command_timeout_s": declare(self, "command_timeout_s", 0.1,
                                          "realtime: apply the safe torque after this long "

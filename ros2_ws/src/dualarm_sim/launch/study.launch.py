@@ -17,6 +17,8 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
+from dualarm_sim.plant import DEFAULT_SUBSTEP_S
+
 SHARE = FindPackageShare("dualarm_sim")
 
 ARGUMENTS = [
@@ -29,7 +31,7 @@ ARGUMENTS = [
     ("controller_file", PathJoinSubstitution([SHARE, "config", "controller.yaml"]),
      "controller gains"),
     ("rate_hz", "100.0", "control rate of the simulator (Hz)"),
-    ("substep_s", "0.001", "physics sub-step inside a control period (s)"),
+    ("substep_s", str(DEFAULT_SUBSTEP_S), "physics sub-step inside a control period (s)"),
     ("use_sim_time", "true", "controller and scenario follow the simulator's /clock"),
     ("with_controller", "true", "start our controller (false: drive the plant yourself)"),
     ("record", "false", "record the graph topics to a rosbag2 bag"),

@@ -1,0 +1,47 @@
+"""The paper study's results are pinned: speed work on the plant, the laws and the
+estimator must not move them (issue 13: no metric may change by more than 0.01 deg)."""
+
+from __future__ import annotations
+
+import pytest
+
+from dualarm_controller.experiment import controller_metrics, load_setup, run_controller
+from dualarm_controller.gains import load_controller_config
+from dualarm_msgs_util.analysis.metrics import worst
+from dualarm_sim.plant import DEFAULT_SUBSTEP_S
+
+from .conftest import CONFIG
+
+#: Worst-joint RMS tracking error (deg) per phase p1..p4 of config/study_paper.yaml with
+#: config/controller.yaml and the default 2.5 ms sub-step, computed by the code of commit
+#: "Plant sub-step 2.5 ms by measured accuracy" (before the per-period speed work of issue
+#: 13). None: the run was lost before that phase (CTC after the p3 reversal).
+PINNED_WORST_RMS_DEG = {
+    "proposed": [0.15760012810064156, 0.6041474911151796, 0.6416498275200693,
+                 0.09522840013136219],
+    "ssmc": [3.2633952530852848, 12.72289941915889, 3.813443774460016, 3.267578067564824],
+    "ctc": [1.7536635950136668, 6.7715983260227555, 79.7678542681631, None],
+}
+#: When CTC loses the arm after the p3 reversal (s), same origin.
+PINNED_CTC_LOST_AT_S = 20.51
+#: Allowed drift (deg): float rounding of equivalent arithmetic, far below issue 13's 0.01.
+TOLERANCE_DEG = 1e-6
+PINNED_SUBSTEP_S = 2.5e-3
+
+
+@pytest.mark.parametrize("law", sorted(PINNED_WORST_RMS_DEG))
+def test_paper_study_worst_joint_rms_is_pinned(law: str) -> None:
+    assert DEFAULT_SUBSTEP_S == PINNED_SUBSTEP_S, "a new default sub-step needs new pins"
+    setup = load_setup(CONFIG / "study_paper.yaml")
+    config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law=law)
+    log = run_controller(setup, law, config)
+    phases = controller_metrics(log, setup.timeline)["phases"]
+    got = [worst(p["rms_error_deg"]) for p in phases]
+    for name, value, pinned in zip([p["name"] for p in phases], got,
+                                   PINNED_WORST_RMS_DEG[law], strict=True):
+        if pinned is None:
+            assert value is None, f"{law} {name}: {value} deg, pinned as lost"
+        else:
+            assert value == pytest.approx(pinned, abs=TOLERANCE_DEG), f"{law} {name}"
+    expected_lost = PINNED_CTC_LOST_AT_S if law == "ctc" else None
+    assert log.diverged_at_s == expected_lost
