@@ -9,7 +9,7 @@ simulator:
     # realtime: refuse a named command answering a state older than this (sim s):
     # a controller answering the latest state has an age of about its latency.
     # Never shorter than one control period. A stamp after the simulator's time is
-    # refused too; a zero stamp (unstamped, like ros2_control commands) is not checked.
+    # refused too. Stamp 0 is the state at t = 0 and goes stale like any other.
     max_command_age_s: 0.05
     # What the drives do without a valid command:
     #   hold  - stop each joint on a ramp at hold_decel_rad_s2 from its velocity when
