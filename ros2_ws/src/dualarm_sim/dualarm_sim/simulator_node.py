@@ -14,7 +14,7 @@ holds the latest command, falling back to the safe action (`safe_action`: hold
 by default, see dualarm_sim.safe_action) when no valid command came for
 `command_timeout_s`. In realtime mode a named command must also answer a recent
 state: a stamp older than `max_command_age_s` or after the current sim time is
-refused; a zero stamp (unstamped, like the ros2_control commands) is accepted.
+refused (stamp 0 is the state at t = 0; the ros2_control commands carry no stamp).
 
 Every repeated warning (rejected commands by reason, bad fault messages, realtime
 overruns, entering and leaving the safe action) goes through ThrottledReasons: at
@@ -123,8 +123,8 @@ class SimulatorNode(Node):
                                          "(rad/s^2)", low=1e-6),
             "max_command_age_s": declare(self, "max_command_age_s", DEFAULT_MAX_COMMAND_AGE_S,
                                          "realtime: refuse a command answering a state "
-                                         "older than this (s; at least one period; "
-                                         "unstamped commands are not checked)", low=0.0),
+                                         "older than this (s; at least one period)",
+                                         low=0.0),
             "wait_for_scenario": declare(self, "wait_for_scenario", False,
                                          "lockstep: hold the first state until the whole "
                                          "fault schedule has arrived", read_only=True),
