@@ -12,6 +12,19 @@
       # (stop | ignore), velocity limits are held by the drive (clamp | ignore). Hits are
       # counted per joint (metrics.json joint_limit_hits, /study/events "joint_limit").
       joint_limits: {position: stop, velocity: clamp}
+      # Sensors and drive delays (dualarm_sim/sensors.py, docs/sensors.md). Without this
+      # block the controller gets the exact state without delay. A per-joint entry
+      # overrides `default`; a field left out is ideal (0, plant, 0 delay). Example:
+      # sensors:
+      #   seed: 7                             # numpy Generator seed: same seed, same run
+      #   default:
+      #     encoder_counts_per_rev: 131072    # 17 bit; 0: not quantised
+      #     position_noise_rad: 0.0
+      #     velocity: difference              # or: plant (true dq + noise)
+      #     velocity_noise_rad_s: 0.0
+      #     measurement_delay_periods: 1
+      #     actuation_delay_periods: 1        # zero torque until the first command lands
+      #   arm1_joint2: {position_noise_rad: 1.0e-4}
       arm1:
         urdf: urdf/rrr_arm.urdf        # relative to the repository / share root
         joint_prefix: arm1_            # arm1_joint1, arm1_joint2, ...
