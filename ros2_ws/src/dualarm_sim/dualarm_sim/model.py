@@ -8,7 +8,6 @@ are stacked arm1-then-arm2 in each arm's kinematic order.
 
 from __future__ import annotations
 
-import importlib.metadata
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -40,6 +39,9 @@ def locate_urdf(value: str, base: Path | None) -> Path:
     """A URDF path from the description; `example-robot-data:robots/...` finds the file
     that the example-robot-data wheel installed."""
     if value.startswith(EXAMPLE_ROBOT_DATA):
+        # Imported here: importlib.metadata costs every node process 3 MB of RSS.
+        import importlib.metadata
+
         relative = value[len(EXAMPLE_ROBOT_DATA):].lstrip("/")
         try:
             files = importlib.metadata.files("example-robot-data") or []
