@@ -1,22 +1,113 @@
 """Headless study speed: simulated time / wall time per controller (median of repeats).
 
     .venv/bin/python bench/bench_headless_study.py [--repeats 3] [--scenario FILE]
+    .venv/bin/python bench/bench_headless_study.py --baseline HEAD~3   # before/after
 
-Goal (issue 2): >= 100x real time on a 2-core machine. Prints one row per
-controller, plus where the time goes (plant vs law) from one profiled run.
+Goal (issue 13): >= 100x real time per controller on one core. Prints one row per
+controller: the real-time factor and, from a second run with timers around the two
+calls, the mean per control period of the plant's step, of the law's compute and of the
+rest of the loop. With `--baseline REF` the same is measured for the code of git
+revision REF (exported to a temporary folder, run in its own processes), alternating
+with the working tree in one run, so both see the same machine load; `--profile` prints
+the top functions of one proposed run.
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import json
+import os
 import pstats
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-from dualarm_controller.experiment import load_setup, run_controller
-from dualarm_controller.gains import load_controller_config
-from dualarm_sim.study import DivergenceLimits
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller")
+#: What a baseline needs besides the packages: configuration and robot descriptions.
+TREE_PARTS = ("ros2_ws", "config", "urdf")
+
+
+def measure(law: str, scenario: str | None) -> dict:
+    """One untimed run (real-time factor) and one with timers (per-period split)."""
+    from dualarm_controller.experiment import load_setup, run_controller
+    from dualarm_controller.gains import load_controller_config
+    from dualarm_controller.laws import make_law
+    from dualarm_sim.model import build_model
+    from dualarm_sim.plant import MultiArmPlant
+    from dualarm_sim.study import DivergenceLimits, run_study
+
+    setup = load_setup(scenario)
+    config = load_controller_config(None, len(setup.description.arms), 3, law=law)
+    # A wide divergence band so every law runs the whole timeline and the ratio compares
+    # equal work; a lost arm still stops the run early and is flagged.
+    limits = DivergenceLimits(max_abs_error_deg=1e9, max_abs_velocity_rad_s=1e9)
+    started = time.perf_counter()
+    log = run_controller(setup, law, config, limits=limits)
+    wall = time.perf_counter() - started
+    periods = len(log.t_s)
+
+    plant = MultiArmPlant(build_model(setup.description, plant=True))
+    control = make_law(law, build_model(setup.description), config.gains, config.dt_s)
+    spent = {"plant": 0.0, "law": 0.0}
+    _time_calls(plant, "step", spent, "plant")
+    _time_calls(control, "compute", spent, "law")
+    started = time.perf_counter()
+    run_study(plant, control, setup.timeline, config.rate_hz, limits)
+    timed_wall = time.perf_counter() - started
+    per_period_us = {k: 1e6 * v / periods for k, v in spent.items()}
+    per_period_us["rest"] = 1e6 * timed_wall / periods - sum(per_period_us.values())
+    return {"realtime": periods / config.rate_hz / wall, "per_period_us": per_period_us,
+            "stopped_at_s": log.diverged_at_s}
+
+
+def _time_calls(obj: object, method: str, spent: dict, key: str) -> None:
+    """Replace obj.method by a wrapper that adds its wall time to spent[key]."""
+    inner = getattr(obj, method)
+
+    def timed(*args, **kwargs):
+        started = time.perf_counter()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            spent[key] += time.perf_counter() - started
+
+    setattr(obj, method, timed)
+
+
+def export_tree(rev: str, folder: Path) -> Path:
+    """The packages, config and URDFs of git revision `rev`, in `folder`."""
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, *TREE_PARTS],
+                             check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder
+
+
+def run_worker(tree: Path, law: str, scenario: str | None) -> dict:
+    """`measure` in a fresh process that imports the packages of `tree`."""
+    env = dict(os.environ)
+    paths = [str(tree / "ros2_ws" / "src" / p) for p in PACKAGES]
+    env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, __file__, "--worker", law]
+    if scenario:
+        cmd += ["--scenario", str(Path(scenario).resolve())]
+    out = subprocess.run(cmd, cwd=tree, env=env, check=True, capture_output=True, text=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if not result["imported_from"].startswith(str(tree)):
+        raise RuntimeError(f"worker imported {result['imported_from']}, not {tree}")
+    return result
+
+
+def summarise(results: list[dict]) -> dict:
+    """Medians over repeats."""
+    split = {k: statistics.median(r["per_period_us"][k] for r in results)
+             for k in ("plant", "law", "rest")}
+    return {"realtime": statistics.median(r["realtime"] for r in results), "us": split,
+            "stopped_at_s": results[-1]["stopped_at_s"]}
 
 
 def main() -> None:
@@ -24,32 +115,56 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenario", default=None)
     parser.add_argument("--controllers", default="proposed,ssmc,ctc")
+    parser.add_argument("--baseline", default=None, metavar="REF",
+                        help="git revision to compare with, measured in the same run")
     parser.add_argument("--profile", action="store_true", help="print the top functions")
+    parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.worker:
+        import dualarm_sim
 
-    setup = load_setup(args.scenario)
-    n_arms, n = len(setup.description.arms), 3
-    # A wide divergence band so every law runs the whole timeline and the ratio compares
-    # equal work; a lost arm still stops the run early and is flagged below.
-    limits = DivergenceLimits(max_abs_error_deg=1e9, max_abs_velocity_rad_s=1e9)
-    print(f"{'controller':>10} | {'sim s':>6} | {'wall s (median)':>15} | {'x real time':>11}")
-    print(f"{'-' * 10}-|-{'-' * 6}-|-{'-' * 15}-|-{'-' * 11}")
-    for law in args.controllers.split(","):
-        config = load_controller_config(None, n_arms, n, law=law)
-        walls, sim = [], 0.0
-        for _ in range(args.repeats):
-            started = time.perf_counter()
-            log = run_controller(setup, law, config, limits=limits)
-            walls.append(time.perf_counter() - started)
-            sim = len(log.t_s) / config.rate_hz
-        wall = statistics.median(walls)
-        note = "" if log.diverged_at_s is None else f"  (stopped at {log.diverged_at_s:.2f} s)"
-        print(f"{law:>10} | {sim:6.1f} | {wall:15.3f} | {sim / wall:11.1f}{note}")
+        result = measure(args.worker, args.scenario)
+        result["imported_from"] = dualarm_sim.__file__
+        print(json.dumps(result))
+        return
+
+    laws = args.controllers.split(",")
+    with tempfile.TemporaryDirectory(prefix="bench_headless_") as tmp:
+        trees = {"after": REPO}
+        if args.baseline:
+            trees = {"before": export_tree(args.baseline, Path(tmp)), **trees}
+        runs: dict[tuple[str, str], list[dict]] = {}
+        for _ in range(args.repeats):  # alternate the trees: both see the same load
+            for law in laws:
+                for label, tree in trees.items():
+                    runs.setdefault((label, law), []).append(
+                        run_worker(tree, law, args.scenario))
+    print(f"median of {args.repeats}; us = mean per 10 ms control period"
+          + (f"; before = {args.baseline}, after = working tree" if args.baseline else ""))
+    header = (f"{'controller':>10} | {'tree':>6} | {'x real time':>11} | {'plant us':>8} | "
+              f"{'law us':>7} | {'rest us':>7}")
+    print(header)
+    print("-" * len(header))
+    for law in laws:
+        for label in trees:
+            s = summarise(runs[(label, law)])
+            note = ("" if s["stopped_at_s"] is None
+                    else f"  (stopped at {s['stopped_at_s']:.2f} s)")
+            print(f"{law:>10} | {label:>6} | {s['realtime']:11.1f} | {s['us']['plant']:8.1f} | "
+                  f"{s['us']['law']:7.1f} | {s['us']['rest']:7.1f}{note}")
+        if args.baseline:
+            before = summarise(runs[("before", law)])["realtime"]
+            after = summarise(runs[("after", law)])["realtime"]
+            print(f"{law:>10} | {'ratio':>6} | {after / before:10.2f}x |")
     if args.profile:
-        config = load_controller_config(None, n_arms, n, law="proposed")
+        from dualarm_controller.experiment import load_setup, run_controller
+        from dualarm_controller.gains import load_controller_config
+
+        setup = load_setup(args.scenario)
+        config = load_controller_config(None, len(setup.description.arms), 3, law="proposed")
         prof = cProfile.Profile()
-        prof.runcall(run_controller, setup, "proposed", config, limits=limits)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+        prof.runcall(run_controller, setup, "proposed", config)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(15)
 
 
 if __name__ == "__main__":

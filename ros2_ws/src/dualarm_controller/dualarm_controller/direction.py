@@ -93,6 +93,9 @@ class DirectionEstimator:
         self.boost_steps = int(round(config.boost_time_s / self.dt_s))
         self.max_event = max(2, int(config.event_samples))
         self.forget = float(np.exp(-self.dt_s / config.rls_time_s))
+        #: Per joint, the index of its arm: arm values to joints by cheap indexing.
+        self._arm_of = np.repeat(np.arange(self.n_arms), self.n)
+        self._no_rate = np.zeros(self.nv)
         self.reset()
 
     def reset(self) -> None:
@@ -133,6 +136,8 @@ class DirectionEstimator:
         a joint is in caution (see `_update`) |gain| <= caution_max_gain, and a joint
         whose gain amplifies beyond caution_coast_gain (a weak actuator) coasts."""
         g = 1.0 / self.b
+        if not np.count_nonzero(self.caution):
+            return g
         cfg = self.config
         held = np.where(np.abs(g) > cfg.caution_coast_gain, 0.0,
                         np.clip(g, -cfg.caution_max_gain, cfg.caution_max_gain))
@@ -142,8 +147,11 @@ class DirectionEstimator:
     def reaching_rate(self) -> np.ndarray:
         """Minimum s-decay rate (1/s) per joint: `reaching_rate_s` on every joint of an
         arm shortly after its b changed, else 0 (the law's own K applies)."""
-        recent = (self.since_change < self.boost_steps).reshape(self.n_arms, self.n)
-        return np.where(np.repeat(recent.any(axis=1), self.n), self.config.reaching_rate_s, 0.0)
+        recent = self.since_change < self.boost_steps
+        if not np.count_nonzero(recent):
+            return self._no_rate.copy()
+        arm_recent = np.logical_or.reduce(recent.reshape(self.n_arms, self.n), axis=1)
+        return np.where(arm_recent[self._arm_of], self.config.reaching_rate_s, 0.0)
 
     def excitation(self, s: np.ndarray) -> np.ndarray:
         """A +-probe_nm torque alternating every sample (added to tau0) on the joints
@@ -191,21 +199,31 @@ class DirectionEstimator:
         if self._eps_prev is not None and self._tau_prev is not None:
             z = eps - self._eps_prev
             dtau = tau - self._tau_prev
+            abs_z, abs_dtau = np.abs(z), np.abs(dtau)
             idle = self.event_len == 0
-            step = (idle & (np.abs(z) > cfg.step_nm)
-                    & (np.abs(z) > cfg.step_gate * np.abs(dtau)))
-            self.baseline = np.where(step, self._eps_prev, self.baseline)
-            self.event_r0[step] = self._r_prev
+            step = idle & (abs_z > cfg.step_nm) & (abs_z > cfg.step_gate * abs_dtau)
+            # Most periods no event is open and none opens: skip the event bookkeeping
+            # (its every line would leave the state as it is).
+            quiet = not (np.count_nonzero(step) or np.count_nonzero(self.event_len))
+            if not quiet:
+                self.baseline = np.where(step, self._eps_prev, self.baseline)
+                self.event_r0[step] = self._r_prev
             self.opened = step
-            active = ~idle | step
             # Under a mass error M_nom M_true^-1 is not diagonal: a torque change of
             # another joint of the arm leaks into r_j. The slow tracking discounts such
             # samples (the event test models the leak itself, see _fit).
-            mag = np.abs(dtau).reshape(self.n_arms, self.n)
-            leak = (np.repeat(mag.sum(axis=1), self.n) - np.abs(dtau)) * cfg.coupling_gate
+            leak = (self._arm_sum(abs_dtau) - abs_dtau) * cfg.coupling_gate
             var = cfg.noise_nm**2 + leak**2
-            self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau),
-                        cfg.noise_nm**2 / var)
+            if quiet:
+                self._track(z, dtau, cfg.noise_nm**2 / var)
+            else:
+                self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau),
+                            cfg.noise_nm**2 / var)
+            if quiet:
+                self.caution[:] = False
+                self._end_update(r, tau)
+                return
+            active = ~idle | step
             if reach is not None and cfg.max_wrench_n > 0.0 and np.any(step):
                 # What a tool force up to max_wrench_n (its torque seen through a mass
                 # error: x (1 + mass_gate) on the joint, 2 coupling_gate from the
@@ -246,6 +264,11 @@ class DirectionEstimator:
                     implied = self.b[j] + e / x
                     self.caution[j] = (np.sign(implied) != np.sign(self.b[j])
                                        and abs(implied) >= cfg.min_gain)
+        self._end_update(r, tau)
+
+    def _end_update(self, r: np.ndarray, tau: np.ndarray) -> None:
+        """Keep this sample's unexplained torque (under the possibly updated b), command and
+        measured torque for the next."""
         self._eps_prev = r - self.b * tau
         self._tau_prev = tau
         self._r_prev = r.copy()
@@ -259,6 +282,8 @@ class DirectionEstimator:
         self.sxz = self.forget * self.sxz + weight * dtau * z
         beta = self.sxz / (self.sxx + cfg.ridge_nm2)
         act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.event_len == 0)
+        if not np.count_nonzero(act):  # the usual period: nothing to change
+            return
         # The fit says the sign changed (no event saw it, e.g. a joint with small
         # torques): act on it only with `flip_info_nm2` of excitation in memory and a
         # clear magnitude; never move b through 0 by clipping.
@@ -266,7 +291,7 @@ class DirectionEstimator:
         flip = np.sign(implied) != np.sign(self.b)
         sure = (self.sxx >= cfg.flip_info_nm2) & (np.abs(implied) >= cfg.min_gain)
         act &= ~flip | sure
-        if not np.any(act):
+        if not np.count_nonzero(act):
             return
         new = np.clip(np.abs(implied), cfg.min_gain, cfg.max_gain) * np.where(
             flip, -np.sign(self.b), np.sign(self.b))
@@ -279,7 +304,7 @@ class DirectionEstimator:
 
     def _arm_sum(self, v: np.ndarray) -> np.ndarray:
         """Per joint, the sum of v over the joints of its arm."""
-        return np.repeat(v.reshape(self.n_arms, self.n).sum(axis=1), self.n)
+        return np.add.reduce(v.reshape(self.n_arms, self.n), axis=1)[self._arm_of]
 
     def _decide_at_once(self, j: int) -> None:
         """A first event sample no tool force can explain: if it implies a gain of the
@@ -375,12 +400,15 @@ class DirectionEstimator:
         effect (it was last updated with the state before it): keep that x3, and return
         to it if the step turns out to be a change of b, since x3 has absorbed the old
         gain's torque error in between."""
+        if not (np.count_nonzero(self.opened) or np.count_nonzero(self.changed)
+                or np.count_nonzero(self.tracked)):
+            return x3  # the usual period: nothing to keep, return to or move
         per_arm = (self.n_arms, self.n)
-        opened = np.repeat(self.opened.reshape(per_arm).any(axis=1), self.n)
+        opened = np.logical_or.reduce(self.opened.reshape(per_arm), axis=1)[self._arm_of]
         self._x3_at_event = np.where(opened, x3, self._x3_at_event)
-        arm = np.repeat(self.changed.reshape(per_arm).any(axis=1), self.n)
+        arm = np.logical_or.reduce(self.changed.reshape(per_arm), axis=1)[self._arm_of]
         x3 = np.where(arm, self._x3_at_event, x3)
-        if np.any(self.tracked) and self._m_tau is not None:
+        if np.count_nonzero(self.tracked) and self._m_tau is not None:
             # A slow change of b moves the torque error x3 had absorbed, M^-1 (b_new -
             # b_old) tau, into the drive model: the next command stays continuous
             # instead of jumping by b_old / b_new.

@@ -54,6 +54,8 @@ class ExtendedStateObserver:
         if not (omega0_rad_s > 0 and dt_s > 0):
             raise ValueError("omega0 and dt must be > 0")
         self.ad, self.bd = eso_matrices(omega0_rad_s, dt_s)
+        # Bd's columns as (3, 1) arrays, sliced once rather than every sample.
+        self._bd_q, self._bd_dq, self._bd_u = (self.bd[:, i:i + 1].copy() for i in range(3))
         self.x_hat = np.zeros((3, nv))
 
     def reset(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
@@ -69,6 +71,5 @@ class ExtendedStateObserver:
 
     def update(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray) -> None:
         """Advance one sample from measured q (rad), dq (rad/s) and model input u (rad/s^2)."""
-        bd = self.bd
-        self.x_hat = (self.ad @ self.x_hat + bd[:, 0:1] * q + bd[:, 1:2] * dq
-                      + bd[:, 2:3] * u)
+        self.x_hat = (self.ad @ self.x_hat + self._bd_q * q + self._bd_dq * dq
+                      + self._bd_u * u)

@@ -14,6 +14,7 @@ what a real controller has: measured q and dq, its own commands and the nominal 
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from functools import partial
 
@@ -36,10 +37,13 @@ class NominalDynamics:
         self.model = arms.model
         self.data = self.model.createData()
         self.tool_frame_ids = list(arms.tool_frame_ids)
+        #: Below the diagonal: crba fills the upper triangle, the lower one mirrors it.
+        self._lower = np.tri(self.model.nv, k=-1, dtype=bool)
 
     def evaluate(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = pin.crba(self.model, self.data, q)
-        m = np.triu(m) + np.triu(m, 1).T
+        # One masked copy instead of np.triu twice (~10 us per period), same values.
+        m = np.where(self._lower, m.T, m)
         return m, pin.nonLinearEffects(self.model, self.data, q, dq)
 
     def force_reach(self, q: np.ndarray) -> np.ndarray:
@@ -65,6 +69,7 @@ class ControlLaw(ABC):
         self.dt_s = float(dt_s)
         self.nv = arms.nv
         self.effort_limit_nm = arms.effort_limit_nm.copy()
+        self._effort_floor_nm = -self.effort_limit_nm
         self.dynamics = NominalDynamics(arms)
         self.surface = CrossCoupledSlidingSurface(
             arms.n_arms, arms.n_joints, gains.alpha, gains.lam, arms.description.coupling)
@@ -80,7 +85,8 @@ class ControlLaw(ABC):
         """The torque command (N*m), already saturated to the effort limits."""
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
-        return np.clip(tau, -self.effort_limit_nm, self.effort_limit_nm)
+        """tau clipped to the effort limits (np.clip's values, at a third of its cost)."""
+        return np.minimum(np.maximum(tau, self._effort_floor_nm), self.effort_limit_nm)
 
 
 class SlidingModeLaw(ControlLaw):
@@ -164,7 +170,9 @@ class SlidingModeLaw(ControlLaw):
         gain = self.direction_gain(sv.s, tau0)
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
-        tau = np.where(np.isfinite(tau), tau, 0.0)
+        # |tau| <= the effort limits, so tau @ tau is finite iff every entry is.
+        if not math.isfinite(float(tau @ tau)):
+            tau = np.where(np.isfinite(tau), tau, 0.0)
         # The ESO is fed the torque the drive was commanded after saturation (paper.md),
         # times the estimated direction in `robust` mode.
         nominal_accel = np.linalg.solve(m, self.modelled_drive(tau) - nle)
