@@ -55,8 +55,8 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import resolve_path
 from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
 from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+from dualarm_msgs_util.stamps import NS_PER_S as NS
 
-NS = 1_000_000_000
 RSS_GOAL_MB = 130.0
 #: Tries per lockstep run (a run whose graph stalls or never comes up is run again).
 STUDY_ATTEMPTS = 3

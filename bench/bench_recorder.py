@@ -53,6 +53,7 @@ from sensor_msgs.msg import JointState
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import Recorder
 from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+from dualarm_msgs_util.stamps import NS_PER_S
 
 N_JOINTS = 6
 WAIT_S = 60.0
@@ -78,7 +79,7 @@ def _state_bytes(i: int) -> bytes:
     msg = JointState(name=[f"arm{1 + k // 3}_joint{1 + k % 3}" for k in range(N_JOINTS)],
                      position=[0.1 * i] * N_JOINTS, velocity=[0.0] * N_JOINTS,
                      effort=[0.0] * N_JOINTS)
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * PERIOD_NS, 1_000_000_000)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * PERIOD_NS, NS_PER_S)
     return serialize_message(msg)
 
 
@@ -152,7 +153,7 @@ class _Streams:
         while not self._stop.is_set():
             while len(self.sent_at) < int((time.monotonic() - t0) * STREAM_HZ):
                 i = len(self.sent_at)
-                sec, nsec = divmod(i * STREAM_PERIOD_NS, 1_000_000_000)
+                sec, nsec = divmod(i * STREAM_PERIOD_NS, NS_PER_S)
                 clock = Clock()
                 clock.clock.sec, clock.clock.nanosec = sec, nsec
                 self.clock.publish(clock)

@@ -37,9 +37,9 @@ from bench_graph import _meta, private_domain  # noqa: E402
 from dualarm_controller.graph_study import config_for, spawn_nodes, stop_processes  # noqa: E402
 from dualarm_msgs_util import topics  # noqa: E402
 from dualarm_msgs_util.node_main import localhost_discovery  # noqa: E402
+from dualarm_msgs_util.stamps import NS_PER_S as NS
 from dualarm_sim.model import build_model, load_description  # noqa: E402
 
-NS = 1_000_000_000
 RSS_GROWTH_GOAL_MB = 5.0
 #: RSS is compared from this long after start (allocators and caches settle first).
 RSS_BASELINE_AFTER_S = 60.0

@@ -19,6 +19,7 @@ from std_msgs.msg import String
 
 from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
 
@@ -180,7 +181,7 @@ class FaultGraph:
 
 
 def _time_msg(t_ns: int) -> Time:
-    sec, nanosec = divmod(t_ns, 1_000_000_000)
+    sec, nanosec = divmod(t_ns, NS_PER_S)
     return Time(sec=sec, nanosec=nanosec)
 
 

@@ -10,9 +10,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from dualarm_msgs_util import topics as tp
+from dualarm_msgs_util.stamps import NS_PER_S
 
 CDR_ALIGN = 4
-NS_PER_S = 1_000_000_000
 
 
 def cdr(msg: object, ros_type: str) -> bytes:

@@ -23,7 +23,8 @@ from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import node_parameters
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, spin_until
+from dualarm_msgs_util.node_main import NodeConfigError, spin_until
+from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.simulator_node import SimulatorNode
 
 from .test_simulator_node import JOINTS, REPO, Probe

@@ -22,8 +22,9 @@ from dualarm_msgs_util.joint_io import (
     arrays_to_joint_state,
     joint_state_to_arrays,
 )
-from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, run_node
+from dualarm_msgs_util.node_main import NodeConfigError, run_node
 from dualarm_msgs_util.parameters import declare
+from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 

@@ -33,11 +33,11 @@ from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
+from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, stamp_ns
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
 
-NS = 1_000_000_000
 STARTUP_TIMEOUT_S = 60.0
 #: A lockstep step that takes longer than this (wall) means a node died or hung.
 STALL_TIMEOUT_S = 20.0
@@ -96,7 +96,7 @@ class GraphStudyConfig:
 
 
 def _stamp_ns(msg: JointState) -> int:
-    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    return stamp_ns(msg.header.stamp)
 
 
 class StudyCollector:
@@ -149,10 +149,10 @@ class StudyCollector:
         if self.first_state_wall is None:
             self.first_state_wall = self.last_progress_wall
         if self.assembler.diverged_at_s is None:
-            q_d = self.timeline.reference.evaluate(stamp / NS)[0]
+            q_d = self.timeline.reference.evaluate(ns_to_s(stamp))[0]
             reason = lost_reason(q, dq, q_d, self.limits)
             if reason is not None:
-                event = {"event": "diverged", "t_s": stamp / NS, "reason": reason}
+                event = {"event": "diverged", "t_s": ns_to_s(stamp), "reason": reason}
                 self.assembler.add_event(json.dumps(event))
                 self.pub_events.publish(String(data=json.dumps(event)))
 
@@ -192,11 +192,11 @@ class StudyCollector:
 
     @property
     def sim_time_s(self) -> float:
-        return max(self.last_stamp_ns, 0) / NS
+        return ns_to_s(max(self.last_stamp_ns, 0))
 
     def finished(self) -> bool:
         if self.assembler.diverged_at_s is not None:
-            t_div = int(round(self.assembler.diverged_at_s * NS))
+            t_div = int(round(self.assembler.diverged_at_s * NS_PER_S))
             before = [s for s in self.assembler.states if s < t_div]
             return all(self._parts.get(s, 0) >= SAMPLE_PARTS for s in before)
         return self.complete >= self.expected and self.schedule_complete()

@@ -37,7 +37,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_bag_info(args: argparse.Namespace) -> int:
-    from .bag import NS_PER_S, bag_counts, read_bag
+    from .bag import bag_counts, read_bag
+    from .stamps import NS_PER_S
 
     contents = read_bag(args.bag)
     counts = bag_counts(contents)

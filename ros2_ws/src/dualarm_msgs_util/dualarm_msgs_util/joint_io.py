@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-_NS = 1_000_000_000
+from . import stamps
 
 
 class JointNameError(ValueError):
@@ -57,7 +57,7 @@ def joint_state_to_arrays(
     """
     stamp = msg.header.stamp
     return _by_name(tuple(msg.name), (msg.position, msg.velocity, msg.effort),
-                    int(stamp.sec) * _NS + int(stamp.nanosec), joint_names, require, allow_extra)
+                    stamps.stamp_ns(stamp), joint_names, require, allow_extra)
 
 
 def _by_name(names: tuple[str, ...], fields: tuple[Any, Any, Any], stamp_ns: int,
@@ -127,7 +127,7 @@ def arrays_to_joint_state(
     n = len(key)
     msg = msg_type()
     stamp = msg.header.stamp
-    stamp.sec, stamp.nanosec = divmod(int(stamp_ns), _NS)
+    stamps.set_stamp(stamp, stamp_ns)
     if frame_id:
         msg.header.frame_id = frame_id
     msg.name = list(key)

@@ -34,7 +34,6 @@ from .config import ConfigError
 EXIT_CONFIG = 2
 EXIT_INTERRUPTED = 130
 ROS_ARGS = "--ros-args"
-NS_PER_S = 1_000_000_000
 #: The longest a node's spin waits before looking at its context again (s).
 SPIN_POLL_S = 0.1
 DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"

@@ -28,8 +28,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
-from .bag import NS_PER_S, BagContents, read_bag, stamp_reader, topic_spec
+from .bag import BagContents, read_bag, stamp_reader, topic_spec
 from .node_main import init_rclpy, run_tool, spin_until, stop_on_signals
+from .stamps import NS_PER_S
 from .topics import HistoryPolicy, QoSProfile
 
 NODE_NAME = "replayer"

@@ -34,8 +34,9 @@ from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import ConfigError, Fields
-from dualarm_msgs_util.node_main import NS_PER_S, run_node
+from dualarm_msgs_util.node_main import run_node
 from dualarm_msgs_util.parameters import declare
+from dualarm_msgs_util.stamps import NS_PER_S
 
 from .faults import encode, schedule_events, schedule_messages
 from .model import build_model, load_description

@@ -43,8 +43,9 @@ from dualarm_msgs_util.config import ConfigError, Fields
 from dualarm_msgs_util.graph_guard import conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
-from dualarm_msgs_util.node_main import NS_PER_S, NodeConfigError, StartRefused, run_node
+from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
 from dualarm_msgs_util.parameters import declare
+from dualarm_msgs_util.stamps import NS_PER_S
 
 from .faults import SOURCE as FAULTS_SOURCE
 from .faults import FaultMessage

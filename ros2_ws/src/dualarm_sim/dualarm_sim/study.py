@@ -16,6 +16,8 @@ from typing import Protocol
 
 import numpy as np
 
+from dualarm_msgs_util.stamps import ns_to_s, period_ns_of  # noqa: F401 (re-exported)
+
 from .plant import MultiArmPlant
 from .scenario import Timeline
 from .sensors import make_sensor
@@ -161,16 +163,6 @@ def run_study(
         plant_fault_reason=fault,
         joint_limit_hits=plant.limit_hit_counts(),
     )
-
-
-def period_ns_of(rate_hz: float) -> int:
-    """The control period in integer nanoseconds (ROS stamps are integers)."""
-    return int(round(1e9 / rate_hz))
-
-
-def ns_to_s(t_ns: int) -> float:
-    """Seconds from nanoseconds, computed the same way on every path (headless, nodes)."""
-    return t_ns / 1e9
 
 
 def lost_reason(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray,

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..stamps import ns_to_s
 from .metrics import PhaseSpan, RunSamples
 
-NS = 1_000_000_000
 GAP_PREFIX = "after_"  # see dualarm_sim.faults.schedule_messages
 LIMIT_KINDS = ("position", "velocity")  # see dualarm_sim.plant.LIMIT_KINDS
 
@@ -88,7 +88,7 @@ class RunAssembler:
         stamps = sorted(s for s in self.states if s in self.commands and s in self.internals)
         t_div = self.diverged_at_s
         if t_div is not None:
-            stamps = [s for s in stamps if s / NS < t_div - 1e-12]
+            stamps = [s for s in stamps if ns_to_s(s) < t_div - 1e-12]
         return stamps
 
     def samples(self) -> RunSamples:
@@ -115,7 +115,7 @@ class RunAssembler:
                      if true_accel is not None and nominal is not None else None)
         e_s = signal("e_s", self.internals)
         return RunSamples(
-            t_s=np.array([s / NS for s in stamps]),
+            t_s=np.array([ns_to_s(s) for s in stamps]),
             e_rad=q - q_d,
             e_s_rad=e_s if e_s is not None else np.full_like(q, np.nan),
             torque_nm=stack([self.commands[s] for s in stamps]),

@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 
 from .. import topics as tp
-from ..bag import NS_PER_S, BagContents, BagError, decode, read_bag
+from ..bag import BagContents, BagError, decode, read_bag
 from ..joint_io import JointNameError, joint_state_to_arrays
+from ..stamps import NS_PER_S
 from .assemble import RunAssembler
 from .metrics import PhaseSpan, RunSamples
 

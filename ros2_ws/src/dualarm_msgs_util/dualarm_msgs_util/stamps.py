@@ -1,0 +1,29 @@
+"""The graph's time base: integer nanoseconds, as ROS stamps are, and their conversions.
+
+One owner, so that every path (headless, nodes, bags, analysis) turns a stamp into
+seconds and a rate into a period the same way, to the bit.
+"""
+
+from __future__ import annotations
+
+NS_PER_S = 1_000_000_000
+
+
+def period_ns_of(rate_hz: float) -> int:
+    """The control period in integer nanoseconds (ROS stamps are integers)."""
+    return int(round(1e9 / rate_hz))
+
+
+def ns_to_s(t_ns: int) -> float:
+    """Seconds from nanoseconds, computed the same way on every path."""
+    return t_ns / 1e9
+
+
+def stamp_ns(stamp) -> int:
+    """Nanoseconds of a builtin_interfaces/Time (a header stamp, a clock)."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def set_stamp(stamp, t_ns: int) -> None:
+    """Write ``t_ns`` into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(int(t_ns), NS_PER_S)
