@@ -186,7 +186,7 @@ class MultiArmPlant:
         """Sub-steps for a step of `duration_s`: of about `substep_s`, finer while a joint is
         fast (MAX_SUBSTEP_ROTATION_RAD)."""
         n = max(1, int(round(duration_s / self.substep_s)))
-        speed = float(np.max(np.abs(self.dq_rad_s))) if self.dq_rad_s.size else 0.0
+        speed = float(np.abs(self.dq_rad_s).max()) if self.dq_rad_s.size else 0.0
         turn = duration_s * speed
         if turn > n * MAX_SUBSTEP_ROTATION_RAD:
             n = min(MAX_SUBSTEPS_PER_STEP, max(n, math.ceil(turn / MAX_SUBSTEP_ROTATION_RAD)))
@@ -225,42 +225,46 @@ class MultiArmPlant:
 
     def _rk4_steps(self, q: np.ndarray, v: np.ndarray, drive: np.ndarray, h: float,
                    n: int) -> tuple[np.ndarray, np.ndarray]:
-        """n RK4 sub-steps. The loop inlines `acceleration`: numpy call overhead, not ABA,
-        dominates here."""
+        """n RK4 sub-steps on the stacked state x = (q, v), so that every stage combination
+        is one numpy call for both halves (elementwise, the same arithmetic as on q and v
+        apart). The loop inlines `acceleration`: numpy call overhead, not ABA, dominates."""
         model, data, aba = self.model, self.data, pin.aba
         fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
         friction = self._has_friction
         wrenches = self._wrenches
         tanh, absolute, count_nonzero = np.tanh, np.abs, np.count_nonzero
-        limited, centre, half_range = self._limited, self._centre, self._half_range
-        vmax = self.velocity_limit_rad_s
+        limited = self._limited
+        nv = q.size
+        # |x - centre| > bound is the position test on q and the speed test on v at once.
+        centre = np.concatenate((self._centre, np.zeros(nv)))
+        bound = np.concatenate((self._half_range, self.velocity_limit_rad_s))
+        stages = np.empty((4, 2 * nv))  # the stages' derivatives (q', v'), one per row
 
-        def acc(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        def derivative(x: np.ndarray, row: np.ndarray) -> np.ndarray:
+            q, v = x[:nv], x[nv:]
             tau = drive - fv * v - fc * tanh(v * inv_eps) if friction else drive
             for frame_id, wrench in wrenches:
                 tau = tau + wrench @ pin.computeFrameJacobian(model, data, q, frame_id,
                                                               LOCAL_WORLD_ALIGNED)
-            return aba(model, data, q, v, tau)
+            row[:nv] = v
+            row[nv:] = aba(model, data, q, v, tau)
+            return row
 
         half = 0.5 * h
         sixth = h / 6.0
+        x = np.concatenate((q, v))
         for _ in range(n):
-            a1 = acc(q, v)
-            v2 = v + half * a1
-            a2 = acc(q + half * v, v2)
-            v3 = v + half * a2
-            a3 = acc(q + half * v2, v3)
-            v4 = v + h * a3
-            a4 = acc(q + h * v3, v4)
-            q = q + sixth * (v + 2.0 * (v2 + v3) + v4)
-            v = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-            # count_nonzero: the cheapest numpy test of "any" on six numbers.
-            if limited and (count_nonzero(absolute(q - centre) > half_range)
-                            or count_nonzero(absolute(v) > vmax) or self._one_sided):
-                q, v = self._enforce_limits(q, v)
+            k1 = derivative(x, stages[0])
+            k2 = derivative(x + half * k1, stages[1])
+            k3 = derivative(x + half * k2, stages[2])
+            k4 = derivative(x + h * k3, stages[3])
+            x = x + sixth * (k1 + 2.0 * (k2 + k3) + k4)
+            # count_nonzero: the cheapest numpy test of "any" on a few numbers.
+            if limited and (count_nonzero(absolute(x - centre) > bound) or self._one_sided):
+                x = np.concatenate(self._enforce_limits(x[:nv], x[nv:]))
             elif self._touching:
                 self._clear_at_limit()
-        return q, v
+        return x[:nv].copy(), x[nv:].copy()
 
     def _implicit_steps(self, q: np.ndarray, v: np.ndarray, drive: np.ndarray, h: float,
                         n: int) -> tuple[np.ndarray, np.ndarray]:
