@@ -278,8 +278,9 @@ class DirectionEstimator:
         on dtau with forgetting and a ridge towards "no change" (steps are left out;
         `weight` discounts samples where a neighbour's torque change leaks in)."""
         cfg = self.config
-        self.sxx = self.forget * self.sxx + weight * dtau * dtau
-        self.sxz = self.forget * self.sxz + weight * dtau * z
+        weighted = weight * dtau
+        self.sxx = self.forget * self.sxx + weighted * dtau
+        self.sxz = self.forget * self.sxz + weighted * z
         beta = self.sxz / (self.sxx + cfg.ridge_nm2)
         act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.event_len == 0)
         if not np.count_nonzero(act):  # the usual period: nothing to change

@@ -128,7 +128,7 @@ class SlidingModeLaw(ControlLaw):
         estimator's reaching rate, so that s decays in ~1/rate instead of ~M_jj/K_j."""
         if self.direction is None:
             return self.gains.k
-        return np.maximum(self.gains.k, self.direction.reaching_rate * np.diag(m))
+        return np.maximum(self.gains.k, self.direction.reaching_rate * m.diagonal())
 
     def direction_gain(self, sv_s: np.ndarray, tau0: np.ndarray) -> np.ndarray:
         """The gain multiplying tau0 this period: N(zeta) (paper) or the sign estimate."""
