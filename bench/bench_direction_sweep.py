@@ -34,10 +34,12 @@ PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller")
 #: Run in the other commit's tree: its sweep module if it has one, else its bench script
 #: (before issue 13 the sweep lived only there). Prints the robust summary as JSON.
 OLD_SWEEP = r"""
-import importlib.util, json, sys, time
+import importlib.util, json, os, sys, time
 import numpy as np
+import dualarm_sim
+assert dualarm_sim.__file__.startswith(os.getcwd()), dualarm_sim.__file__
 n, seed, jobs = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-try:
+if os.path.exists("ros2_ws/src/dualarm_controller/dualarm_controller/sweep.py"):
     from dualarm_controller import sweep as s
     config = s.load_sweep_config()
     cases = s.draw_cases(n, seed, config)
@@ -46,7 +48,7 @@ try:
     wall = time.perf_counter() - started
     out = s.summary(results, wall)
     out["longest_saturation_s"] = s.longest_saturation(results)
-except ImportError:
+else:
     spec = importlib.util.spec_from_file_location("bench_direction_sweep",
                                                   "bench/bench_direction_sweep.py")
     b = importlib.util.module_from_spec(spec)
@@ -134,10 +136,12 @@ def main() -> None:
             s["longest_saturation_s"] = sweep.longest_saturation(results)
             print(row(f"{law} {mode}", s), flush=True)
             if before is not None and law == "proposed" and mode == "robust":
-                same = all(before[k] == s[k] for k in s if k != "wall_time_s")
+                differ = {k: (before[k], s[k]) for k in s
+                          if k != "wall_time_s" and before[k] != s[k]}
                 print(f"\nwall time {before['wall_time_s']:.1f} s -> {s['wall_time_s']:.1f} s "
                       f"({before['wall_time_s'] / s['wall_time_s']:.2f}x); numbers "
-                      f"{'identical' if same else 'DIFFER'} to {args.against}'s\n")
+                      + (f"identical to {args.against}'s" if not differ else
+                         f"differ from {args.against}'s (before, now): {differ}") + "\n")
             if args.verbose:
                 print_failures(results)
 

@@ -471,7 +471,12 @@ def _cluster_results(tasks: list[tuple], client) -> Iterator[dict]:
 
     futures = client.map(run_task, tasks, pure=False)
     for future in as_completed(futures):
-        yield future.result()
+        try:
+            yield future.result()
+        except Exception as exc:  # raised on a worker: a missing package, a missing file
+            raise RuntimeError(f"--cluster: a worker failed ({type(exc).__name__}: "
+                               f"{str(exc).splitlines()[0] if str(exc) else ''}); every "
+                               "worker needs dualarm installed and the sweep's files") from exc
 
 
 def run_sweep(cases: Sequence[dict], laws: Sequence[str], config: SweepConfig,
@@ -504,11 +509,13 @@ def run_sweep(cases: Sequence[dict], laws: Sequence[str], config: SweepConfig,
                     progress(law, len(results), len(tasks))
             results.sort(key=lambda r: r["case"]["id"])
             out[law] = {"results": results, "wall_time_s": time.perf_counter() - started}
-        return out
-    finally:
         if pool is not None:
             pool.close()
             pool.join()
+        return out
+    finally:
+        if pool is not None:
+            pool.terminate()  # at once on Ctrl-C or an error; a no-op after join()
         if client is not None:
             client.close()
 
