@@ -483,7 +483,9 @@ def run_sweep(cases: Sequence[dict], laws: Sequence[str], config: SweepConfig,
               mode: str = "robust", jobs: int = 1, cluster: str | None = None,
               progress: Progress | None = None) -> dict[str, dict]:
     """Every case with every law, one law after the other (so each law has its own wall
-    time): {law: {"results": [...] in case order, "wall_time_s": s}}."""
+    time): {law: {"results": [...] in case order, "wall_time_s": s}}. With jobs > 1 a
+    script must call this under `if __name__ == "__main__":`: worker processes import
+    the main module, as with any multiprocessing start method but fork."""
     check_laws(laws)
     if mode not in DIRECTION_MODES:
         raise ValueError(f"unknown direction mode '{mode}' (known: "
