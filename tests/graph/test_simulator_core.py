@@ -3,15 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
 
-from dualarm_sim.faults import decode, encode, schedule_messages
+from dualarm_msgs_util.config import ConfigError
+from dualarm_sim.faults import (
+    MAX_SCHEDULE_MESSAGES,
+    FaultMessage,
+    decode,
+    encode,
+    schedule_messages,
+)
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.safe_action import SafeSettings
 from dualarm_sim.scenario import healthy_faults, load_timeline
-from dualarm_sim.simulator import CommandRejected, SimulatorCore
+from dualarm_sim.simulator import MAX_PENDING_FAULTS, CommandRejected, FaultRejected, SimulatorCore
 
 from ..conftest import CONFIG
 
@@ -248,3 +256,19 @@ def test_rejections_are_counted_by_kind_whatever_the_input(core):
     with pytest.raises(CommandRejected, match=r"\(\+94 more\)"):
         core.offer_command([f"ghost{j}" for j in range(100)], [0.0] * 100, 0)
     assert core.rejected == {"unknown joint": 101}
+
+
+
+def test_the_fault_schedule_is_bounded(core):
+    """A flood of valid fault messages with future onsets grew the schedule, and the cost
+    of every later message, without bound."""
+    for i in range(MAX_PENDING_FAULTS):
+        core.add_fault(FaultMessage(100.0 + i, core.faults, False, "manual"))
+    with pytest.raises(FaultRejected, match="already wait"):
+        core.add_fault(FaultMessage(5.0, core.faults, False, "manual"))
+
+
+def test_a_schedule_longer_than_the_limit_is_refused(core):
+    text = json.dumps({"onset_s": 1.0, "index": 0, "count": MAX_SCHEDULE_MESSAGES + 1})
+    with pytest.raises(ConfigError, match="at most"):
+        decode(text, core.faults, core.joint_names, core.arm_names)

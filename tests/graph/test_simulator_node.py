@@ -168,8 +168,13 @@ def test_hand_set_faults_of_one_request_all_reach_the_plant(executor, graph):
                                     Parameter("mass_scale.arm1", value=1.5)])
     assert spin_until(executor, future.done, 10.0)
     assert all(r.successful for r in future.result().results)
-    assert spin_until(executor, lambda: sum("fault 'manual' scheduled" in line
-                                            for line in probe.log) == 3, 10.0), probe.log
+
+    def all_three_pending() -> bool:
+        pending = sim.core.faults_before(sim.core.t_s)  # what the next period applies
+        return (pending.direction_gain[0] == -1.0 and pending.mass_scale[0] == 1.5
+                and pending.wrench_world[1, 2] == 10.0)
+
+    assert spin_until(executor, all_three_pending, 10.0), probe.log
     probe.send(JOINTS, [0.0] * 6, probe.states[-1][0])
     assert spin_until(executor, lambda: sim.core.t_ns == 10_000_000, 10.0)
     faults = sim.core.faults

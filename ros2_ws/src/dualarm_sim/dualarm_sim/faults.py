@@ -33,6 +33,9 @@ from dualarm_msgs_util.config import ConfigError, Fields
 from .scenario import FaultState, Timeline, apply_fault_fields, healthy_faults
 
 FIELD_KEYS = ("direction", "friction", "wrench", "mass_scale")
+#: The most messages a scenario schedule may have (each is remembered by its index, so a
+#: hostile "schedule" of endless indices would grow without bound).
+MAX_SCHEDULE_MESSAGES = 1000
 SOURCE = "/scenario/faults"
 
 
@@ -123,6 +126,9 @@ def decode(text: str, current: FaultState, joints: list[str], arms: list[str]) -
     if index is not None and not (isinstance(index, int) and isinstance(count, int)
                                   and 0 <= index < count):
         raise f.error("index", f"expected 0 <= index < count, got {index!r} / {count!r}")
+    if index is not None and count > MAX_SCHEDULE_MESSAGES:
+        raise f.error("count", f"a schedule of at most {MAX_SCHEDULE_MESSAGES} messages, "
+                               f"got {count}")
     return FaultMessage(onset, state, complete, str(f.raw("source", "manual")),
                         str(f.raw("phase", "")), index, count,
                         {k: data[k] for k in FIELD_KEYS if k in data})

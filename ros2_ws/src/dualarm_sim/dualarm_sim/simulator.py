@@ -29,6 +29,7 @@ the truth. Without the block both are exact, as before.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 from collections import Counter
 from dataclasses import dataclass
@@ -49,6 +50,13 @@ from .study import ns_to_s
 DEFAULT_MAX_COMMAND_AGE_S = 0.05
 #: A refusal lists at most this many joint names (a command may name thousands).
 MAX_LISTED_NAMES = 6
+#: Fault messages waiting for their onset, at most: a flood of valid messages with future
+#: onsets grew the schedule (and the cost of each new message) without bound.
+MAX_PENDING_FAULTS = 1000
+
+
+class FaultRejected(ValueError):
+    """A valid fault message the simulator cannot take (its schedule is full)."""
 
 
 class CommandRejected(ValueError):
@@ -204,14 +212,20 @@ class SimulatorCore:
         self.command_stamp_ns = None
 
     def add_fault(self, message: FaultMessage) -> None:
-        """Schedule a fault message; a message whose onset has passed applies at the next step."""
+        """Schedule a fault message; a message whose onset has passed applies at the next step.
+
+        Raises:
+            FaultRejected: MAX_PENDING_FAULTS messages are already waiting for their onset.
+        """
+        if message.index is not None and message.index in self._schedule_seen:
+            return  # a re-sent schedule (late joiner, replay): already known
+        if len(self._schedule) >= MAX_PENDING_FAULTS:
+            raise FaultRejected(f"{len(self._schedule)} fault messages already wait for their "
+                                f"onset (at most {MAX_PENDING_FAULTS})")
         if message.index is not None:
             self.schedule_expected = message.count
-            if message.index in self._schedule_seen:
-                return  # a re-sent schedule (late joiner, replay): already known
             self._schedule_seen.add(message.index)
-        self._schedule.append(message)
-        self._schedule.sort(key=lambda m: m.onset_s)
+        bisect.insort(self._schedule, message, key=lambda m: m.onset_s)
 
     def faults_before(self, onset_s: float) -> FaultState:
         """The fault state a message with this onset will follow: that of the last pending

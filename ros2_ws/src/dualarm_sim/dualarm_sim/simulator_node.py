@@ -60,9 +60,11 @@ from .safe_action import (
     HOLD_KP_NM_RAD,
     SAFE_ACTIONS,
     SafeSettings,
+    check_hold_stability,
+    smallest_joint_inertia_kgm2,
 )
 from .scenario import apply_fault_fields, load_timeline
-from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, SimulatorCore
+from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, FaultRejected, SimulatorCore
 from .study import period_ns_of
 
 MODES = ("lockstep", "realtime")
@@ -161,6 +163,12 @@ class SimulatorNode(Node):
             timeline = load_timeline(p["scenario_file"], arms.joint_names,
                                      description.arm_names)
             q0 = timeline.reference.evaluate(0.0)[0]
+        # The hold gains act once per period: refuse a rate they cannot hold the plant at.
+        self._hold_inertia_kgm2 = smallest_joint_inertia_kgm2(arms, q0)
+        try:
+            check_hold_stability(safe, p["rate_hz"], self._hold_inertia_kgm2)
+        except ValueError as exc:
+            raise NodeConfigError(f"simulator: {exc}") from None
         self.lockstep = p["mode"] == "lockstep"
         # The safe action holds with the nominal robot's gravity, as a real drive would.
         self.core = SimulatorCore(MultiArmPlant(arms, p["substep_s"]), period_ns_of(p["rate_hz"]),
@@ -255,8 +263,9 @@ class SimulatorNode(Node):
         return None if self.lockstep else int(round(self.params["max_command_age_s"] * NS_PER_S))
 
     def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Refuse a non-finite tunable value or an unknown safe action (rclpy already
-        checked type, range, read-only)."""
+        """Refuse a non-finite tunable value, an unknown safe action, or a change that
+        would leave a `hold` unstable at rate_hz (rclpy already checked type, range,
+        read-only)."""
         for param in params:
             if param.name in _TUNABLE and not math.isfinite(param.value):
                 return SetParametersResult(successful=False,
@@ -267,6 +276,17 @@ class SimulatorNode(Node):
                                            reason=f"safe_action must be one of "
                                                   f"{', '.join(SAFE_ACTIONS)}, got "
                                                   f"{param.value!r}")
+        safe_names = {f.name for f in dataclasses.fields(SafeSettings)}
+        if any(param.name in safe_names for param in params):
+            # All the changes together: raising Kp and Kd at once may be stable.
+            wanted = {name: self.params[name] for name in safe_names}
+            wanted.update({param.name: param.value for param in params
+                           if param.name in safe_names})
+            try:
+                check_hold_stability(SafeSettings(**wanted), self.params["rate_hz"],
+                                     self._hold_inertia_kgm2)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
@@ -328,9 +348,16 @@ class SimulatorNode(Node):
         except ConfigError as exc:
             self._note("rejected fault message", f"rejected fault message: {exc}")
             return
-        core.add_fault(fault)
-        self.get_logger().info(
-            f"fault '{fault.phase or fault.source}' scheduled at t = {fault.onset_s:g} s")
+        try:
+            core.add_fault(fault)
+        except FaultRejected as exc:
+            self._note("fault schedule full", f"rejected fault message: {exc}")
+            return
+        line = f"fault '{fault.phase or fault.source}' scheduled at t = {fault.onset_s:g} s"
+        if fault.index is not None:  # a scenario's schedule: one line per phase, once each
+            self.get_logger().info(line)
+        else:
+            self._note(f"fault scheduled ({fault.source})", line, severity="info")
 
     def _after_pending(self, fault: FaultMessage) -> FaultMessage:
         """A partial message builds on the state in force at its onset: the last message
