@@ -17,6 +17,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.config import (
+    DEFAULT_CONTROLLER_FILE,
+    DEFAULT_DESCRIPTION_FILE,
+    DEFAULT_SCENARIO_FILE,
+)
 from dualarm_msgs_util.joint_io import (
     JointNameError,
     arrays_to_joint_state,
@@ -45,13 +50,13 @@ class ControllerNode(Node):
                                 "('' : its default)", read_only=True),
             "direction_mode": declare(self, "direction_mode", "", "robust | paper "
                                       "('' : the controller file's)", read_only=True),
-            "controller_file": declare(self, "controller_file", "config/controller.yaml",
+            "controller_file": declare(self, "controller_file", DEFAULT_CONTROLLER_FILE,
                                        "controller parameters: law, rate, gain sets",
                                        read_only=True),
-            "description_file": declare(self, "description_file", "config/dualarm.yaml",
+            "description_file": declare(self, "description_file", DEFAULT_DESCRIPTION_FILE,
                                         "dual-arm description (the nominal model)",
                                         read_only=True),
-            "scenario_file": declare(self, "scenario_file", "config/study_paper.yaml",
+            "scenario_file": declare(self, "scenario_file", DEFAULT_SCENARIO_FILE,
                                      "scenario file: the reference trajectory", read_only=True),
             "publish_ros2_control": declare(self, "publish_ros2_control", True,
                                             "also publish /<arm>_effort_controller/commands",

@@ -20,7 +20,7 @@ from dualarm_msgs_util.analysis.figures import write_figures
 from dualarm_msgs_util.analysis.metrics import PhaseSpan, RunSamples, run_metrics
 from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 from dualarm_msgs_util.analysis.report import markdown_report
-from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, DEFAULT_SCENARIO_FILE, resolve_path
 from dualarm_sim.model import Description, build_model, load_description
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from dualarm_sim.scenario import Timeline, load_timeline
@@ -28,10 +28,6 @@ from dualarm_sim.study import DivergenceLimits, StudyLog, run_study
 
 from .gains import ControllerConfig, load_controller_config
 from .laws import LAWS, make_law
-
-DEFAULT_SCENARIO = "config/study_paper.yaml"
-DEFAULT_DESCRIPTION = "config/dualarm.yaml"
-DEFAULT_CONTROLLER = "config/controller.yaml"
 
 
 @dataclass(frozen=True)
@@ -43,9 +39,9 @@ class StudySetup:
 
 def load_setup(scenario: str | os.PathLike[str] | None = None,
                description: str | os.PathLike[str] | None = None) -> StudySetup:
-    desc = load_description(description or DEFAULT_DESCRIPTION)
+    desc = load_description(description or DEFAULT_DESCRIPTION_FILE)
     nominal = build_model(desc)
-    path = resolve_path(scenario or DEFAULT_SCENARIO)
+    path = resolve_path(scenario or DEFAULT_SCENARIO_FILE)
     timeline = load_timeline(path, nominal.joint_names, desc.arm_names)
     return StudySetup(desc, timeline, path)
 

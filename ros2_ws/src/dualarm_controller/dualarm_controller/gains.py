@@ -7,7 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, per_joint, resolve_path
+from dualarm_msgs_util.config import (
+    DEFAULT_CONTROLLER_FILE,
+    ConfigError,
+    Fields,
+    node_parameters,
+    per_joint,
+    resolve_path,
+)
 
 from .direction import DIRECTION_MODES, DirectionConfig
 
@@ -76,7 +83,7 @@ def load_controller_config(
     direction_mode: str | None = None,
 ) -> ControllerConfig:
     """Read the `controller` node's parameters; the keyword arguments override the file."""
-    path = resolve_path(path or "config/controller.yaml")
+    path = resolve_path(path or DEFAULT_CONTROLLER_FILE)
     params = node_parameters(path, "controller")
     if direction_mode:
         params["direction_mode"] = direction_mode

@@ -41,7 +41,14 @@ from dualarm_msgs_util.analysis.metrics import (
     longest_saturation_s,
 )
 from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
-from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, resolve_path
+from dualarm_msgs_util.config import (
+    DEFAULT_CONTROLLER_FILE,
+    DEFAULT_DESCRIPTION_FILE,
+    ConfigError,
+    Fields,
+    node_parameters,
+    resolve_path,
+)
 from dualarm_sim.model import Description, build_model, load_description
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import (
@@ -153,8 +160,8 @@ def sweep_config_from_parameters(params: dict[str, Any], source: str) -> SweepCo
     friction = f.sub("friction", required=True).data
     return SweepConfig(
         duration_s=duration,
-        description_file=f.string("description_file", "config/dualarm.yaml"),
-        controller_file=f.string("controller_file", "config/controller.yaml"),
+        description_file=f.string("description_file", DEFAULT_DESCRIPTION_FILE),
+        controller_file=f.string("controller_file", DEFAULT_CONTROLLER_FILE),
         reference=dict(f.sub("reference", required=True).data),
         friction=dict(friction),
         kind_choices=kinds,

@@ -71,6 +71,12 @@ def share_root() -> Path:
     raise ConfigError(SHARE_ENV, "", "cannot find the dualarm share folder; set DUALARM_SHARE")
 
 
+#: The files a run uses unless told otherwise (relative to the share folder): one owner.
+DEFAULT_DESCRIPTION_FILE = "config/dualarm.yaml"
+DEFAULT_SCENARIO_FILE = "config/study_paper.yaml"
+DEFAULT_CONTROLLER_FILE = "config/controller.yaml"
+
+
 def resolve_path(path: str | os.PathLike[str], base: Path | None = None) -> Path:
     """An absolute path as given; a relative one against `base`, else the working
     directory when it exists there, else the share root."""

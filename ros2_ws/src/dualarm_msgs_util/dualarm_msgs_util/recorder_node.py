@@ -26,7 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
 from .bag import DEFAULT_STORAGE, STORAGES, Recorder, topic_spec
-from .config import ConfigError, node_parameters, resolve_path
+from .config import DEFAULT_DESCRIPTION_FILE, ConfigError, node_parameters, resolve_path
 from .node_main import (
     ignore_stop_signals,
     init_rclpy,
@@ -36,7 +36,6 @@ from .node_main import (
 )
 
 NODE_NAME = "recorder"
-DEFAULT_DESCRIPTION = "config/dualarm.yaml"
 #: The longest the loop waits for a sample before it looks at the stop flag again (s).
 SPIN_S = 0.1
 #: After a stop: the most time spent taking what the readers already hold (s; the
@@ -52,7 +51,7 @@ SOURCE_STAMP = "source_timestamp"
 def description_arms(path: str | os.PathLike[str] | None) -> list[str]:
     """Arm names of the description (for the ros2_control topics); [] if there is none."""
     try:
-        params = node_parameters(resolve_path(path or DEFAULT_DESCRIPTION), NODE_NAME)
+        params = node_parameters(resolve_path(path or DEFAULT_DESCRIPTION_FILE), NODE_NAME)
     except ConfigError:
         if path is not None:
             raise
@@ -78,7 +77,7 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S seconds of wall time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--description", help="dual-arm description naming the arms "
-                                               f"(default {DEFAULT_DESCRIPTION})")
+                                               f"(default {DEFAULT_DESCRIPTION_FILE})")
 
 
 def _drain(node: Node, stop_ns: int, limit_s: float = DRAIN_LIMIT_S) -> None:

@@ -16,7 +16,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from dualarm_msgs_util.config import ConfigError, Fields, node_parameters, resolve_path
+from dualarm_msgs_util.config import (
+    DEFAULT_DESCRIPTION_FILE,
+    ConfigError,
+    Fields,
+    node_parameters,
+    resolve_path,
+)
 
 from .sensors import SensorConfig, sensors_from_fields
 
@@ -88,7 +94,7 @@ class Description:
 
 def load_description(path: str | os.PathLike[str] | None = None) -> Description:
     """Read the `description` parameters of a ROS 2 parameter file (default config/dualarm.yaml)."""
-    path = resolve_path(path or "config/dualarm.yaml")
+    path = resolve_path(path or DEFAULT_DESCRIPTION_FILE)
     params = node_parameters(path, "simulator")
     return description_from_parameters(params.get("description"), str(path))
 

@@ -33,7 +33,12 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import ConfigError, Fields
+from dualarm_msgs_util.config import (
+    DEFAULT_DESCRIPTION_FILE,
+    DEFAULT_SCENARIO_FILE,
+    ConfigError,
+    Fields,
+)
 from dualarm_msgs_util.node_main import run_node
 from dualarm_msgs_util.parameters import declare
 from dualarm_msgs_util.stamps import NS_PER_S
@@ -113,9 +118,9 @@ class ScenarioNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("scenario", **kwargs)
-        scenario_file = declare(self, "scenario_file", "config/study_paper.yaml",
+        scenario_file = declare(self, "scenario_file", DEFAULT_SCENARIO_FILE,
                                 "scenario file: reference and fault phases", read_only=True)
-        description_file = declare(self, "description_file", "config/dualarm.yaml",
+        description_file = declare(self, "description_file", DEFAULT_DESCRIPTION_FILE,
                                    "dual-arm description (joint and arm names)",
                                    read_only=True)
         description = load_description(description_file)
