@@ -15,11 +15,15 @@ Policies (parameter `safe_action`):
 - ``zero``: no torque at all.
 
 The caller saturates to the effort limits. The gains act once per control period
-(zero-order hold): the defaults are stable at 100 Hz for the arms of
-config/dualarm.yaml with link masses from x0.5 to x2 (effective joint inertia down
-to 0.1 kg*m^2; Kd * T / m must stay well below 2). A reversed actuator (a
-direction fault) turns any position feedback into positive feedback: no policy that
-does not know the fault can hold such a joint.
+(zero-order hold), so they are stable only for a fast enough rate:
+`hold_spectral_radius` gives the sampled loop's spectral radius on the lightest joint
+mode (`smallest_joint_inertia_kgm2`) and `check_hold_stability` refuses a radius of
+HOLD_RADIUS_LIMIT or more. The defaults give 0.53 at 100 Hz on the arms of
+config/dualarm.yaml (0.56 on config/dualarm_ur5.yaml; lightest mode 0.11 kg*m^2, mostly
+rotor inertia, so link masses x0.5 to x2 hardly move it); at 20 Hz and below (radius
+6.9 at 20 Hz, 25 at 10 Hz) they are unstable.
+A reversed actuator (a direction fault) turns any position feedback into positive
+feedback: no policy that does not know the fault can hold such a joint.
 """
 
 from __future__ import annotations
@@ -36,14 +40,25 @@ SAFE_ACTIONS = ("hold", "brake", "zero")
 DEFAULT_SAFE_ACTION = "hold"
 #: Hold stiffness: 1.7 N*m of arm2's mass error (x1.2) leaves 0.25 deg, 14 N*m 2 deg.
 HOLD_KP_NM_RAD = 400.0
-#: Hold damping: Kd * T / m = 1.0 at 100 Hz on the lightest joint (0.1 kg*m^2); the
-#: closed loop's spectral radius is <= 0.96 there (<= 0.996 for config/dualarm_ur5.yaml).
+#: Hold damping: Kd * T / m = 0.90 at 100 Hz on the lightest joint mode (0.111 kg*m^2);
+#: the sampled loop's spectral radius is 0.53 there. (Heavy modes, up to 5.6 kg*m^2 on
+#: config/dualarm_ur5.yaml, settle slowly, radius up to 0.993, but are far from unstable.)
 HOLD_KD_NM_S_RAD = 10.0
 #: Quick-stop deceleration of the set-point: from 1 rad/s the arm stops in 0.05 s,
 #: 1.4 deg further; from the URDF's 10 rad/s limit, in 0.5 s (about 6 N*m per joint).
 HOLD_DECEL_RAD_S2 = 20.0
 #: Brake policy: tau = -D dq (what the simulator did before `hold` existed).
 BRAKE_DAMPING_NM_S_RAD = 5.0
+#: The hold is refused when its sampled loop's spectral radius on the lightest joint mode
+#: reaches this: the error must shrink by at least 1 % per period. Closer to 1 the loop is
+#: either near the edge of instability (an inertia a little below the bound, or the
+#: coupling and friction the scalar model leaves out, could tip it) or too soft to hold
+#: anything (Kp -> 0 gives radius 1).
+HOLD_RADIUS_LIMIT = 0.99
+#: Random poses (besides the start pose) at which the lightest joint mode is looked for.
+INERTIA_SAMPLE_POSES = 8
+#: Their seed: the bound, hence the start-up verdict, is deterministic.
+INERTIA_SAMPLE_SEED = 17
 
 
 @dataclass(frozen=True)
@@ -77,6 +92,79 @@ class SafeSettings:
         if self.safe_action == "brake":
             return f"brake: damping {self.safe_damping_nm_s_rad:g} N*m*s/rad"
         return "zero torque"
+
+
+def hold_spectral_radius(kp_nm_rad: float, kd_nm_s_rad: float, period_s: float,
+                         inertia_kgm2: float) -> float:
+    """Spectral radius of the hold PD sampled every `period_s` on one joint mode of
+    inertia `inertia_kgm2`: m e'' = u, u = -Kp e_k - Kd de_k held over the period.
+
+    With gravity compensated, the linearised arm M(q) e'' = u with scalar gains splits
+    exactly into such modes, one per eigenvalue of M (Coriolis terms are second order).
+    Between samples a mode is a double integrator under constant torque, so the exact
+    zero-order-hold discretisation is closed form (no matrix exponential): with
+    a = Kp T^2 / m and b = Kd T / m,
+        e_k+1 = (1 - a/2) e_k + T (1 - b/2) de_k,   de_k+1 = -(a/T) e_k + (1 - b) de_k.
+    Its trace is 2 - a/2 - b and its determinant 1 - b + a/2; Jury's test gives: stable
+    if and only if Kp > 0, Kp T < 2 Kd and Kd T < 2 m. The first two do not depend on m
+    and the last holds for every m above a bound, so the lightest mode decides stability.
+    """
+    for name, value in (("kp_nm_rad", kp_nm_rad), ("kd_nm_s_rad", kd_nm_s_rad)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    for name, value in (("period_s", period_s), ("inertia_kgm2", inertia_kgm2)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} must be finite and > 0, got {value}")
+    t, m = float(period_s), float(inertia_kgm2)
+    a = kp_nm_rad * t * t / m
+    b = kd_nm_s_rad * t / m
+    transition = np.array([[1.0 - 0.5 * a, t * (1.0 - 0.5 * b)],
+                           [-a / t, 1.0 - b]])
+    return float(np.max(np.abs(np.linalg.eigvals(transition))))
+
+
+def smallest_joint_inertia_kgm2(arms: MultiArmModel, q0_rad: np.ndarray) -> float:
+    """Lower bound of the lightest joint mode: the smallest eigenvalue of the mass matrix
+    M(q) (rotor inertia included) over the start pose and INERTIA_SAMPLE_POSES seeded
+    random poses within the joint ranges.
+
+    Eigenvalues, not M's diagonal: the modes of `hold_spectral_radius` are M's
+    eigenvectors, and the smallest eigenvalue is at most every diagonal entry, so a
+    per-joint bound would overstate the lightest mode's inertia, the unsafe direction.
+    Pass the plant's model (its true masses): it is the plant the hold must stabilise. A
+    later mass-scale fault cannot take the bound below the smallest rotor inertia (M is
+    the link part, positive semi-definite, plus the rotor diagonal).
+    """
+    model, data = arms.model, arms.model.createData()
+    rng = np.random.default_rng(INERTIA_SAMPLE_SEED)
+    lower = np.maximum(arms.position_lower_rad, -np.pi)
+    upper = np.minimum(arms.position_upper_rad, np.pi)
+    poses = [np.asarray(q0_rad, dtype=float)] + [rng.uniform(lower, upper)
+                                                 for _ in range(INERTIA_SAMPLE_POSES)]
+    smallest = math.inf
+    for q in poses:
+        m = pin.crba(model, data, q)
+        m = np.triu(m) + np.triu(m, 1).T  # crba fills the upper triangle only
+        smallest = min(smallest, float(np.linalg.eigvalsh(m)[0]))
+    return smallest
+
+
+def check_hold_stability(settings: SafeSettings, rate_hz: float,
+                         inertia_kgm2: float) -> float:
+    """The hold's spectral radius on the lightest mode; ValueError (one line naming the
+    gains, the rate and the radius) when a `hold` policy reaches HOLD_RADIUS_LIMIT.
+    Other policies pass: their hold gains are not in force."""
+    radius = hold_spectral_radius(settings.hold_kp_nm_rad, settings.hold_kd_nm_s_rad,
+                                  1.0 / rate_hz, inertia_kgm2)
+    if settings.safe_action == "hold" and not radius < HOLD_RADIUS_LIMIT:
+        raise ValueError(
+            f"safe_action hold with hold_kp_nm_rad = {settings.hold_kp_nm_rad:g} and "
+            f"hold_kd_nm_s_rad = {settings.hold_kd_nm_s_rad:g} at rate_hz = {rate_hz:g} has "
+            f"spectral radius {radius:.3g} (must be < {HOLD_RADIUS_LIMIT:g}) on the lightest "
+            f"joint mode ({inertia_kgm2:.3g} kg*m^2): it needs hold_kp_nm_rad / rate_hz < "
+            f"2 * hold_kd_nm_s_rad and hold_kd_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}; "
+            "lower the gains or raise rate_hz")
+    return radius
 
 
 class SafeAction:
