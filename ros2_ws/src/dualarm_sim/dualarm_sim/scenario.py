@@ -47,12 +47,6 @@ class FaultState:
     wrench_world: np.ndarray              # (K, 6): force N, torque N*m at each tool frame
     mass_scale: np.ndarray                # (K,) plant mass/inertia factor per arm
 
-    def same_as(self, other: FaultState) -> bool:
-        return all(
-            np.array_equal(getattr(self, k), getattr(other, k), equal_nan=True)
-            for k in self.__dataclass_fields__
-        )
-
 
 @dataclass(frozen=True)
 class Phase:
