@@ -100,7 +100,8 @@ def _stamp_ns(msg: JointState) -> int:
 
 
 class StudyCollector:
-    """A node that watches the graph, feeds a RunAssembler and declares divergence."""
+    """A node that watches the graph, feeds a RunAssembler and declares divergence; the run
+    ends at the scenario's end, at a divergence or at the simulator's plant fault."""
 
     def __init__(self, config: GraphStudyConfig,
                  limits: DivergenceLimits | None = None) -> None:
@@ -148,7 +149,7 @@ class StudyCollector:
         self.last_progress_wall = time.monotonic()
         if self.first_state_wall is None:
             self.first_state_wall = self.last_progress_wall
-        if self.assembler.diverged_at_s is None:
+        if self.assembler.stopped_at_s is None:  # the headless study stops testing there
             q_d = self.timeline.reference.evaluate(ns_to_s(stamp))[0]
             reason = lost_reason(q, dq, q_d, self.limits)
             if reason is not None:
@@ -195,11 +196,22 @@ class StudyCollector:
         return ns_to_s(max(self.last_stamp_ns, 0))
 
     def finished(self) -> bool:
-        if self.assembler.diverged_at_s is not None:
-            t_div = int(round(self.assembler.diverged_at_s * NS_PER_S))
-            before = [s for s in self.assembler.states if s < t_div]
-            return all(self._parts.get(s, 0) >= SAMPLE_PARTS for s in before)
+        """The whole run is in: every sample up to the scenario's end, or up to where it
+        stopped (a divergence or a plant fault ends it as in the headless study)."""
+        stop_s = self.assembler.stopped_at_s
+        if stop_s is not None:
+            # Every period before the stop, counted from the stamps the simulator uses: a
+            # plant fault comes on another topic than the states, possibly ahead of them.
+            before = -(-int(round(stop_s * NS_PER_S)) // self.period_ns)
+            return (all(self._parts.get(k * self.period_ns, 0) >= SAMPLE_PARTS
+                        for k in range(before)) and self.schedule_complete())
         return self.complete >= self.expected and self.schedule_complete()
+
+    @property
+    def end_s(self) -> float:
+        """Sim time the run ends at: the scenario's end or where it stopped."""
+        stop_s = self.assembler.stopped_at_s
+        return self.timeline.duration_s if stop_s is None else stop_s
 
     def schedule_complete(self) -> bool:
         """Every message of the scenario's fault schedule has arrived (phases need it)."""
@@ -231,8 +243,7 @@ def _spin_collector(wait: Callable[[], None], collector: StudyCollector,
             last_report = collector.sim_time_s
             progress(collector.sim_time_s)
     if progress is not None:
-        progress(collector.timeline.duration_s if collector.assembler.diverged_at_s is None
-                 else collector.assembler.diverged_at_s)
+        progress(collector.end_s)
 
 
 def _start_recorder(bag_dir: Path | None):

@@ -17,6 +17,8 @@ from .metrics import PhaseSpan, RunSamples
 
 GAP_PREFIX = "after_"  # see dualarm_sim.faults.schedule_messages
 LIMIT_KINDS = ("position", "velocity")  # see dualarm_sim.plant.LIMIT_KINDS
+#: Event times are stamps in seconds: equal within this (s), far below a control period.
+STAMP_TOLERANCE_S = 1e-12
 
 
 @dataclass
@@ -50,45 +52,70 @@ class RunAssembler:
     def add_event(self, text: str) -> None:
         self.events.append(json.loads(text))
 
+    def _first(self, *names: str) -> dict | None:
+        """The earliest event of these kinds (by sim time, then by arrival)."""
+        found = [e for e in self.events if e.get("event") in names]
+        return min(found, key=lambda e: float(e["t_s"])) if found else None
+
+    def _stop(self) -> tuple[dict | None, dict | None]:
+        """(the law's stop, the plant's fault) as the headless study ends a run: whichever
+        comes first ends it and the other never happened. A plant fault at t ends the step
+        before t, so a divergence declared at t itself (on the kept state) does not count."""
+        law = self._first("diverged", "controller_failure")
+        plant = self._first("plant_fault")
+        if law is not None and plant is not None:
+            if float(plant["t_s"]) <= float(law["t_s"]):
+                return None, plant
+            return law, None
+        return law, plant
+
     @property
     def diverged_at_s(self) -> float | None:
-        times = [float(e["t_s"]) for e in self.events
-                 if e.get("event") in ("diverged", "controller_failure")]
-        return min(times) if times else None
+        law, _ = self._stop()
+        return None if law is None else float(law["t_s"])
 
     @property
     def divergence_reason(self) -> str | None:
-        t = self.diverged_at_s
-        for e in self.events:
-            if t is not None and float(e.get("t_s", -1.0)) == t:
-                return str(e.get("reason", e.get("event")))
-        return None
+        law, _ = self._stop()
+        return None if law is None else str(law.get("reason", law.get("event")))
 
     @property
     def plant_fault(self) -> dict | None:
-        """The simulator's first "plant_fault" event ({"t_s", "reason"}), if any."""
-        for e in self.events:
-            if e.get("event") == "plant_fault":
-                return {"t_s": float(e["t_s"]), "reason": str(e.get("reason", ""))}
-        return None
+        """The simulator's earliest "plant_fault" event ({"t_s", "reason"}) unless the law
+        stopped the run before it."""
+        _, plant = self._stop()
+        if plant is None:
+            return None
+        return {"t_s": float(plant["t_s"]), "reason": str(plant.get("reason", ""))}
+
+    @property
+    def stopped_at_s(self) -> float | None:
+        """When the run ended before the scenario's end (divergence or plant fault), else None."""
+        law, plant = self._stop()
+        stop = law or plant
+        return None if stop is None else float(stop["t_s"])
 
     @property
     def joint_limit_hits(self) -> dict[str, dict[str, int]]:
         """Hits per kind and joint, from the simulator's "joint_limit" events (each carries
         the count so far; a joint's later hits are reported at most once a second)."""
         out = {kind: {j: 0 for j in self.joint_names} for kind in LIMIT_KINDS}
+        stop = self.stopped_at_s
         for e in self.events:
             kind, joint = e.get("kind"), e.get("joint")
+            if stop is not None and float(e.get("t_s", 0.0)) > stop + STAMP_TOLERANCE_S:
+                continue  # after the run's end: the headless study never took that step
             if e.get("event") == "joint_limit" and kind in out and joint in out[kind]:
                 out[kind][joint] = max(out[kind][joint], int(e.get("count", 1)))
         return out
 
     def complete_stamps(self) -> list[int]:
-        """Stamps with a state, its command and the controller's internals, before divergence."""
+        """Stamps with a state, its command and the controller's internals, before the run
+        stopped (divergence or plant fault)."""
         stamps = sorted(s for s in self.states if s in self.commands and s in self.internals)
-        t_div = self.diverged_at_s
-        if t_div is not None:
-            stamps = [s for s in stamps if ns_to_s(s) < t_div - 1e-12]
+        t_stop = self.stopped_at_s
+        if t_stop is not None:
+            stamps = [s for s in stamps if ns_to_s(s) < t_stop - STAMP_TOLERANCE_S]
         return stamps
 
     def samples(self) -> RunSamples:
