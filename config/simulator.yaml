@@ -18,10 +18,11 @@ simulator:
     #   brake - damping only, tau = -safe_damping_nm_s_rad * dq (gravity pulls the arm down)
     #   zero  - no torque
     # The hold gains act once per period (rate_hz): the node refuses, at start-up and at
-    # run time, a hold whose sampled loop has spectral radius >= 0.99 on the lightest
-    # joint mode; that needs hold_kp_nm_rad / rate_hz < 2 * hold_kd_nm_s_rad and
-    # hold_kd_nm_s_rad / rate_hz < 2 * 0.11 kg*m^2 here. These defaults: radius 0.53 at
-    # 100 Hz, unstable at 20 Hz and below.
+    # run time, a hold whose sampled loop on the lightest joint mode is unstable or
+    # decays slower than 1/s (spectral radius >= 0.99 at 100 Hz); stability needs
+    # hold_kp_nm_rad / rate_hz < 2 * hold_kd_nm_s_rad and hold_kd_nm_s_rad / rate_hz
+    # < 2 * 0.11 kg*m^2 here. These defaults: radius 0.53 at 100 Hz, unstable at 20 Hz
+    # and below.
     safe_action: hold
     hold_kp_nm_rad: 400.0        # N*m/rad; 1.7 N*m of model error leaves 0.25 deg
     hold_kd_nm_s_rad: 10.0       # N*m*s/rad

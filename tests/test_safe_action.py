@@ -14,9 +14,9 @@ from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.safe_action import (
     HOLD_KD_NM_S_RAD,
     HOLD_KP_NM_RAD,
-    HOLD_RADIUS_LIMIT,
     SafeSettings,
     check_hold_stability,
+    hold_radius_limit,
     hold_spectral_radius,
     smallest_joint_inertia_kgm2,
 )
@@ -48,6 +48,12 @@ def sampled_radius(kp: float, kd: float, period_s: float, m: float) -> float:
 def test_the_closed_form_matches_a_sub_stepped_period(kp, kd, period_s, m):
     assert hold_spectral_radius(kp, kd, period_s, m) == pytest.approx(
         sampled_radius(kp, kd, period_s, m), rel=1e-6)
+
+
+def test_the_limit_is_a_decay_rate_in_time():
+    assert hold_radius_limit(100.0) == pytest.approx(0.99, abs=1e-4)
+    assert hold_radius_limit(10.0) == pytest.approx(math.exp(-0.1))
+    assert hold_radius_limit(100.0) ** 100 == pytest.approx(hold_radius_limit(1000.0) ** 1000)
 
 
 def test_known_cases():
@@ -88,8 +94,14 @@ def test_the_defaults_hold_at_100_hz_and_not_at_10_hz(plant_arms):
     line = str(refused.value)
     assert "\n" not in line
     for name in ("hold_kp_nm_rad = 400", "hold_kd_nm_s_rad = 10", "rate_hz = 10",
-                 "spectral radius 2", f"< {HOLD_RADIUS_LIMIT:g}"):
+                 "spectral radius 2", "must be < 0.9048"):
         assert name in line, line
+    # A fast rate shrinks the error little per period but quickly per second: accepted.
+    assert 0.99 < check_hold_stability(SafeSettings(), 10_000.0, m) < hold_radius_limit(
+        10_000.0)
+    # Gains too soft to hold: a position error decays slower than 1/s.
+    with pytest.raises(ValueError, match="hold_kp_nm_rad = 0.01"):
+        check_hold_stability(SafeSettings(hold_kp_nm_rad=0.01), 100.0, m)
     # Only a hold uses the gains: brake and zero are never refused for them.
     assert check_hold_stability(SafeSettings(safe_action="brake"), 10.0, m) > 1.0
 

@@ -18,10 +18,10 @@ The caller saturates to the effort limits. The gains act once per control period
 (zero-order hold), so they are stable only for a fast enough rate:
 `hold_spectral_radius` gives the sampled loop's spectral radius on the lightest joint
 mode (`smallest_joint_inertia_kgm2`) and `check_hold_stability` refuses a radius of
-HOLD_RADIUS_LIMIT or more. The defaults give 0.53 at 100 Hz on the arms of
-config/dualarm.yaml (0.56 on config/dualarm_ur5.yaml; lightest mode 0.11 kg*m^2, mostly
-rotor inertia, so link masses x0.5 to x2 hardly move it); at 20 Hz and below (radius
-6.9 at 20 Hz, 25 at 10 Hz) they are unstable.
+`hold_radius_limit(rate_hz)` (0.99 at 100 Hz) or more. The defaults give 0.53 at 100 Hz
+on the arms of config/dualarm.yaml (0.56 on config/dualarm_ur5.yaml; lightest mode
+0.11 kg*m^2, mostly rotor inertia, so link masses x0.5 to x2 hardly move it); at 20 Hz
+and below (radius 6.9 at 20 Hz, 25 at 10 Hz) they are unstable.
 A reversed actuator (a direction fault) turns any position feedback into positive
 feedback: no policy that does not know the fault can hold such a joint.
 """
@@ -49,12 +49,13 @@ HOLD_KD_NM_S_RAD = 10.0
 HOLD_DECEL_RAD_S2 = 20.0
 #: Brake policy: tau = -D dq (what the simulator did before `hold` existed).
 BRAKE_DAMPING_NM_S_RAD = 5.0
-#: The hold is refused when its sampled loop's spectral radius on the lightest joint mode
-#: reaches this: the error must shrink by at least 1 % per period. Closer to 1 the loop is
-#: either near the edge of instability (an inertia a little below the bound, or the
-#: coupling and friction the scalar model leaves out, could tip it) or too soft to hold
-#: anything (Kp -> 0 gives radius 1).
-HOLD_RADIUS_LIMIT = 0.99
+#: The hold must make the lightest joint mode's error decay at least this fast (1/s):
+#: radius < exp(-HOLD_MIN_DECAY_PER_S * T), 0.99 per period at 100 Hz. Closer to 1 the
+#: loop is either near the edge of instability (an inertia a little below the bound, or
+#: the coupling and friction the scalar model leaves out, could tip it) or too soft to
+#: hold anything (Kp -> 0 gives radius 1). A rate in time, not a fixed radius: at 10 kHz
+#: the defaults shrink the error by only 0.45 % per period, yet 45 times faster than this.
+HOLD_MIN_DECAY_PER_S = 1.0
 #: Random poses (besides the start pose) at which the lightest joint mode is looked for.
 INERTIA_SAMPLE_POSES = 8
 #: Their seed: the bound, hence the start-up verdict, is deterministic.
@@ -149,21 +150,28 @@ def smallest_joint_inertia_kgm2(arms: MultiArmModel, q0_rad: np.ndarray) -> floa
     return smallest
 
 
+def hold_radius_limit(rate_hz: float) -> float:
+    """The spectral radius a hold must stay below at this control rate (Hz)."""
+    return math.exp(-HOLD_MIN_DECAY_PER_S / rate_hz)
+
+
 def check_hold_stability(settings: SafeSettings, rate_hz: float,
                          inertia_kgm2: float) -> float:
     """The hold's spectral radius on the lightest mode; ValueError (one line naming the
-    gains, the rate and the radius) when a `hold` policy reaches HOLD_RADIUS_LIMIT.
+    gains, the rate and the radius) when a `hold` policy reaches `hold_radius_limit`.
     Other policies pass: their hold gains are not in force."""
     radius = hold_spectral_radius(settings.hold_kp_nm_rad, settings.hold_kd_nm_s_rad,
                                   1.0 / rate_hz, inertia_kgm2)
-    if settings.safe_action == "hold" and not radius < HOLD_RADIUS_LIMIT:
+    limit = hold_radius_limit(rate_hz)
+    if settings.safe_action == "hold" and not radius < limit:
         raise ValueError(
             f"safe_action hold with hold_kp_nm_rad = {settings.hold_kp_nm_rad:g} and "
             f"hold_kd_nm_s_rad = {settings.hold_kd_nm_s_rad:g} at rate_hz = {rate_hz:g} has "
-            f"spectral radius {radius:.3g} (must be < {HOLD_RADIUS_LIMIT:g}) on the lightest "
-            f"joint mode ({inertia_kgm2:.3g} kg*m^2): it needs hold_kp_nm_rad / rate_hz < "
-            f"2 * hold_kd_nm_s_rad and hold_kd_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}; "
-            "lower the gains or raise rate_hz")
+            f"spectral radius {radius:.4g} (must be < {limit:.4g}) on the lightest "
+            f"joint mode ({inertia_kgm2:.3g} kg*m^2; the error must decay faster than "
+            f"{HOLD_MIN_DECAY_PER_S:g}/s, and stability needs hold_kp_nm_rad / rate_hz < "
+            f"2 * hold_kd_nm_s_rad and hold_kd_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}): "
+            "change the gains or raise rate_hz")
     return radius
 
 
