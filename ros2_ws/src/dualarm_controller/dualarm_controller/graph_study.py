@@ -28,7 +28,12 @@ from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
-from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.config import (
+    DEFAULT_CONTROLLER_FILE,
+    DEFAULT_DESCRIPTION_FILE,
+    DEFAULT_SCENARIO_FILE,
+    resolve_path,
+)
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
@@ -58,8 +63,8 @@ class GraphStudyError(RuntimeError):
 class GraphStudyConfig:
     law: str
     scenario_file: str
-    description_file: str = "config/dualarm.yaml"
-    controller_file: str = "config/controller.yaml"
+    description_file: str = DEFAULT_DESCRIPTION_FILE
+    controller_file: str = DEFAULT_CONTROLLER_FILE
     gain_set: str = ""
     direction_mode: str = ""
     rate_hz: float = 100.0
@@ -443,9 +448,9 @@ def config_for(law: str, scenario: str | None, description: str | None,
                controller: str | None, gain_set: str | None) -> GraphStudyConfig:
     return GraphStudyConfig(
         law=law,
-        scenario_file=str(resolve_path(scenario or "config/study_paper.yaml")),
-        description_file=str(resolve_path(description or "config/dualarm.yaml")),
-        controller_file=str(resolve_path(controller or "config/controller.yaml")),
+        scenario_file=str(resolve_path(scenario or DEFAULT_SCENARIO_FILE)),
+        description_file=str(resolve_path(description or DEFAULT_DESCRIPTION_FILE)),
+        controller_file=str(resolve_path(controller or DEFAULT_CONTROLLER_FILE)),
         gain_set=gain_set or "",
     )
 
