@@ -39,7 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import ConfigError, Fields
+from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, ConfigError, Fields
 from dualarm_msgs_util.graph_guard import conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
@@ -96,7 +96,7 @@ class SimulatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("simulator", **kwargs)
         p = {
-            "description_file": declare(self, "description_file", "config/dualarm.yaml",
+            "description_file": declare(self, "description_file", DEFAULT_DESCRIPTION_FILE,
                                         "dual-arm description (arms, URDF, plant errors)",
                                         read_only=True),
             "scenario_file": declare(self, "scenario_file", "",
