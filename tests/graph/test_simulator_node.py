@@ -152,6 +152,26 @@ def test_a_silent_controller_gets_the_safe_torque_in_realtime(executor, graph):
     np.testing.assert_allclose(applied.torque_nm, braking, atol=1e-12)
 
 
+def test_commands_coming_back_after_the_safe_action_do_not_crash_the_node(executor, graph):
+    """rclpy refuses two severities from one logging call site ("Logger severity cannot be
+    changed between calls"): the warning on entering the safe action and the info on
+    leaving it came from one line, and the simulator died when commands came back."""
+    sim, probe = graph({"mode": "realtime", "command_timeout_s": 0.1,
+                        "max_command_age_s": 2.0})
+    assert spin_until(executor, lambda: probe.states, 10.0)
+
+    def answer_for(seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            probe.send(JOINTS, [0.0] * 6, probe.states[-1][0])
+            executor.spin_once(0.01)
+
+    answer_for(0.3)
+    assert spin_until(executor, lambda: probe.logged("no valid command"), 5.0), probe.log
+    answer_for(0.5)  # raised out of the simulator's timer before the fix
+    assert spin_until(executor, lambda: probe.logged("commands are back"), 5.0), probe.log
+
+
 def test_hand_set_faults_of_one_request_all_reach_the_plant(executor, graph):
     """A SetParameters request sets its values one by one, so the scenario node forwards
     one partial fault message per value; arriving within one period, each must build on

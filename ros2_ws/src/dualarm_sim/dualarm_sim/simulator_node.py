@@ -331,8 +331,13 @@ class SimulatorNode(Node):
             self._emit(report)
 
     def _emit(self, report: Report) -> None:
+        # One call site per severity: rclpy raises "Logger severity cannot be changed
+        # between calls" when one line logs at two levels (it killed the node).
         log = self.get_logger()
-        (log.info if report.severity == "info" else log.warning)(report.line)
+        if report.severity == "info":
+            log.info(report.line)
+        else:
+            log.warning(report.line)
 
     def _flush_log(self) -> None:
         """Report what the throttle held back once each reason's second has passed."""
