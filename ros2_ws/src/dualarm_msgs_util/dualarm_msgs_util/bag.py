@@ -592,7 +592,8 @@ def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
     nominal_accel, direction_gain). Up front: the fault schedule (`fault_messages`, e.g.
     dualarm_sim.faults.schedule_messages), /controller/info and a /study/events
     "started" event carrying `duration_s` (the scenario's length, so phases after a
-    divergence keep their planned end); a diverged run ends with a "diverged" event.
+    divergence keep their planned end); a diverged run ends with a "diverged" event, a
+    plant fault with a "plant_fault" event, and joint-limit hits are "joint_limit" events.
     """
     joints = list(log.joint_names)
     nv = len(joints)
@@ -627,6 +628,18 @@ def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
         t_ns = int(round(log.diverged_at_s * NS_PER_S))
         out.append((tp.STUDY_EVENTS, t_ns, _string(tp.study_event_json(
             "diverged", log.diverged_at_s, reason=log.divergence_reason or "diverged"))))
+    if log.plant_fault_at_s is not None:
+        t_ns = int(round(log.plant_fault_at_s * NS_PER_S))
+        out.append((tp.STUDY_EVENTS, t_ns, _string(tp.study_event_json(
+            "plant_fault", log.plant_fault_at_s, reason=log.plant_fault_reason or "plant fault"))))
+    # The simulator announces limit hits as they come; here the run's totals, at its end.
+    end_ns = (steps - 1) * period_ns if steps else 0
+    for kind, joints_hit in (log.joint_limit_hits or {}).items():
+        for joint, count in joints_hit.items():
+            if count:
+                out.append((tp.STUDY_EVENTS, end_ns, _string(tp.study_event_json(
+                    "joint_limit", end_ns / NS_PER_S, joint=joint, kind=kind,
+                    count=int(count)))))
     return out
 
 
