@@ -8,12 +8,10 @@ from __future__ import annotations
 import json
 import re
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
@@ -77,23 +75,17 @@ class GateProbe(Probe):
 
 
 @pytest.fixture()
-def gate(executor: SingleThreadedExecutor) -> Iterator:
+def gate(spin_nodes) -> Callable[..., tuple[SimulatorNode, GateProbe]]:
     """Start a realtime simulator at the study's start pose and a GateProbe."""
-    nodes: list[Node] = []
 
     def start(**params) -> tuple[SimulatorNode, GateProbe]:
         sim = SimulatorNode(parameter_overrides=overrides({
             "mode": "realtime", "scenario_file": "config/study_paper.yaml", **params}))
         probe = GateProbe()
-        for node in (sim, probe):
-            nodes.append(node)
-            executor.add_node(node)
+        spin_nodes(sim, probe)
         return sim, probe
 
-    yield start
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
+    return start
 
 
 def test_a_flood_of_bad_input_logs_at_most_one_line_per_reason_per_second(executor, gate):

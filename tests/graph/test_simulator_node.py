@@ -8,13 +8,12 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Log
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -72,22 +71,16 @@ class Probe(Node):
 
 
 @pytest.fixture()
-def graph(executor: SingleThreadedExecutor) -> Iterator:
+def graph(spin_nodes) -> Callable[..., tuple[SimulatorNode, Probe]]:
     """Start a simulator (with the given parameters) and a probe on the executor."""
-    nodes: list[Node] = []
 
     def start(params: dict, *extra: Node) -> tuple[SimulatorNode, Probe]:
         sim = SimulatorNode(parameter_overrides=overrides(params))
         probe = Probe()
-        for node in (sim, probe, *extra):
-            nodes.append(node)
-            executor.add_node(node)
+        spin_nodes(sim, probe, *extra)
         return sim, probe
 
-    yield start
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
+    return start
 
 
 def test_bad_commands_are_rejected_counted_and_do_not_advance_lockstep(executor, graph):

@@ -5,12 +5,11 @@ items 1 and 6). SimulatorCore without middleware, then the node on real DDS."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -99,22 +98,17 @@ class Probe(Node):
 
 
 @pytest.fixture()
-def lockstep(executor: SingleThreadedExecutor) -> Iterator:
-    nodes: list[Node] = []
+def lockstep(spin_nodes) -> Callable[[np.ndarray], tuple[SimulatorNode, Probe]]:
+    """Start a lockstep simulator and a probe answering each state with ``command_nm``."""
 
     def start(command_nm: np.ndarray) -> tuple[SimulatorNode, Probe]:
         sim = SimulatorNode(parameter_overrides=overrides({
             "mode": "lockstep", "scenario_file": "config/study_paper.yaml"}))
         probe = Probe(command_nm)
-        for node in (sim, probe):
-            nodes.append(node)
-            executor.add_node(node)
+        spin_nodes(sim, probe)
         return sim, probe
 
-    yield start
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
+    return start
 
 
 def test_the_node_survives_hostile_friction_and_keeps_publishing_finite_states(executor,
