@@ -134,7 +134,24 @@ def storage_file_in_use(path: Path) -> bool:
     return False
 
 
-class _JazzyMcapWriter(McapWriter):
+class _LockedStorage:
+    """Mixin of our storage writers: the storage file stays locked while it is written
+    (so `dualarm bag recover` refuses a live bag), and closing or aborting unlocks it."""
+
+    _lock_fd: int | None = None
+
+    def _unlock(self) -> None:
+        _unlock_storage_file(self._lock_fd)
+        self._lock_fd = None
+
+    def abort(self) -> None:
+        try:
+            super().abort()  # type: ignore[misc]
+        finally:
+            self._unlock()
+
+
+class _JazzyMcapWriter(_LockedStorage, McapWriter):
     """rosbags' mcap writer plus `topic_type_hash` in channel metadata, as Jazzy writes it,
     and `flush()`: every closed chunk goes to the file at once, so the file always ends
     with whole records a recovery can stream up to (rosbags buffers the file otherwise)."""
@@ -159,15 +176,7 @@ class _JazzyMcapWriter(McapWriter):
         try:
             super().close(version, metadata)
         finally:
-            _unlock_storage_file(self._lock_fd)
-            self._lock_fd = None
-
-    def abort(self) -> None:
-        try:
-            super().abort()
-        finally:
-            _unlock_storage_file(self._lock_fd)
-            self._lock_fd = None
+            self._unlock()
 
     def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
         metadata = BytesIO()
@@ -204,7 +213,7 @@ class _JazzyMcapWriter(McapWriter):
             self.close_chunk()
 
 
-class _AnyThreadSqlite3Writer(Sqlite3Writer):
+class _AnyThreadSqlite3Writer(_LockedStorage, Sqlite3Writer):
     """rosbags' sqlite3 writer usable from the executor thread as well as the creating one
     (the Recorder serialises every call with its lock), in WAL mode while it writes:
     `flush()` commits, and a writer killed after that leaves the committed rows intact
@@ -237,15 +246,7 @@ class _AnyThreadSqlite3Writer(Sqlite3Writer):
             self.conn.execute("PRAGMA optimize")
             self.conn.close()
         finally:
-            _unlock_storage_file(self._lock_fd)
-            self._lock_fd = None
-
-    def abort(self) -> None:
-        try:
-            super().abort()
-        finally:
-            _unlock_storage_file(self._lock_fd)
-            self._lock_fd = None
+            self._unlock()
 
 
 class _JazzyWriter(Writer):
