@@ -4,6 +4,8 @@ DDS domain on localhost for every test that talks over rclpy."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -22,6 +24,22 @@ os.environ.pop("ROS_STATIC_PEERS", None)
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
+
+
+def dualarm(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    """Run the `dualarm` command line as a user would, in its own process."""
+    return subprocess.run([sys.executable, "-m", "dualarm_controller.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess, *needles: str) -> None:
+    """Status 2, no traceback, one `dualarm: error:` line holding every needle."""
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("dualarm: error:")]
+    assert len(lines) == 1, result.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
 
 
 @pytest.fixture(scope="session")

@@ -23,35 +23,21 @@ from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
 
-from .conftest import CONFIG, REPO
-
-
-def _dualarm(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dualarm_controller.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
-
-
-def _one_line_error(result: subprocess.CompletedProcess, *needles: str) -> None:
-    assert result.returncode == 2, result.stderr
-    assert "Traceback" not in result.stderr
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("dualarm: error:")]
-    assert len(lines) == 1, result.stderr
-    for needle in needles:
-        assert needle in lines[0], lines[0]
+from .conftest import CONFIG, REPO, assert_one_line_error, dualarm
 
 
 def test_unknown_controller(tmp_path):
-    _one_line_error(_dualarm("study", "--headless", "--controllers", "pid", "--out",
+    assert_one_line_error(dualarm("study", "--headless", "--controllers", "pid", "--out",
                              str(tmp_path)), "pid", "proposed")
 
 
 def test_unknown_option():
-    _one_line_error(_dualarm("study", "--headless", "--speed", "fast"), "--speed")
+    assert_one_line_error(dualarm("study", "--headless", "--speed", "fast"), "--speed")
 
 
 def test_missing_scenario_file(tmp_path):
     missing = tmp_path / "missing.yaml"
-    _one_line_error(_dualarm("study", "--headless", "--scenario", str(missing)), str(missing))
+    assert_one_line_error(dualarm("study", "--headless", "--scenario", str(missing)), str(missing))
 
 
 def test_malformed_scenario_names_file_and_field(tmp_path):
@@ -59,7 +45,7 @@ def test_malformed_scenario_names_file_and_field(tmp_path):
                                                              "arm2_joint9: -1.0")
     path = tmp_path / "bad.yaml"
     path.write_text(text)
-    _one_line_error(_dualarm("study", "--headless", "--scenario", str(path)),
+    assert_one_line_error(dualarm("study", "--headless", "--scenario", str(path)),
                     str(path), "phases.p4_arm2_joint1_reversed.direction.arm2_joint9")
 
 
@@ -70,14 +56,14 @@ def test_malformed_urdf_is_one_line(tmp_path):
                                                          str(tmp_path / "urdf" / "arm.urdf"))
     desc = tmp_path / "dualarm.yaml"
     desc.write_text(text)
-    result = _dualarm("study", "--headless", "--description", str(desc))
-    _one_line_error(result, "arm.urdf", "malformed URDF")
+    result = dualarm("study", "--headless", "--description", str(desc))
+    assert_one_line_error(result, "arm.urdf", "malformed URDF")
     assert "urdfdom" not in result.stderr
 
 
 @pytest.mark.parametrize("verb", [[], ["frobnicate"]])
 def test_bad_verb(verb):
-    _one_line_error(_dualarm(*verb))
+    assert_one_line_error(dualarm(*verb))
 
 
 def test_short_study_writes_metrics_and_report(tmp_path):
@@ -87,7 +73,7 @@ def test_short_study_writes_metrics_and_report(tmp_path):
     scenario = tmp_path / "short.yaml"
     scenario.write_text(text)
     out = tmp_path / "out"
-    result = _dualarm("study", "--headless", "--controllers", "proposed,ctc", "--scenario",
+    result = dualarm("study", "--headless", "--controllers", "proposed,ctc", "--scenario",
                       str(scenario), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     metrics = json.loads((out / "metrics.json").read_text())
@@ -102,9 +88,9 @@ def test_an_unwritable_out_fails_before_the_run(tmp_path):
     """It used to fail only after the whole study had run."""
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    result = _dualarm("study", "--headless", "--controllers", "proposed",
+    result = dualarm("study", "--headless", "--controllers", "proposed",
                       "--out", str(blocker / "out"))
-    _one_line_error(result, str(blocker / "out"), "cannot write")
+    assert_one_line_error(result, str(blocker / "out"), "cannot write")
     assert "proposed: " not in result.stderr, "the study ran before the check"
 
 
@@ -115,7 +101,7 @@ def test_an_unwritable_out_fails_before_the_run(tmp_path):
     ([], "give at least one of"),
 ])
 def test_fault_arguments_are_checked_before_any_traffic(args, needle):
-    _one_line_error(_dualarm("fault", *args), needle)
+    assert_one_line_error(dualarm("fault", *args), needle)
 
 
 class FaultGraph:
@@ -236,7 +222,7 @@ def test_a_refused_fault_exits_2_with_the_reason_and_changes_nothing(fault_graph
                                                                      needles):
     before = fault_graph.fault_values()
     result = fault_graph.fault(*args)
-    _one_line_error(result, "/scenario", *needles)
+    assert_one_line_error(result, "/scenario", *needles)
     assert fault_graph.fault_values() == before
     assert fault_graph.manual() == []
 
@@ -270,9 +256,9 @@ def test_fault_at_waits_for_sim_time(fault_graph):
 def test_up_ends_at_duration_with_status_0(tmp_path, domain_id, mode) -> None:
     """`dualarm up --duration` stops every node and exits 0; in lockstep the controller
     alone is enough for the graph to advance."""
-    dualarm = Path(sys.executable).with_name("dualarm")
+    console_script = Path(sys.executable).with_name("dualarm")
     env = {**os.environ, "ROS_LOG_DIR": str(tmp_path)}
-    done = subprocess.run([str(dualarm), "up", "--mode", mode, "--duration", "1.5",
+    done = subprocess.run([str(console_script), "up", "--mode", mode, "--duration", "1.5",
                            "--domain-id", str(domain_id)], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=90)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -281,8 +267,8 @@ def test_up_ends_at_duration_with_status_0(tmp_path, domain_id, mode) -> None:
 
 @pytest.mark.parametrize("value", ["-5", "nan", "inf", "soon"])
 def test_up_refuses_a_bad_duration(value) -> None:
-    dualarm = Path(sys.executable).with_name("dualarm")
-    done = subprocess.run([str(dualarm), "up", "--duration", value], cwd=REPO,
+    console_script = Path(sys.executable).with_name("dualarm")
+    done = subprocess.run([str(console_script), "up", "--duration", value], cwd=REPO,
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert "--duration" in done.stderr and value in done.stderr

@@ -7,8 +7,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,7 @@ from dualarm_controller import experiment, sweep
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.graph_study import GraphStudyConfig, run_in_process
 
-from .conftest import CONFIG, REPO
+from .conftest import CONFIG, assert_one_line_error, dualarm
 
 #: Short cases (4 s instead of 12 s) keep these tests to seconds: the scoring is the same.
 SHORT = {"duration_s: 12.0": "duration_s: 4.0",
@@ -36,20 +34,6 @@ def _sweep_file(tmp_path: Path, edits: dict[str, str] | None = None,
     path = tmp_path / name
     path.write_text(text)
     return path
-
-
-def _dualarm(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dualarm_controller.cli", *args], cwd=REPO,
-                          capture_output=True, text=True, timeout=300)
-
-
-def _one_line_error(result: subprocess.CompletedProcess, *needles: str) -> None:
-    assert result.returncode == 2, result.stderr
-    assert "Traceback" not in result.stderr
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("dualarm: error:")]
-    assert len(lines) == 1, result.stderr
-    for needle in needles:
-        assert needle in lines[0], lines[0]
 
 
 def _comparable(results: list[dict]) -> list[dict]:
@@ -114,7 +98,7 @@ def test_cluster_run_equals_the_local_run(short_config):
 def test_sweep_writes_json_csv_report_and_figures(tmp_path):
     config = _sweep_file(tmp_path)
     out = tmp_path / "out"
-    result = _dualarm("sweep", "--cases", "3", "--seed", "4", "--laws", "proposed,ssmc",
+    result = dualarm("sweep", "--cases", "3", "--seed", "4", "--laws", "proposed,ssmc",
                       "--jobs", "2", "--config", str(config), "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert "proposed: 3/3 cases" in result.stderr and "ssmc: 3/3 cases" in result.stderr
@@ -143,14 +127,14 @@ def test_sweep_writes_json_csv_report_and_figures(tmp_path):
 def test_case_file_is_rerun_by_dualarm_study_headless(tmp_path, short_config):
     config = _sweep_file(tmp_path)
     scenario = tmp_path / "case2.yaml"
-    result = _dualarm("sweep", "--seed", "9", "--cases", "5", "--case", "2", "--config",
+    result = dualarm("sweep", "--seed", "9", "--cases", "5", "--case", "2", "--config",
                       str(config), "--out", str(scenario))
     assert result.returncode == 0, result.stderr
     case = sweep.draw_cases(5, 9, short_config)[2]
     assert f"kind {case['kind']}" in scenario.read_text()
     expected = sweep.evaluate(case, "proposed", config=short_config)
     out = tmp_path / "study"
-    result = _dualarm("study", "--headless", "--controllers", "proposed", "--scenario",
+    result = dualarm("study", "--headless", "--controllers", "proposed", "--scenario",
                       str(scenario), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     phases = json.loads((out / "metrics.json").read_text())["proposed"]["phases"]
@@ -192,7 +176,7 @@ def test_case_file_is_rerun_over_the_graph(tmp_path, short_config, domain_id):
     (["--config", "/nonexistent/sweep.yaml"], ["/nonexistent/sweep.yaml", "not found"]),
 ])
 def test_bad_arguments_are_one_line(tmp_path, args, needles):
-    _one_line_error(_dualarm("sweep", "--out", str(tmp_path / "out"), *args), *needles)
+    assert_one_line_error(dualarm("sweep", "--out", str(tmp_path / "out"), *args), *needles)
     assert not (tmp_path / "out" / "sweep.json").exists()
 
 
@@ -216,5 +200,5 @@ def test_bad_arguments_are_one_line(tmp_path, args, needles):
 ])
 def test_bad_config_names_file_and_field(tmp_path, edit, needles):
     config = _sweep_file(tmp_path, edit, name="bad_sweep.yaml")
-    _one_line_error(_dualarm("sweep", "--config", str(config), "--out", str(tmp_path / "o")),
+    assert_one_line_error(dualarm("sweep", "--config", str(config), "--out", str(tmp_path / "o")),
                     "bad_sweep.yaml", *needles)
