@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +18,7 @@ from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import apply_fault_fields, healthy_faults
 
 from .conftest import CONFIG, REPO
+from .graph.scenarios import paper_first_phase
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 ARMS = ["arm1", "arm2"]
@@ -152,25 +152,13 @@ def test_a_non_finite_step_is_a_plant_fault_that_keeps_the_last_state(plant_arms
     assert plant.step(np.zeros(6), 0.01) is None and plant.fault is None
 
 
-def _short_scenario(tmp_path: Path, friction: str) -> Path:
-    text = (CONFIG / "study_paper.yaml").read_text()
-    text = text[: text.index("      p2_external_force:")]
-    text = text.replace("duration_s: 40.0", "duration_s: 0.5").replace("t_end_s: 10.0",
-                                                                        "t_end_s: 0.5")
-    text = text.replace("default: {viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}",
-                        f"default: {friction}")
-    path = tmp_path / "hostile.yaml"
-    path.write_text(text)
-    return path
-
-
 @pytest.mark.parametrize("friction", [
     "{viscous_nm_s_rad: 1000.0, coulomb_nm: 0.0}",
     "{viscous_nm_s_rad: 0.0, coulomb_nm: 1.0e6, epsilon_rad_s: 1.0e-12}",
 ], ids=["viscous_1000", "coulomb_1e6"])
 def test_hostile_friction_is_not_blamed_on_the_law(tmp_path, friction):
     """Issue 11 item 1: 'proposed diverged at t = 0.01 s' (the plant went to NaN)."""
-    setup = load_setup(_short_scenario(tmp_path, friction))
+    setup = load_setup(paper_first_phase(tmp_path, friction=friction))
     config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law="proposed")
     log = run_controller(setup, "proposed", config)
     metrics = controller_metrics(log, setup.timeline)
@@ -181,7 +169,8 @@ def test_hostile_friction_is_not_blamed_on_the_law(tmp_path, friction):
 
 
 def test_a_plant_fault_in_the_headless_study_is_reported_as_such(tmp_path):
-    setup = load_setup(_short_scenario(tmp_path, "{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3}"))
+    setup = load_setup(paper_first_phase(
+        tmp_path, friction="{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3}"))
     config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law="proposed")
     from dualarm_controller.laws import make_law
     from dualarm_sim.study import run_study

@@ -24,7 +24,7 @@ from dualarm_sim.sensors import (
 from dualarm_sim.simulator import SimulatorCore
 
 from .conftest import CONFIG, REPO
-from .graph.scenarios import short_scenario
+from .graph.scenarios import no_reversal_scenario, short_scenario
 
 JOINTS = ["arm1_joint1", "arm1_joint2", "arm1_joint3",
           "arm2_joint1", "arm2_joint2", "arm2_joint3"]
@@ -187,35 +187,6 @@ def test_bad_sensor_blocks_name_file_and_field(tmp_path, block, field, words):
         build_model(load_description(path))
     assert info.value.field == field and info.value.source == str(path)
     assert words in info.value.message
-
-
-NO_REVERSAL = """
-scenario:
-  ros__parameters:
-    duration_s: {duration}
-    reference:
-      offset_deg: [90.0, 0.0, 0.0]
-      amplitude_deg: [30.0, 30.0, 30.0]
-      frequency_hz: [0.1, 0.1, 0.1]
-    defaults:
-      friction:
-        default: {{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}}
-    phases:
-      nominal: {{t_start_s: 0.0, t_end_s: {t1}}}
-      external_force:
-        t_start_s: {t1}
-        t_end_s: {duration}
-        wrench:
-          arm2: {{force_n: [0.0, 0.0, 10.0]}}
-"""
-
-
-def no_reversal_scenario(folder: Path, duration_s: float = 3.0) -> Path:
-    """Nominal, then a 10 N push: the faults every law here survives with delayed
-    sensors (a delay makes the direction estimator see reversals; docs/sensors.md)."""
-    path = folder / "no_reversal.yaml"
-    path.write_text(NO_REVERSAL.format(duration=duration_s, t1=duration_s / 2))
-    return path
 
 
 #: The issue's block with the noise of its middle row.

@@ -20,22 +20,11 @@ from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.study import period_ns_of, run_study
 
 from ..conftest import CONFIG
-
-SHORT_S = 0.5
-
-
-def _short_scenario(tmp_path):
-    text = (CONFIG / "study_paper.yaml").read_text()
-    text = text[: text.index("      p2_external_force:")]
-    text = text.replace("duration_s: 40.0", f"duration_s: {SHORT_S}").replace(
-        "t_end_s: 10.0", f"t_end_s: {SHORT_S}")
-    path = tmp_path / "short.yaml"
-    path.write_text(text)
-    return path
+from ..graph.scenarios import paper_first_phase
 
 
 def test_a_bag_of_a_faulted_headless_run_reports_the_fault_and_the_limit_hits(tmp_path):
-    setup = load_setup(_short_scenario(tmp_path))
+    setup = load_setup(paper_first_phase(tmp_path))
     config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law="proposed")
     plant = MultiArmPlant(build_model(setup.description, plant=True))
     gravity = np.array(plant.model.gravity.linear)

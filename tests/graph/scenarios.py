@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-SHORT = """
+from ..conftest import CONFIG
+
+#: The shipped study's reference and friction; each scenario below adds its phases.
+HEAD = """
 scenario:
   ros__parameters:
     duration_s: {duration}
@@ -16,7 +19,9 @@ scenario:
       friction:
         default: {{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}}
     phases:
-      nominal:
+"""
+
+SHORT = HEAD + """      nominal:
         t_start_s: 0.0
         t_end_s: {t1}
       external_force:
@@ -37,4 +42,37 @@ def short_scenario(folder: Path, duration_s: float = 6.0) -> Path:
     path = folder / "short_scenario.yaml"
     third = duration_s / 3.0
     path.write_text(SHORT.format(duration=duration_s, t1=third, t2=2 * third))
+    return path
+
+
+NO_REVERSAL = HEAD + """      nominal: {{t_start_s: 0.0, t_end_s: {t1}}}
+      external_force:
+        t_start_s: {t1}
+        t_end_s: {duration}
+        wrench:
+          arm2: {{force_n: [0.0, 0.0, 10.0]}}
+"""
+
+
+def no_reversal_scenario(folder: Path, duration_s: float = 3.0) -> Path:
+    """Nominal, then a 10 N push: the faults every law here survives with delayed
+    sensors (a delay makes the direction estimator see reversals; docs/sensors.md)."""
+    path = folder / "no_reversal.yaml"
+    path.write_text(NO_REVERSAL.format(duration=duration_s, t1=duration_s / 2))
+    return path
+
+
+def paper_first_phase(folder: Path, duration_s: float = 0.5, friction: str | None = None) -> Path:
+    """The shipped study cut to its nominal phase, ``duration_s`` long; ``friction``
+    (a YAML mapping) replaces its default friction."""
+    text = (CONFIG / "study_paper.yaml").read_text()
+    text = text[: text.index("      p2_external_force:")]
+    text = text.replace("duration_s: 40.0", f"duration_s: {duration_s}").replace(
+        "t_end_s: 10.0", f"t_end_s: {duration_s}")
+    if friction is not None:
+        text = text.replace(
+            "default: {viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}",
+            f"default: {friction}")
+    path = folder / "paper_first_phase.yaml"
+    path.write_text(text)
     return path
