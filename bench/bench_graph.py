@@ -77,15 +77,20 @@ def private_domain() -> int:
         raise SystemExit(str(exc)) from None
 
 
-def peak_rss_mb(pid: int | str = "self") -> float | None:
-    """VmHWM of a process in MB (None once it has gone)."""
+def status_mb(pid: int | str, field: str) -> float | None:
+    """A memory field of /proc/<pid>/status (VmHWM, VmRSS) in MB; None once it has gone."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
+            if line.startswith(f"{field}:"):
                 return int(line.split()[1]) / 1024.0
     except OSError:
         return None
     return None
+
+
+def peak_rss_mb(pid: int | str = "self") -> float | None:
+    """VmHWM of a process in MB (None once it has gone)."""
+    return status_mb(pid, "VmHWM")
 
 
 def _node_name(argv: list[str]) -> str | None:

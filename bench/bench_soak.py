@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_graph import _meta, private_domain  # noqa: E402
+from bench_graph import _meta, private_domain, status_mb  # noqa: E402
 
 from dualarm_controller.graph_study import config_for, spawn_nodes, stop_processes  # noqa: E402
 from dualarm_msgs_util import topics  # noqa: E402
@@ -47,16 +47,6 @@ RSS_SAMPLE_EVERY_S = 5.0
 STARTUP_TIMEOUT_S = 60.0
 #: After the soak, how long the recorder may take to stop (its goal is 1 s).
 RECORDER_STOP_TIMEOUT_S = 10.0
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
 
 
 def hostile_messages(joints: list[str], now_ns: int):
@@ -169,7 +159,7 @@ def main() -> None:
                             crashes.append(f"{name} exited with {proc.returncode} at "
                                            f"{now - started:.0f} s")
                         continue
-                    mb = rss_mb(proc.pid)
+                    mb = status_mb(proc.pid, "VmRSS")
                     if mb is not None:
                         rss[name].append((now - started, mb))
                 next_rss += RSS_SAMPLE_EVERY_S

@@ -14,7 +14,7 @@ from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.node_main import localhost_discovery
 
 FAULT_MATCH_TIMEOUT_S = 10.0
-#: How often `dualarm up` looks at its node processes and the sim clock (wall s).
+#: How often `dualarm up` looks at its node processes and the simulator's events (wall s).
 UP_POLL_S = 0.2
 #: The node whose parameters hold the fault state.
 SCENARIO_NODE = "/scenario"

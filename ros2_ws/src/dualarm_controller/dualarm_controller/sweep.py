@@ -662,6 +662,19 @@ def markdown(sweep: dict[str, dict], meta: dict) -> str:
     return "\n".join(lines)
 
 
+def _finish_figure(fig, ax, xlabel: str, ylabel: str, path: Path) -> Path:
+    """Label, lay out, save and close a figure of the sweep; the path written."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=FIGURE_DPI)
+    plt.close(fig)
+    return path
+
+
 def write_figures(sweep: dict[str, dict], out_dir: Path) -> list[Path]:
     """Recovery-time and peak-error distributions per law; peak error against the
     tool force and against the mass error."""
@@ -687,13 +700,7 @@ def write_figures(sweep: dict[str, dict], out_dir: Path) -> list[Path]:
             missing = sum(ev[key] is None for r in sweep[law]["results"] for ev in r["events"])
             extra = f", {missing} never" if missing else ""
             ax.hist(d, bins=bins, alpha=0.6, label=f"{law} ({len(d)} events{extra})")
-        ax.set_xlabel(label)
-        ax.set_ylabel("fault events")
-        ax.legend()
-        fig.tight_layout()
-        paths.append(out_dir / name)
-        fig.savefig(paths[-1], dpi=FIGURE_DPI)
-        plt.close(fig)
+        paths.append(_finish_figure(fig, ax, label, "fault events", out_dir / name))
 
     for name, x_of, label in (("peak_vs_force.png", force_n, "tool force (N)"),
                               ("peak_vs_mass.png", mass_error, "mass error |scale - 1|")):
@@ -706,13 +713,8 @@ def write_figures(sweep: dict[str, dict], out_dir: Path) -> list[Path]:
                     xs.append(x_of(r["case"]))
                     ys.append(max(peaks))
             ax.scatter(xs, ys, s=12, alpha=0.7, label=law)
-        ax.set_xlabel(label)
-        ax.set_ylabel("worst peak |e| of the case (deg)")
-        ax.legend()
-        fig.tight_layout()
-        paths.append(out_dir / name)
-        fig.savefig(paths[-1], dpi=FIGURE_DPI)
-        plt.close(fig)
+        paths.append(_finish_figure(fig, ax, label, "worst peak |e| of the case (deg)",
+                                    out_dir / name))
     return paths
 
 
