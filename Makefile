@@ -12,7 +12,8 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-PACKAGES := ros2_ws/src/dualarm_msgs_util ros2_ws/src/dualarm_sim ros2_ws/src/dualarm_controller
+PACKAGES := ros2_ws/src/dualarm_msgs_util ros2_ws/src/dualarm_sim ros2_ws/src/dualarm_controller \
+	ros2_ws/src/dualarm_study
 SETUPS := $(foreach p,$(PACKAGES),$(p)/setup.py)
 
 ifeq ($(ROS_DISTRO),jazzy)
@@ -53,7 +54,10 @@ ifeq ($(ROS_DISTRO),jazzy)
 else
 	$(BIN)/python -m pip install --quiet -r requirements.txt
 endif
-	$(BIN)/python -m pip install --quiet --no-deps $(foreach p,$(PACKAGES),-e $(p))
+# One package per pip call, in PACKAGES order: in one call pip may install
+# dualarm_study's `dualarm` script and then remove it with an older
+# dualarm_controller that still listed it (a venv made before the script moved).
+	for p in $(PACKAGES); do $(BIN)/python -m pip install --quiet --no-deps -e $$p || exit 1; done
 	rm -f $(VENV)/.installed $(VENV)/.installed-jazzy
 	touch $(STAMP)
 

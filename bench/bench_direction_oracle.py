@@ -34,7 +34,7 @@ from dualarm_controller.laws import ProposedLaw
 from dualarm_msgs_util.analysis.metrics import RECOVERY_BAND_DEG, longest_saturation_s
 from dualarm_sim.model import build_model
 from dualarm_sim.plant import MultiArmPlant
-from dualarm_sim.study import run_study
+from dualarm_study.closed_loop import run_study
 
 
 class PiOracleLaw(ProposedLaw):

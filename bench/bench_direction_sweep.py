@@ -1,4 +1,4 @@
-"""Randomised sweep of actuator-direction faults (dualarm_controller.sweep), timed.
+"""Randomised sweep of actuator-direction faults (dualarm_study.sweep), timed.
 
 Prints one row per law and direction mode: cases passed, diverged, false switches,
 worst recovery and peak, longest saturation, wall time. The cases are
@@ -26,12 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dualarm_controller import sweep
+from dualarm_study import sweep
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller")
+PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "dualarm_study")
 
-#: Run in the other commit's tree: its sweep module if it has one, else its bench script
+#: Run in the other commit's tree: its sweep module if it has one (dualarm_study's, or
+#: dualarm_controller's before the studies had their own package), else its bench script
 #: (before issue 13 the sweep lived only there). Prints the robust summary as JSON.
 OLD_SWEEP = r"""
 import importlib.util, json, os, sys, time
@@ -39,8 +40,12 @@ import numpy as np
 import dualarm_sim
 assert dualarm_sim.__file__.startswith(os.getcwd()), dualarm_sim.__file__
 n, seed, jobs = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-if os.path.exists("ros2_ws/src/dualarm_controller/dualarm_controller/sweep.py"):
+s = None
+if os.path.exists("ros2_ws/src/dualarm_study/dualarm_study/sweep.py"):
+    from dualarm_study import sweep as s
+elif os.path.exists("ros2_ws/src/dualarm_controller/dualarm_controller/sweep.py"):
     from dualarm_controller import sweep as s
+if s is not None:
     config = s.load_sweep_config()
     cases = s.draw_cases(n, seed, config)
     started = time.perf_counter()

@@ -41,7 +41,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from dualarm_controller.graph_study import (
+from dualarm_msgs_util import topics
+from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
+from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+from dualarm_msgs_util.stamps import NS_PER_S as NS
+from dualarm_study.graph_study import (
     NODE_PROCESSES,
     GraphStudyConfig,
     GraphStudyError,
@@ -51,11 +56,6 @@ from dualarm_controller.graph_study import (
     spawn_nodes,
     stop_processes,
 )
-from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import resolve_path
-from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
-from dualarm_msgs_util.node_main import localhost_discovery, spin_until
-from dualarm_msgs_util.stamps import NS_PER_S as NS
 
 RSS_GOAL_MB = 130.0
 #: Tries per lockstep run (a run whose graph stalls or never comes up is run again).

@@ -27,27 +27,26 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller")
+PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "dualarm_study")
 #: What a baseline needs besides the packages: configuration and robot descriptions.
 TREE_PARTS = ("ros2_ws", "config", "urdf")
 
 
 def measure(law: str, scenario: str | None) -> dict:
     """One untimed run (real-time factor) and one with timers (per-period split)."""
-    from dualarm_controller.experiment import load_setup, run_controller
     from dualarm_controller.gains import load_controller_config
     from dualarm_controller.laws import make_law
     from dualarm_sim.model import build_model
     from dualarm_sim.plant import MultiArmPlant
-    from dualarm_sim.study import DivergenceLimits, run_study
 
-    setup = load_setup(scenario)
+    closed_loop, experiment = _study_modules()
+    setup = experiment.load_setup(scenario)
     config = load_controller_config(None, len(setup.description.arms), 3, law=law)
     # A wide divergence band so every law runs the whole timeline and the ratio compares
     # equal work; a lost arm still stops the run early and is flagged.
-    limits = DivergenceLimits(max_abs_error_deg=1e9, max_abs_velocity_rad_s=1e9)
+    limits = closed_loop.DivergenceLimits(max_abs_error_deg=1e9, max_abs_velocity_rad_s=1e9)
     started = time.perf_counter()
-    log = run_controller(setup, law, config, limits=limits)
+    log = experiment.run_controller(setup, law, config, limits=limits)
     wall = time.perf_counter() - started
     periods = len(log.t_s)
 
@@ -57,12 +56,25 @@ def measure(law: str, scenario: str | None) -> dict:
     _time_calls(plant, "step", spent, "plant")
     _time_calls(control, "compute", spent, "law")
     started = time.perf_counter()
-    run_study(plant, control, setup.timeline, config.rate_hz, limits)
+    closed_loop.run_study(plant, control, setup.timeline, config.rate_hz, limits)
     timed_wall = time.perf_counter() - started
     per_period_us = {k: 1e6 * v / periods for k, v in spent.items()}
     per_period_us["rest"] = 1e6 * timed_wall / periods - sum(per_period_us.values())
     return {"realtime": periods / config.rate_hz / wall, "per_period_us": per_period_us,
             "stopped_at_s": log.diverged_at_s}
+
+
+def _study_modules() -> tuple:
+    """(closed loop, experiment) modules of the tree in the working directory: those of
+    dualarm_study, or of a baseline from before that package existed (the closed loop
+    was dualarm_sim.study, the experiment dualarm_controller.experiment)."""
+    import importlib
+
+    if Path("ros2_ws/src/dualarm_study").is_dir():
+        return (importlib.import_module("dualarm_study.closed_loop"),
+                importlib.import_module("dualarm_study.experiment"))
+    return (importlib.import_module("dualarm_sim.study"),
+            importlib.import_module("dualarm_controller.experiment"))
 
 
 def _time_calls(obj: object, method: str, spent: dict, key: str) -> None:
@@ -157,8 +169,8 @@ def main() -> None:
             after = summarise(runs[("after", law)])["realtime"]
             print(f"{law:>10} | {'ratio':>6} | {after / before:10.2f}x |")
     if args.profile:
-        from dualarm_controller.experiment import load_setup, run_controller
         from dualarm_controller.gains import load_controller_config
+        from dualarm_study.experiment import load_setup, run_controller
 
         setup = load_setup(args.scenario)
         config = load_controller_config(None, len(setup.description.arms), 3, law="proposed")

@@ -9,7 +9,7 @@
    spun by an executor on a background thread, writes them to a bag. Messages/s from
    the first publish until the last is written.
 2. Overhead (issue 4 goal: <= 5 % slower): the lockstep study as `dualarm study` runs it
-   (dualarm_controller.graph_study.run_multi_process: one process per node, collector in
+   (dualarm_study.graph_study.run_multi_process: one process per node, collector in
    the study's process; each run in a fresh process, see bench_graph.run_study) without
    and with the recorder of every graph topic beside the collector; median over
    `--repeats` of the wall time in the loop (from sim time 0.5 s to the end, start-up
@@ -185,11 +185,11 @@ def stop_and_kill(storage: str, sig: int, folder: Path, domain: int) -> float:
     """One `dualarm record` run under the streams, ended by `sig`: seconds from the signal
     to the exit (SIGINT/SIGTERM), or the share of states older than KILL_AGE_S that
     `dualarm bag recover` brings back (SIGKILL)."""
-    from dualarm_controller.cli import main as dualarm
+    from dualarm_study.cli import main as dualarm
 
     bag = Path(tempfile.mkdtemp(dir=folder)) / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "dualarm_controller.cli", "record", "--out", str(bag),
+        [sys.executable, "-m", "dualarm_study.cli", "record", "--out", str(bag),
          "--domain-id", str(domain), "--storage", storage, "--topics", tp.CLOCK.name,
          tp.JOINT_STATES.name], stderr=subprocess.DEVNULL)
     rclpy.init(args=[], domain_id=domain)
@@ -265,7 +265,7 @@ def lockstep_overhead(law: str, repeats: int, folder: Path, duration_s: float,
     """Median loop and whole-call wall s without and with the recorder, messages in the
     last bag, for the graph study as `dualarm study` runs it (each run in a fresh process,
     a failed one tried again: bench_graph.run_study)."""
-    from dualarm_controller.graph_study import config_for
+    from dualarm_study.graph_study import config_for
 
     bg = _bench_graph()
     scenario = bg.short_scenario(duration_s, folder) if duration_s != 40.0 else None

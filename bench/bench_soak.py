@@ -34,11 +34,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_graph import _meta, private_domain, status_mb  # noqa: E402
 
-from dualarm_controller.graph_study import config_for, spawn_nodes, stop_processes  # noqa: E402
 from dualarm_msgs_util import topics  # noqa: E402
 from dualarm_msgs_util.node_main import localhost_discovery  # noqa: E402
 from dualarm_msgs_util.stamps import NS_PER_S as NS
 from dualarm_sim.model import build_model, load_description  # noqa: E402
+from dualarm_study.graph_study import config_for, spawn_nodes, stop_processes  # noqa: E402
 
 RSS_GROWTH_GOAL_MB = 5.0
 #: RSS is compared from this long after start (allocators and caches settle first).
@@ -104,7 +104,7 @@ def main() -> None:
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     with (logs / "recorder.log").open("w") as log:
         recorder = subprocess.Popen(
-            [sys.executable, "-m", "dualarm_controller.cli", "record", "--out", str(bag),
+            [sys.executable, "-m", "dualarm_study.cli", "record", "--out", str(bag),
              "--domain-id", str(domain)], env=env, stdout=log, stderr=subprocess.STDOUT)
     rclpy.init(args=[], domain_id=domain)
     node = Node("soak_probe")

@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from dualarm_controller.experiment import load_setup, run_controller
 from dualarm_controller.gains import load_controller_config
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S
+from dualarm_study.experiment import load_setup, run_controller
 
 #: The reference integration: RK4 at 0.1 ms, ten times finer than the old default.
 REFERENCE_SUBSTEP_S = 1e-4

@@ -41,7 +41,7 @@ RUN apt-get update \
     && . /opt/ros/jazzy/setup.sh \
     && colcon build --base-paths ros2_ws/src --event-handlers console_direct- \
     && . install/setup.sh \
-    && python3 -c 'import dualarm_controller.controller_node, dualarm_msgs_util.bag'
+    && python3 -c 'import dualarm_controller.controller_node, dualarm_msgs_util.bag, dualarm_study.cli'
 
 # The tests (some load bench/ modules) and their configuration.
 COPY tests/ tests/

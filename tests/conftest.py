@@ -28,7 +28,7 @@ CONFIG = REPO / "config"
 
 def dualarm(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
     """Run the `dualarm` command line as a user would, in its own process."""
-    return subprocess.run([sys.executable, "-m", "dualarm_controller.cli", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "dualarm_study.cli", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=300)
 
 

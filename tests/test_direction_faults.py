@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dualarm_controller import sweep
 from dualarm_controller.direction import DirectionConfig, DirectionEstimator
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
 from dualarm_msgs_util.analysis.metrics import direction_switches
+from dualarm_study import sweep
 
 
 @pytest.fixture(scope="module")

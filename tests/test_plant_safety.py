@@ -10,12 +10,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dualarm_controller.experiment import controller_metrics, load_setup, run_controller
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError, Fields, node_parameters
 from dualarm_sim.model import build_model, description_from_parameters, load_description
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import apply_fault_fields, healthy_faults
+from dualarm_study.experiment import controller_metrics, load_setup, run_controller
 
 from .conftest import CONFIG, REPO
 from .graph.scenarios import paper_first_phase
@@ -173,7 +173,7 @@ def test_a_plant_fault_in_the_headless_study_is_reported_as_such(tmp_path):
         tmp_path, friction="{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3}"))
     config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law="proposed")
     from dualarm_controller.laws import make_law
-    from dualarm_sim.study import run_study
+    from dualarm_study.closed_loop import run_study
 
     plant = MultiArmPlant(build_model(setup.description, plant=True))
     plant.model.gravity = _nan_gravity()  # broken from outside, after the load checks

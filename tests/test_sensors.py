@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import yaml
 
-from dualarm_controller import experiment
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.model import build_model, load_description
@@ -22,6 +21,7 @@ from dualarm_sim.sensors import (
     make_sensor,
 )
 from dualarm_sim.simulator import SimulatorCore
+from dualarm_study import experiment
 
 from .conftest import CONFIG, REPO
 from .graph.scenarios import no_reversal_scenario, short_scenario

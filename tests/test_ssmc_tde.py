@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import yaml
 
-from dualarm_controller.experiment import headless_study
 from dualarm_controller.gains import DEFAULT_TDE_K_S, load_controller_config
 from dualarm_controller.laws import LAWS, NominalDynamics, make_law
 from dualarm_msgs_util.config import ConfigError
+from dualarm_study.experiment import headless_study
 
 from .conftest import CONFIG
 

@@ -58,12 +58,12 @@ def _study_logs() -> dict:
 @pytest.fixture
 def study_source_bag(_study_logs: dict):
     """make(law, path, steps): a bag of the first `steps` control steps of a headless run."""
-    from dualarm_controller.experiment import load_setup, run_controller
     from dualarm_controller.gains import load_controller_config
     from dualarm_msgs_util.bag import study_log_messages, write_messages
+    from dualarm_msgs_util.stamps import period_ns_of
     from dualarm_sim.faults import schedule_messages
     from dualarm_sim.model import build_model
-    from dualarm_sim.study import period_ns_of
+    from dualarm_study.experiment import load_setup, run_controller
 
     def make(law: str, path, steps: int):
         setup = load_setup()

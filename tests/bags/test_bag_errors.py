@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from dualarm_controller.cli import main as dualarm
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import BagError, read_bag, write_messages
+from dualarm_study.cli import main as dualarm
 
 from .conftest import cdr, clock, joint_state
 

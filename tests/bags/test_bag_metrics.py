@@ -8,21 +8,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualarm_controller.cli import main as dualarm
-from dualarm_controller.experiment import (
+from dualarm_controller.gains import load_controller_config
+from dualarm_msgs_util.analysis.from_bag import load_run
+from dualarm_msgs_util.analysis.metrics import run_metrics
+from dualarm_msgs_util.bag import write_study_log_bag
+from dualarm_msgs_util.stamps import period_ns_of
+from dualarm_sim.faults import schedule_messages
+from dualarm_sim.model import build_model
+from dualarm_study.cli import main as dualarm
+from dualarm_study.experiment import (
     controller_metrics,
     load_setup,
     log_samples,
     phase_spans,
     run_controller,
 )
-from dualarm_controller.gains import load_controller_config
-from dualarm_msgs_util.analysis.from_bag import load_run
-from dualarm_msgs_util.analysis.metrics import run_metrics
-from dualarm_msgs_util.bag import write_study_log_bag
-from dualarm_sim.faults import schedule_messages
-from dualarm_sim.model import build_model
-from dualarm_sim.study import period_ns_of
 
 LAWS = ("proposed", "ctc")
 MIN_COLOURS = 16

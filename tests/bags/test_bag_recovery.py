@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 from rosbags.rosbag2 import Reader
 
-from dualarm_controller.cli import main as dualarm
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import BagError, add_topic, open_writer, read_bag, write_messages
 from dualarm_msgs_util.bag_recovery import recover_bag
+from dualarm_study.cli import main as dualarm
 
 from .conftest import cdr, clock, joint_state
 

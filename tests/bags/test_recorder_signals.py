@@ -22,9 +22,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rosbags.rosbag2 import Reader
 
-from dualarm_controller.cli import main as dualarm
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import read_bag
+from dualarm_study.cli import main as dualarm
 
 from .conftest import clock, joint_state
 
@@ -92,7 +92,7 @@ class Talker:
 def _start_recorder(domain: int, bag: Path, storage: str) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), ROS_DOMAIN_ID=str(domain))
     return subprocess.Popen(
-        [sys.executable, "-m", "dualarm_controller.cli", "record", "--out", str(bag),
+        [sys.executable, "-m", "dualarm_study.cli", "record", "--out", str(bag),
          "--domain-id", str(domain), "--storage", storage, "--topics",
          *[s.name for s in RECORDED]], env=env, stderr=subprocess.PIPE, text=True)
 

@@ -14,11 +14,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import graph_guard, topics
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim import simulator_node
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import overrides
 
 REPO = Path(__file__).resolve().parents[2]
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
@@ -120,7 +120,7 @@ def test_up_and_study_refuse_a_domain_with_a_graph(tmp_path, executor, ros_domai
     executor.add_node(other)
     env = {**os.environ, "ROS_LOG_DIR": str(tmp_path)}
     try:
-        done = subprocess.run([sys.executable, "-m", "dualarm_controller.cli", *verb,
+        done = subprocess.run([sys.executable, "-m", "dualarm_study.cli", *verb,
                                "--domain-id", str(ros_domain), *(
                                    ["--out", str(tmp_path / "run")] if verb[0] == "study"
                                    else [])],

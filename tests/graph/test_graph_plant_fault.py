@@ -8,14 +8,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dualarm_controller import experiment
 from dualarm_controller.gains import load_controller_config
-from dualarm_controller.graph_study import GraphStudyConfig, run_in_process
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.analysis.metrics import run_metrics
 from dualarm_sim import simulator_node
 from dualarm_sim.plant import MultiArmPlant
+from dualarm_study import experiment
+from dualarm_study.graph_study import GraphStudyConfig, run_in_process
 
 from .scenarios import short_scenario
 from .test_graph_study import _assert_same_metrics

@@ -9,10 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from dualarm_controller import experiment
 from dualarm_controller.gains import load_controller_config
-from dualarm_controller.graph_study import GraphStudyConfig, run_in_process, run_multi_process
 from dualarm_msgs_util.analysis.metrics import run_metrics
+from dualarm_study import experiment
+from dualarm_study.graph_study import GraphStudyConfig, run_in_process, run_multi_process
 
 from .scenarios import short_scenario
 
@@ -88,7 +88,7 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
     """The 39.99 s stall: an observer busy for a while (here 1 s, about 600 periods of
     the lockstep loop) used to lose samples to keep-last-100 history, and the run then
     waited for parts that never came. Now every sample arrives and the run completes."""
-    from dualarm_controller import graph_study
+    from dualarm_study import graph_study
 
     take = graph_study.take_all
     collectors: list = []

@@ -9,9 +9,9 @@ import sys
 import pytest
 from rclpy.parameter import Parameter
 
-from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util.node_main import NodeConfigError
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import overrides
 
 
 @pytest.mark.parametrize("extra", [["-p", "mode:=realtime"], []], ids=["realtime", "lockstep"])

@@ -10,10 +10,10 @@ import pytest
 from rclpy.parameter import Parameter
 
 from dualarm_controller.controller_node import ControllerNode
-from dualarm_controller.graph_study import GraphStudyConfig, overrides
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import GraphStudyConfig, overrides
 
 from .scenarios import short_scenario
 

@@ -17,13 +17,13 @@ from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
-from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import node_parameters
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import NodeConfigError, spin_until
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import overrides
 
 from .test_simulator_node import JOINTS, REPO, Probe
 

@@ -21,13 +21,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from dualarm_controller.controller_node import ControllerNode
-from dualarm_controller.graph_cli import SimulatorStopWatch
-from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_cli import SimulatorStopWatch
+from dualarm_study.graph_study import overrides
 
 REPO = Path(__file__).resolve().parents[2]
 

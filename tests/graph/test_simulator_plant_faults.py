@@ -14,7 +14,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
@@ -22,6 +21,7 @@ from dualarm_sim.faults import encode
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import overrides
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 #: The RRR URDF's limits (urdf/rrr_arm.urdf).

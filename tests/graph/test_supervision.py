@@ -56,7 +56,7 @@ def test_a_stopped_study_leaves_no_node_running(tmp_path, domain_id, sig) -> Non
     out = tmp_path / "run"
     env = {**os.environ, "ROS_LOG_DIR": str(tmp_path / "log")}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "dualarm_controller.cli", "study", "--controllers", "proposed",
+        [sys.executable, "-m", "dualarm_study.cli", "study", "--controllers", "proposed",
          "--out", str(out), "--domain-id", str(domain_id)],
         cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     nodes: list[int] = []
@@ -78,7 +78,7 @@ def test_a_stopped_study_leaves_no_node_running(tmp_path, domain_id, sig) -> Non
         else:
             assert code == -signal.SIGKILL
             # The study's own recorder died with it: its bag is rebuilt from what was flushed.
-            done = subprocess.run([sys.executable, "-m", "dualarm_controller.cli", "bag",
+            done = subprocess.run([sys.executable, "-m", "dualarm_study.cli", "bag",
                                    "recover", str(out / "bags" / "proposed")], cwd=REPO,
                                   capture_output=True, text=True, timeout=60)
             assert done.returncode == 0, done.stderr

@@ -78,7 +78,7 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict
                           timeout=BUILD_TIMEOUT_S, check=False)
     assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     elapsed = time.monotonic() - t0
-    assert elapsed < 60, f"colcon build of three Python packages took {elapsed:.0f} s"
+    assert elapsed < 60, f"colcon build of four Python packages took {elapsed:.0f} s"
     install = root / "install"
     return install, sourced_environment(install)
 
@@ -121,6 +121,24 @@ def test_install_imports_its_own_packages(colcon_install, tmp_path: Path) -> Non
         assert Path(found["modules"][pkg]) == site / pkg / "__init__.py", found
         assert Path(found["dists"][pkg]) == site, found
     assert Path(found["share"]) == install / SHARE_PKG / "share" / SHARE_PKG
+
+
+#: `dualarm --help`'s verbs (the CLI contract).
+CLI_VERBS = ("study", "up", "fault", "record", "replay", "report", "bag", "sweep")
+
+
+def test_dualarm_cli_runs_from_the_install(colcon_install, tmp_path: Path) -> None:
+    """`ros2 run dualarm_study dualarm`: the CLI lives in dualarm_study (not in the
+    controller package), and its installed script lists every verb outside the checkout."""
+    install, env = colcon_install
+    exe = install / "dualarm_study" / "lib" / "dualarm_study" / "dualarm"
+    assert not (install / "dualarm_controller" / "lib" / "dualarm_controller" / "dualarm").exists()
+    env = {k: v for k, v in env.items() if k != "DUALARM_SHARE"}
+    proc = subprocess.run([str(exe), "--help"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    usage = proc.stdout.splitlines()[0]
+    assert usage.startswith("usage: dualarm ") and all(v in usage for v in CLI_VERBS), usage
 
 
 def test_ros2_run_simulator_publishes_joint_states(colcon_install, domain_id, executor,

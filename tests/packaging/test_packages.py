@@ -1,4 +1,4 @@
-"""The three ament_python packages install where colcon/ament and pip expect things.
+"""The four ament_python packages install where colcon/ament and pip expect things.
 
 Builds each package from a copy of its folder (symlinks dereferenced, as an sdist
 would), as a wheel and with the `setup.py install` colcon runs, and checks entry points,
@@ -30,7 +30,9 @@ from dualarm_msgs_util import config as da_config
 
 REPO = Path(__file__).resolve().parents[2]
 SRC = REPO / "ros2_ws" / "src"
-PACKAGES = ["dualarm_msgs_util", "dualarm_sim", "dualarm_controller"]
+#: Our packages, each depending only on those before it: messages and node plumbing,
+#: the plant and its nodes, the laws and their node, the studies (CLI, sweeps, analysis).
+PACKAGES = ["dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "dualarm_study"]
 SHARE_PKG = "dualarm_sim"
 LAUNCH_DIR = SRC / SHARE_PKG / "launch"
 REQUIREMENTS = REPO / "requirements.txt"
@@ -281,6 +283,15 @@ def test_package_xml_names_what_the_package_imports(pkg: str) -> None:
     assert not root.findall("depend") and not root.findall("build_depend"), (
         "pure Python packages: exec_depend (and test_depend) only")
     assert {e.text for e in root.findall("test_depend")} == {"python3-pytest"}
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_imports_only_the_layers_below_it(pkg: str) -> None:
+    """No package reaches up: the controller never imports the studies, the plant never
+    the laws, so each one builds, installs and is tested without those above it."""
+    below = set(PACKAGES[:PACKAGES.index(pkg)])
+    ours = imported_modules(pkg) & set(PACKAGES)
+    assert ours <= below, f"{pkg} imports {sorted(ours - below)}, a package above it"
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)

@@ -10,15 +10,13 @@
   <!-- What the package imports, as rosdep keys (tests/packaging checks both lists).
        pip-only dependencies (no rosdep key; versions pinned in the repository's
        requirements.txt, installed with pip, see README "ROS 2 Jazzy"): pin (Pinocchio 4,
-       imported as pinocchio), distributed (Dask, for the cluster option of `dualarm sweep`) -->
+       imported as pinocchio) -->
   <exec_depend>dualarm_msgs_util</exec_depend>
   <exec_depend>dualarm_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -15,10 +15,7 @@ setup(
     # What the package imports, by distribution name; versions are pinned once, in the
     # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
     install_requires=[
-        "dualarm_msgs_util", "dualarm_sim", "rclpy", "sensor_msgs", "std_msgs",
-        "numpy", "pin", "PyYAML", "matplotlib",
-        # `dualarm sweep --cluster` only (imported there): Dask's scheduler client.
-        "distributed",
+        "dualarm_msgs_util", "dualarm_sim", "rclpy", "sensor_msgs", "std_msgs", "numpy", "pin",
     ],
     zip_safe=True,
     description=(
@@ -28,7 +25,6 @@ setup(
     entry_points={
         "console_scripts": [
             "controller = dualarm_controller.controller_node:main",
-            "dualarm = dualarm_controller.cli:main",
         ],
     },
 )

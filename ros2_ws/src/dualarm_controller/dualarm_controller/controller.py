@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_msgs_util.stamps import ns_to_s
 from dualarm_sim.scenario import Reference
-from dualarm_sim.study import ns_to_s
 
 from .laws import ControlLaw
 

@@ -27,8 +27,8 @@ every period (position noise, then velocity noise, for every joint), so the same
 gives bit-identical readings headless and over the graph. Without a `sensors` block
 `make_sensor` returns IdealSensor, which hands the truth through unchanged.
 
-Pure: no middleware. SimulatorCore (simulator.py) and run_study (study.py) both apply
-it, so the two paths cannot drift apart.
+Pure: no middleware. SimulatorCore (simulator.py) and the headless closed loop
+(dualarm_study.closed_loop.run_study) both apply it, so the two paths cannot drift apart.
 """
 
 from __future__ import annotations

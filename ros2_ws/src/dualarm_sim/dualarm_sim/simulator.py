@@ -36,13 +36,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_msgs_util.stamps import ns_to_s
+
 from .faults import FaultMessage
 from .model import MultiArmModel, build_model
 from .plant import MultiArmPlant
 from .safe_action import SafeAction, SafeSettings
 from .scenario import FaultState, healthy_faults
 from .sensors import make_sensor
-from .study import ns_to_s
 
 #: Realtime: a named command answering a state older than this is stale (s). A
 #: controller answering the latest state produces an age of about its latency: 0 or

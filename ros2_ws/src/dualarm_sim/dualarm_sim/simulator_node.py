@@ -45,7 +45,7 @@ from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
 from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
 from dualarm_msgs_util.parameters import declare
-from dualarm_msgs_util.stamps import NS_PER_S
+from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
 from .faults import SOURCE as FAULTS_SOURCE
 from .faults import FaultMessage
@@ -65,7 +65,6 @@ from .safe_action import (
 )
 from .scenario import apply_fault_fields, load_timeline
 from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, FaultRejected, SimulatorCore
-from .study import period_ns_of
 
 MODES = ("lockstep", "realtime")
 #: A realtime tick this many periods late resynchronises instead of catching up.

@@ -17,13 +17,13 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from dualarm_controller.graph_study import overrides
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
+from dualarm_study.graph_study import overrides
 
-from .conftest import CONFIG, REPO, assert_one_line_error, dualarm
+from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm
 
 
 def test_unknown_controller(tmp_path):
@@ -135,7 +135,7 @@ class FaultGraph:
               clock_ns: Callable[[], int] | None = None) -> subprocess.CompletedProcess:
         """`dualarm fault ARGS` on this domain, spinning the graph until it exits
         (publishing /clock = ``clock_ns()`` meanwhile, if given)."""
-        cmd = [sys.executable, "-m", "dualarm_controller.cli", "fault", "--domain-id",
+        cmd = [sys.executable, "-m", "dualarm_study.cli", "fault", "--domain-id",
                str(self.domain_id), *args]
         proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)

@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from dualarm_controller.gains import ControllerConfig, load_controller_config
+from dualarm_controller.laws import LAWS, make_law
 from dualarm_msgs_util.analysis.metrics import (
     RECOVERY_BAND_DEG,
     RECOVERY_HOLD_S,
@@ -58,10 +60,8 @@ from dualarm_sim.scenario import (
     Timeline,
     timeline_from_parameters,
 )
-from dualarm_sim.study import StudyLog, run_study
 
-from .gains import ControllerConfig, load_controller_config
-from .laws import LAWS, make_law
+from .closed_loop import StudyLog, run_study
 
 DEFAULT_CONFIG = "config/sweep.yaml"
 #: The parameter file's node name.

@@ -38,10 +38,11 @@ from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
-from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, stamp_ns
+from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
-from dualarm_sim.study import DivergenceLimits, lost_reason, period_ns_of
+
+from .closed_loop import DivergenceLimits, lost_reason
 
 STARTUP_TIMEOUT_S = 60.0
 #: A lockstep step that takes longer than this (wall) means a node died or hung.
@@ -263,9 +264,8 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
                    progress: Callable[[float], None] | None = None,
                    bag_dir: Path | None = None) -> StudyCollector:
     """All nodes and the collector on one executor in this process (the integration path)."""
+    from dualarm_controller import controller_node
     from dualarm_sim import scenario_node, simulator_node
-
-    from . import controller_node
 
     localhost_discovery()
     rclpy.init(args=[], domain_id=domain_id)
@@ -471,13 +471,13 @@ def graph_study(
 ) -> dict:
     """`dualarm study` over the graph: one lockstep run per controller, then the same
     outputs as the headless study (metrics.json, report.md, figures)."""
+    from dualarm_controller.gains import load_controller_config
+    from dualarm_controller.laws import LAWS
     from dualarm_msgs_util.analysis.figures import write_figures
     from dualarm_msgs_util.analysis.metrics import run_metrics
     from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 
     from .experiment import load_setup, study_meta, write_outputs
-    from .gains import load_controller_config
-    from .laws import LAWS
 
     for name in controllers:
         if name not in LAWS:

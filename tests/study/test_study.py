@@ -8,18 +8,18 @@ import warnings
 import numpy as np
 import pytest
 
-from dualarm_controller.experiment import (
+from dualarm_controller.gains import load_controller_config
+from dualarm_msgs_util.analysis.metrics import worst
+from dualarm_msgs_util.config import node_parameters
+from dualarm_sim.scenario import timeline_from_parameters
+from dualarm_study.experiment import (
     controller_metrics,
     headless_study,
     load_setup,
     run_controller,
 )
-from dualarm_controller.gains import load_controller_config
-from dualarm_msgs_util.analysis.metrics import worst
-from dualarm_msgs_util.config import node_parameters
-from dualarm_sim.scenario import timeline_from_parameters
 
-from .conftest import CONFIG
+from ..conftest import CONFIG
 
 PHASE_FIELDS = {"name", "t_start", "t_end", "rms_error_deg", "max_abs_error_deg",
                 "rms_sync_error_deg", "peak_torque_nm", "recovery_s", "chattering_nm",

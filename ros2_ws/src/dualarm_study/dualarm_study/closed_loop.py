@@ -1,8 +1,11 @@
 """Headless closed loop: the very plant and law objects the nodes wrap, in one process.
 
+The law is any dualarm_controller.laws.ControlLaw (the one law interface); the
+plant is dualarm_sim's MultiArmPlant.
+
 Each control period: measure (q, dq) -> law -> hold the torque over the period
 while the plant integrates its sub-steps. The measurement and the torque applied
-go through the description's sensor model (sensors.py), exactly as in the
+go through the description's sensor model (dualarm_sim.sensors), exactly as in the
 simulator node. The simulator's truth (q, dq, fault state, true acceleration) is
 logged and used by the metrics; the law never sees it.
 """
@@ -12,27 +15,14 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
-from dualarm_msgs_util.stamps import ns_to_s, period_ns_of  # noqa: F401 (re-exported)
-
-from .plant import MultiArmPlant
-from .scenario import Timeline
-from .sensors import make_sensor
-
-
-class Law(Protocol):
-    name: str
-    internal_names: tuple[str, ...]
-    internals: dict[str, np.ndarray]
-    failure: str | None
-
-    def reset(self, q: np.ndarray, dq: np.ndarray) -> None: ...
-
-    def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
-                ddq_d: np.ndarray) -> np.ndarray: ...
+from dualarm_controller.laws import ControlLaw
+from dualarm_msgs_util.stamps import ns_to_s, period_ns_of
+from dualarm_sim.plant import MultiArmPlant
+from dualarm_sim.scenario import Timeline
+from dualarm_sim.sensors import make_sensor
 
 
 @dataclass(frozen=True)
@@ -75,7 +65,7 @@ class StudyLog:
 
 def run_study(
     plant: MultiArmPlant,
-    law: Law,
+    law: ControlLaw,
     timeline: Timeline,
     rate_hz: float,
     limits: DivergenceLimits | None = None,

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm_controller.gains import ControllerConfig, load_controller_config
+from dualarm_controller.laws import LAWS, make_law
 from dualarm_msgs_util.analysis.figures import write_figures
 from dualarm_msgs_util.analysis.metrics import PhaseSpan, RunSamples, run_metrics
 from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
@@ -24,10 +26,8 @@ from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, DEFAULT_SCENARIO_
 from dualarm_sim.model import Description, build_model, load_description
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from dualarm_sim.scenario import Timeline, load_timeline
-from dualarm_sim.study import DivergenceLimits, StudyLog, run_study
 
-from .gains import ControllerConfig, load_controller_config
-from .laws import LAWS, make_law
+from .closed_loop import DivergenceLimits, StudyLog, run_study
 
 
 @dataclass(frozen=True)

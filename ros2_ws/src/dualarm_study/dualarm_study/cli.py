@@ -22,7 +22,7 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 128 + signal.SIGINT
 EXIT_TERMINATED = 128 + signal.SIGTERM
 #: Modules adding verbs: each has `register(subparsers)` setting `func` on its parsers.
-VERB_MODULES: tuple[str, ...] = ("dualarm_msgs_util.bag_cli", "dualarm_controller.sweep_cli")
+VERB_MODULES: tuple[str, ...] = ("dualarm_study.bag_cli", "dualarm_study.sweep_cli")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualarm_controller import experiment, sweep
 from dualarm_controller.gains import load_controller_config
-from dualarm_controller.graph_study import GraphStudyConfig, run_in_process
+from dualarm_study import experiment, sweep
+from dualarm_study.graph_study import GraphStudyConfig, run_in_process
 
-from .conftest import CONFIG, assert_one_line_error, dualarm
+from ..conftest import CONFIG, assert_one_line_error, dualarm
 
 #: Short cases (4 s instead of 12 s) keep these tests to seconds: the scoring is the same.
 SHORT = {"duration_s: 12.0": "duration_s: 4.0",

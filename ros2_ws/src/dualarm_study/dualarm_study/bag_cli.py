@@ -1,6 +1,6 @@
 """`dualarm record | replay | report | bag info | bag recover`: the bag verbs of the CLI.
 
-Registered through dualarm_controller.cli.VERB_MODULES; bad input raises
+Registered through dualarm_study.cli.VERB_MODULES; bad input raises
 ConfigError/ValueError/OSError (BagError, ReplayError), which the CLI turns into one
 line and status 2.
 """
@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .recorder_node import add_record_arguments, run_record
-from .replayer_node import add_replay_arguments, run_replay
+from dualarm_msgs_util.recorder_node import add_record_arguments, run_record
+from dualarm_msgs_util.replayer_node import add_replay_arguments, run_replay
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
@@ -26,8 +26,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from .analysis.from_bag import report_from_bags
-    from .analysis.report import markdown_report
+    from dualarm_msgs_util.analysis.from_bag import report_from_bags
+    from dualarm_msgs_util.analysis.report import markdown_report
 
     out = Path(args.out or f"runs/report-{time.strftime('%Y%m%d-%H%M%S')}")
     metrics = report_from_bags(args.bags, out, figures=not args.no_figures)
@@ -37,8 +37,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_bag_info(args: argparse.Namespace) -> int:
-    from .bag import bag_counts, read_bag
-    from .stamps import NS_PER_S
+    from dualarm_msgs_util.bag import bag_counts, read_bag
+    from dualarm_msgs_util.stamps import NS_PER_S
 
     contents = read_bag(args.bag)
     counts = bag_counts(contents)
@@ -54,7 +54,7 @@ def _cmd_bag_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_bag_recover(args: argparse.Namespace) -> int:
-    from .bag_recovery import recover_bag
+    from dualarm_msgs_util.bag_recovery import recover_bag
 
     print(recover_bag(args.bag).describe())
     return 0

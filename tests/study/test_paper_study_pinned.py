@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import pytest
 
-from dualarm_controller.experiment import controller_metrics, load_setup, run_controller
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.analysis.metrics import worst
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S
+from dualarm_study.experiment import controller_metrics, load_setup, run_controller
 
-from .conftest import CONFIG
+from ..conftest import CONFIG
 
 #: Worst-joint RMS tracking error (deg) per phase p1..p4 of config/study_paper.yaml with
 #: config/controller.yaml and the default 2.5 ms sub-step, computed by the code of commit
