@@ -31,9 +31,9 @@ from bench_direction_sweep import (
 
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import ProposedLaw
-from dualarm_msgs_util.analysis.metrics import RECOVERY_BAND_DEG, longest_saturation_s
 from dualarm_sim.model import build_model
 from dualarm_sim.plant import MultiArmPlant
+from dualarm_study.analysis.metrics import RECOVERY_BAND_DEG, longest_saturation_s
 from dualarm_study.closed_loop import run_study
 
 

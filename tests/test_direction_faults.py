@@ -11,8 +11,8 @@ from dualarm_controller.direction import DirectionConfig, DirectionEstimator
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
-from dualarm_msgs_util.analysis.metrics import direction_switches
 from dualarm_study import sweep
+from dualarm_study.analysis.metrics import direction_switches
 
 
 @pytest.fixture(scope="module")

@@ -188,7 +188,7 @@ def test_a_plant_fault_in_the_headless_study_is_reported_as_such(tmp_path):
 
 def test_a_graph_run_takes_limit_hits_and_plant_faults_from_the_simulator_events():
     from dualarm_msgs_util import topics
-    from dualarm_msgs_util.analysis.assemble import RunAssembler
+    from dualarm_study.analysis.assemble import RunAssembler
 
     run = RunAssembler(JOINTS, 2)
     for text in (topics.study_event_json("joint_limit", 0.5, joint="arm1_joint2",

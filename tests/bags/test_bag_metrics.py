@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from dualarm_controller.gains import load_controller_config
-from dualarm_msgs_util.analysis.from_bag import load_run
-from dualarm_msgs_util.analysis.metrics import run_metrics
 from dualarm_msgs_util.bag import write_study_log_bag
 from dualarm_msgs_util.stamps import period_ns_of
 from dualarm_sim.faults import schedule_messages
 from dualarm_sim.model import build_model
+from dualarm_study.analysis.from_bag import load_run
+from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.cli import main as dualarm
 from dualarm_study.experiment import (
     controller_metrics,

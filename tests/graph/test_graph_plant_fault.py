@@ -10,11 +10,11 @@ import pytest
 
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.analysis.assemble import RunAssembler
-from dualarm_msgs_util.analysis.metrics import run_metrics
 from dualarm_sim import simulator_node
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study import experiment
+from dualarm_study.analysis.assemble import RunAssembler
+from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.graph_study import GraphStudyConfig, run_in_process
 
 from .scenarios import short_scenario

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from dualarm_controller.gains import load_controller_config
-from dualarm_msgs_util.analysis.metrics import run_metrics
 from dualarm_study import experiment
+from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.graph_study import GraphStudyConfig, run_in_process, run_multi_process
 
 from .scenarios import short_scenario

@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.analysis.from_bag import load_run
-from dualarm_msgs_util.analysis.metrics import run_metrics
 from dualarm_msgs_util.bag import read_bag
+from dualarm_study.analysis.from_bag import load_run
+from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.graph_study import GraphStudyConfig, run_in_process
 
 from .scenarios import short_scenario

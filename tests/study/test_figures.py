@@ -5,8 +5,8 @@ from __future__ import annotations
 import matplotlib.image as mpimg
 import numpy as np
 
-from dualarm_msgs_util.analysis.figures import write_figures
-from dualarm_msgs_util.analysis.metrics import PhaseSpan, RunSamples
+from dualarm_study.analysis.figures import write_figures
+from dualarm_study.analysis.metrics import PhaseSpan, RunSamples
 
 
 def _run(t: np.ndarray, scale: float, with_eso: bool) -> RunSamples:

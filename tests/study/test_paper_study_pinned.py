@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 
 from dualarm_controller.gains import load_controller_config
-from dualarm_msgs_util.analysis.metrics import worst
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S
+from dualarm_study.analysis.metrics import worst
 from dualarm_study.experiment import controller_metrics, load_setup, run_controller
 
 from ..conftest import CONFIG

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from dualarm_controller.gains import load_controller_config
-from dualarm_msgs_util.analysis.metrics import worst
 from dualarm_msgs_util.config import node_parameters
 from dualarm_sim.scenario import timeline_from_parameters
+from dualarm_study.analysis.metrics import worst
 from dualarm_study.experiment import (
     controller_metrics,
     headless_study,

@@ -3,7 +3,7 @@
 <package format="3">
   <name>dualarm_msgs_util</name>
   <version>0.1.0</version>
-  <description>Topic contract, message/numpy conversion, rclpy node plumbing, bag record/replay and analysis for dualarm.</description>
+  <description>Topic contract, message/numpy conversion, rclpy node plumbing and bag record/replay for dualarm.</description>
   <maintainer email="dev@dualarm.invalid">dualarm developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -19,7 +19,6 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

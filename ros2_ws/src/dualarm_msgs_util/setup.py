@@ -17,12 +17,12 @@ setup(
     # ament_index_python is optional (share lookup) and named in package.xml only.
     install_requires=[
         "rclpy", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "std_msgs",
-        "rosbags", "numpy", "PyYAML", "matplotlib",
+        "rosbags", "numpy", "PyYAML",
     ],
     zip_safe=True,
     description=(
-        "Topic contract, message/numpy conversion, rclpy node plumbing, "
-        "bag record/replay and analysis for dualarm."
+        "Topic contract, message/numpy conversion, rclpy node plumbing and "
+        "bag record/replay for dualarm."
     ),
     license="Apache-2.0",
     entry_points={

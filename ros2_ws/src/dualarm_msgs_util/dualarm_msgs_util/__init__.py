@@ -1,1 +1,1 @@
-"""dualarm shared utilities: configuration, topic contract, node mains, bags and analysis."""
+"""dualarm shared utilities: configuration, topic contract, node mains and bags."""

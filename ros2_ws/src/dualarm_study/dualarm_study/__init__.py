@@ -1,1 +1,2 @@
-"""dualarm studies: the headless closed loop, the study over the graph, sweeps and the CLI."""
+"""dualarm studies: the headless closed loop, the study over the graph, sweeps, analysis
+and the `dualarm` command line."""

@@ -26,8 +26,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from dualarm_msgs_util.analysis.from_bag import report_from_bags
-    from dualarm_msgs_util.analysis.report import markdown_report
+    from .analysis.from_bag import report_from_bags
+    from .analysis.report import markdown_report
 
     out = Path(args.out or f"runs/report-{time.strftime('%Y%m%d-%H%M%S')}")
     metrics = report_from_bags(args.bags, out, figures=not args.no_figures)

@@ -18,15 +18,15 @@ import numpy as np
 
 from dualarm_controller.gains import ControllerConfig, load_controller_config
 from dualarm_controller.laws import LAWS, make_law
-from dualarm_msgs_util.analysis.figures import write_figures
-from dualarm_msgs_util.analysis.metrics import PhaseSpan, RunSamples, run_metrics
-from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
-from dualarm_msgs_util.analysis.report import markdown_report
 from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, DEFAULT_SCENARIO_FILE, resolve_path
 from dualarm_sim.model import Description, build_model, load_description
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from dualarm_sim.scenario import Timeline, load_timeline
 
+from .analysis.figures import write_figures
+from .analysis.metrics import PhaseSpan, RunSamples, run_metrics
+from .analysis.output_dir import prepare_output_dir
+from .analysis.report import markdown_report
 from .closed_loop import DivergenceLimits, StudyLog, run_study
 
 

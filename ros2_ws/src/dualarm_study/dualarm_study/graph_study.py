@@ -27,7 +27,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.analysis.assemble import RunAssembler
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
@@ -42,6 +41,7 @@ from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 
+from .analysis.assemble import RunAssembler
 from .closed_loop import DivergenceLimits, lost_reason
 
 STARTUP_TIMEOUT_S = 60.0
@@ -473,10 +473,10 @@ def graph_study(
     outputs as the headless study (metrics.json, report.md, figures)."""
     from dualarm_controller.gains import load_controller_config
     from dualarm_controller.laws import LAWS
-    from dualarm_msgs_util.analysis.figures import write_figures
-    from dualarm_msgs_util.analysis.metrics import run_metrics
-    from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 
+    from .analysis.figures import write_figures
+    from .analysis.metrics import run_metrics
+    from .analysis.output_dir import prepare_output_dir
     from .experiment import load_setup, study_meta, write_outputs
 
     for name in controllers:

@@ -36,13 +36,6 @@ import yaml
 
 from dualarm_controller.gains import ControllerConfig, load_controller_config
 from dualarm_controller.laws import LAWS, make_law
-from dualarm_msgs_util.analysis.metrics import (
-    RECOVERY_BAND_DEG,
-    RECOVERY_HOLD_S,
-    direction_switches,
-    longest_saturation_s,
-)
-from dualarm_msgs_util.analysis.output_dir import prepare_output_dir
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
@@ -61,6 +54,13 @@ from dualarm_sim.scenario import (
     timeline_from_parameters,
 )
 
+from .analysis.metrics import (
+    RECOVERY_BAND_DEG,
+    RECOVERY_HOLD_S,
+    direction_switches,
+    longest_saturation_s,
+)
+from .analysis.output_dir import prepare_output_dir
 from .closed_loop import StudyLog, run_study
 
 DEFAULT_CONFIG = "config/sweep.yaml"

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..stamps import ns_to_s
+from dualarm_msgs_util.stamps import ns_to_s
+
 from .metrics import PhaseSpan, RunSamples
 
 GAP_PREFIX = "after_"  # see dualarm_sim.faults.schedule_messages

@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from .. import topics as tp
-from ..bag import BagContents, BagError, decode, read_bag
-from ..joint_io import JointNameError, joint_state_to_arrays
-from ..stamps import NS_PER_S
+from dualarm_msgs_util import topics as tp
+from dualarm_msgs_util.bag import BagContents, BagError, decode, read_bag
+from dualarm_msgs_util.joint_io import JointNameError, joint_state_to_arrays
+from dualarm_msgs_util.stamps import NS_PER_S
+
 from .assemble import RunAssembler
 from .metrics import PhaseSpan, RunSamples
 
