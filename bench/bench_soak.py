@@ -51,8 +51,12 @@ RECORDER_STOP_TIMEOUT_S = 10.0
 
 def hostile_messages(joints: list[str], now_ns: int):
     """One bad message of each kind, in turn: (topic, message)."""
+    from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
+
+    def fault(name: str, value: ParameterValue) -> ParameterEvent:
+        return ParameterEvent(node="/hostile", changed_parameters=[Parameter(name=name,
+                                                                             value=value)])
 
     def command(names, efforts, stamp_ns):
         msg = JointState(name=list(names), effort=[float(x) for x in efforts])
@@ -67,8 +71,10 @@ def hostile_messages(joints: list[str], now_ns: int):
         (topics.EFFORT_COMMANDS.name, command(joints, [math.inf] + zeros[1:], now_ns)),
         (topics.EFFORT_COMMANDS.name, command(joints, [1e12] * len(joints), now_ns - 14 * NS)),
         (topics.EFFORT_COMMANDS.name, command(joints, [1e12] * len(joints), now_ns + 2 * NS)),
-        (topics.FAULTS.name, String(data='{"direction": {"arm1_joint1": "reversed"}}')),
-        (topics.FAULTS.name, String(data="not json at all")),
+        (topics.FAULTS.name, fault("direction.arm1_joint1", ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value="reversed"))),
+        (topics.FAULTS.name, fault("not a fault", ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=math.nan))),
     ]
 
 
@@ -81,11 +87,11 @@ def main() -> None:
     args = parser.parse_args()
 
     import rclpy
+    from rcl_interfaces.msg import ParameterEvent
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
 
     localhost_discovery()
     domain = private_domain()
@@ -121,7 +127,7 @@ def main() -> None:
     node.create_subscription(Clock, topics.CLOCK.name, lambda m: None, topics.CLOCK.qos)
     pubs = {topics.EFFORT_COMMANDS.name: node.create_publisher(
                 JointState, topics.EFFORT_COMMANDS.name, topics.EFFORT_COMMANDS.qos),
-            topics.FAULTS.name: node.create_publisher(String, topics.FAULTS.name,
+            topics.FAULTS.name: node.create_publisher(ParameterEvent, topics.FAULTS.name,
                                                       topics.FAULTS.qos)}
     executor = SingleThreadedExecutor()
     executor.add_node(node)

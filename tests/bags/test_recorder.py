@@ -14,11 +14,11 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rosbags.rosbag2 import Reader
-from std_msgs.msg import String
 
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import Recorder, read_bag, typestore
 from dualarm_msgs_util.node_main import spin_until
+from dualarm_sim.faults import encode
 
 from .conftest import cdr, clock, joint_state, wait_for_acks
 
@@ -56,9 +56,11 @@ def _publishers(node: Node) -> dict:
             for s in RECORDED}
 
 
-def _fault_texts() -> list[bytes]:
-    return [cdr(String(data=f'{{"onset_s": {10.0 * k}, "source": "scenario", '
-                       f'"phase": "p{k}"}}'), "std_msgs/msg/String") for k in range(N_FAULTS)]
+def _fault_messages() -> list[bytes]:
+    """A schedule whose onsets (the messages' stamps) lie ahead of the /clock it is sent at."""
+    return [cdr(encode(10.0 * k, {"direction.arm1_joint1": -1.0}, complete=True,
+                       source="/scenario", phase=f"p{k}", index=k, count=N_FAULTS),
+                tp.FAULTS.ros_type) for k in range(N_FAULTS)]
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -66,7 +68,7 @@ def test_in_process_recording_keeps_every_message_byte_for_byte(
         executor: Executor, tmp_path: Path, storage: str) -> None:
     talker = Node("talker")
     pubs = _publishers(talker)
-    faults = _fault_texts()
+    faults = _fault_messages()
     for data in faults:  # before the recorder exists: transient-local must still reach it
         pubs[tp.FAULTS.name].publish(data)
     rec_node = Node("recorder")
@@ -74,7 +76,8 @@ def test_in_process_recording_keeps_every_message_byte_for_byte(
     recorder = Recorder(rec_node, bag_dir, RECORDED, storage)
     executor.add_node(talker)
     executor.add_node(rec_node)
-    # the latched schedule is taken before any /clock: recorded at sim time 0
+    # the latched schedule is taken before any /clock: recorded at sim time 0, whatever
+    # the onsets in its stamps
     assert spin_until(executor, lambda: recorder.counts[tp.FAULTS.name] == N_FAULTS, WAIT_S)
     assert spin_until(executor, lambda: all(
         p.get_subscription_count() for p in pubs.values()), WAIT_S)
@@ -164,7 +167,7 @@ def test_signal_mid_recording_leaves_a_readable_bag(executor: Executor, ros_doma
         executor.add_node(talker)
         assert spin_until(executor, lambda: all(
             p.get_subscription_count() for p in pubs.values()), WAIT_S), "recorder not found"
-        sent = _publish_run(pubs, N_STATES, _fault_texts())
+        sent = _publish_run(pubs, N_STATES, _fault_messages())
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=WAIT_S)
     finally:

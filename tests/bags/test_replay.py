@@ -10,7 +10,6 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util import topics as tp
@@ -18,6 +17,7 @@ from dualarm_msgs_util.bag import Recorder, decode, read_bag, write_messages
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError
+from dualarm_sim.faults import encode
 
 from .conftest import cdr, clock, joint_state
 
@@ -31,7 +31,8 @@ REPLAY_STEPS = 150  # 1.5 s of the study: enough for the law's state to matter
 
 
 def _source_bag(path: Path) -> Path:
-    msgs = [(tp.FAULTS, 0, cdr(String(data='{"onset_s": 0.0}'), "std_msgs/msg/String"))]
+    fault = encode(0.5, {"direction.arm1_joint1": -1.0}, complete=False, source="/scenario")
+    msgs = [(tp.FAULTS, 0, cdr(fault, tp.FAULTS.ros_type))]
     for i in range(N):
         msgs.append((tp.CLOCK, i * PERIOD_NS, cdr(clock(i, PERIOD_NS), tp.CLOCK.ros_type)))
         msgs.append((tp.JOINT_STATES, i * PERIOD_NS,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -65,8 +64,8 @@ def test_without_a_command_the_safe_torque_brakes(core):
 def test_fault_schedule_applies_at_the_onset_step(core):
     joints, arms = core.joint_names, core.arm_names
     timeline = load_timeline(CONFIG / "study_paper.yaml", joints, arms)
-    for text in schedule_messages(timeline, joints, arms):
-        core.add_fault(decode(text, core.faults, joints, arms))
+    for msg in schedule_messages(timeline, joints, arms):
+        core.add_fault(decode(msg, core.faults, joints, arms))
     assert core.schedule_complete
     core.offer_command(joints, np.zeros(6), 0)
     while core.t_s < 20.0 - 1e-9:
@@ -77,10 +76,10 @@ def test_fault_schedule_applies_at_the_onset_step(core):
 
 def test_a_partial_fault_message_changes_only_what_it_names(core):
     joints, arms = core.joint_names, core.arm_names
-    first = decode(encode(0.0, {"direction": {"arm2_joint2": -0.3}}, complete=False),
+    first = decode(encode(0.0, {"direction.arm2_joint2": -0.3}, complete=False, source="/t"),
                    core.faults, joints, arms)
-    second = decode(encode(0.0, {"wrench": {"arm1": {"force_n": [1.0, 0.0, 0.0]}}},
-                           complete=False), first.state, joints, arms)
+    second = decode(encode(0.0, {"wrench.arm1.force_n": [1.0, 0.0, 0.0]}, complete=False,
+                           source="/t"), first.state, joints, arms)
     assert second.state.direction_gain[4] == -0.3
     assert second.state.wrench_world[0, 0] == 1.0
     assert np.all(healthy_faults(6, 2).direction_gain == 1.0)
@@ -269,6 +268,6 @@ def test_the_fault_schedule_is_bounded(core):
 
 
 def test_a_schedule_longer_than_the_limit_is_refused(core):
-    text = json.dumps({"onset_s": 1.0, "index": 0, "count": MAX_SCHEDULE_MESSAGES + 1})
-    with pytest.raises(ConfigError, match="at most"):
-        decode(text, core.faults, core.joint_names, core.arm_names)
+    msg = encode(1.0, {}, complete=True, source="/t", index=0, count=MAX_SCHEDULE_MESSAGES + 1)
+    with pytest.raises(ConfigError, match="schedule.count: a schedule of at most"):
+        decode(msg, core.faults, core.joint_names, core.arm_names)

@@ -5,17 +5,17 @@ and future stamps, and a silent controller leaves the arm held where it stopped,
 
 from __future__ import annotations
 
-import json
 import re
 import time
 from collections.abc import Callable
 
 import numpy as np
 import pytest
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import node_parameters
@@ -43,6 +43,10 @@ REASONS = {
 }
 
 
+#: A fault message that names no fault parameter (refused, as any bad one).
+BAD_FAULT = ParameterEvent(node="/flood")
+
+
 class GateProbe(Probe):
     """The Probe, keeping whole states and the simulator's log lines with their stamps."""
 
@@ -52,7 +56,8 @@ class GateProbe(Probe):
         self.stamped_log: list[tuple[float, str]] = []
         arm1 = topics.ros2_control_topic("arm1")
         self.arm1 = self.create_publisher(Float64MultiArray, arm1.name, arm1.qos)
-        self.faults = self.create_publisher(String, topics.FAULTS.name, topics.FAULTS.qos)
+        self.faults = self.create_publisher(ParameterEvent, topics.FAULTS.name,
+                                            topics.FAULTS.qos)
 
     def _on_state(self, msg: JointState) -> None:
         q, dq, effort, stamp = joint_state_to_arrays(msg, JOINTS, require=("effort",))
@@ -104,7 +109,7 @@ def test_a_flood_of_bad_input_logs_at_most_one_line_per_reason_per_second(execut
         probe.send(JOINTS, zeros, now_ns - NS_PER_S // 5)             # 0.2 s old
         probe.send(JOINTS, zeros, now_ns + 2 * 10**9 * NS_PER_S)      # 2e9 s ahead
         probe.arm1.publish(Float64MultiArray(data=[1.0, 2.0]))
-        probe.faults.publish(String(data=json.dumps({"onset_s": "soon"})))
+        probe.faults.publish(BAD_FAULT)
         sent += 9
         executor.spin_once(timeout_sec=0.0)
 

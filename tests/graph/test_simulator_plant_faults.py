@@ -10,6 +10,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 import pytest
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -27,10 +28,11 @@ JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 #: The RRR URDF's limits (urdf/rrr_arm.urdf).
 URDF_Q_LIMIT_RAD = 6.2832
 URDF_DQ_LIMIT_RAD_S = 10.0
+VISCOUS, COULOMB = "friction.default.viscous_nm_s_rad", "friction.default.coulomb_nm"
 HOSTILE_FRICTION = [
-    {"default": {"viscous_nm_s_rad": 1000.0, "coulomb_nm": 0.0}},   # dualarm fault default=1000,0
-    {"default": {"viscous_nm_s_rad": 1e9, "coulomb_nm": 0.0}},
-    {"default": {"viscous_nm_s_rad": 0.0, "coulomb_nm": 1e6, "epsilon_rad_s": 1e-12}},
+    {VISCOUS: 1000.0, COULOMB: 0.0},   # dualarm fault default=1000,0
+    {VISCOUS: 1e9, COULOMB: 0.0},
+    {VISCOUS: 0.0, COULOMB: 1e6, "friction.default.epsilon_rad_s": 1e-12},
 ]
 
 
@@ -80,7 +82,8 @@ class Probe(Node):
         self.events: list[dict] = []
         self.pub_cmd = self.create_publisher(JointState, topics.EFFORT_COMMANDS.name,
                                              topics.EFFORT_COMMANDS.qos)
-        self.pub_fault = self.create_publisher(String, topics.FAULTS.name, topics.FAULTS.qos)
+        self.pub_fault = self.create_publisher(ParameterEvent, topics.FAULTS.name,
+                                               topics.FAULTS.qos)
         self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_state,
                                  topics.JOINT_STATES.qos)
         self.create_subscription(String, topics.STUDY_EVENTS.name,
@@ -119,10 +122,9 @@ def test_the_node_survives_hostile_friction_and_keeps_publishing_finite_states(e
     assert spin_until(executor, lambda: len(probe.states) >= 2, 20.0)
     for k, friction in enumerate(HOSTILE_FRICTION):
         onset = sim.core.t_s
-        probe.pub_fault.publish(String(data=encode(onset, {"friction": friction},
-                                                   complete=False)))
+        probe.pub_fault.publish(encode(onset, friction, complete=False, source="/probe"))
         assert spin_until(executor, lambda t=onset: sim.core.t_s >= t + 0.3, 20.0), k
-        assert sim.core.faults.viscous_nm_s_rad[0] == friction["default"]["viscous_nm_s_rad"]
+        assert sim.core.faults.viscous_nm_s_rad[0] == friction[VISCOUS]
     assert all(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) for _, q, dq in probe.states)
     assert sim.core.plant_faults == 0 and not probe.events_named("plant_fault")
 

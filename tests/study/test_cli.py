@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.stamps import NS_PER_S
@@ -114,9 +114,9 @@ class FaultGraph:
             "scenario_file": str(CONFIG / "study_paper.yaml"),
             "description_file": str(CONFIG / "dualarm.yaml"), "use_sim_time": True}))
         self.probe = Node("fault_probe")
-        self.messages: list[str] = []
-        self.probe.create_subscription(String, topics.FAULTS.name,
-                                       lambda m: self.messages.append(m.data), topics.FAULTS.qos)
+        self.messages: list[ParameterEvent] = []
+        self.probe.create_subscription(ParameterEvent, topics.FAULTS.name, self.messages.append,
+                                       topics.FAULTS.qos)
         self.pub_clock = self.probe.create_publisher(Clock, topics.CLOCK.name, topics.CLOCK.qos)
         for node in (self.scenario, self.probe):
             executor.add_node(node)
@@ -156,9 +156,10 @@ class FaultGraph:
         values = {n: self.scenario.get_parameter(n).value for n in self.scenario._fault_values}
         return {n: list(v) if not isinstance(v, float) else v for n, v in values.items()}
 
-    def manual(self) -> list[str]:
-        """The fault messages the scenario node forwarded after a parameter was set."""
-        return [m for m in self.messages if json.loads(m).get("source") == "parameter"]
+    def manual(self) -> list[ParameterEvent]:
+        """The fault messages the scenario node forwarded after a parameter was set: partial
+        ones (changed_parameters), where the schedule's are complete (new_parameters)."""
+        return [m for m in self.messages if len(m.changed_parameters)]
 
     def close(self) -> None:
         for node in (self.scenario, self.probe):
@@ -199,9 +200,10 @@ def test_fault_sets_the_scenario_parameters_and_the_simulator_gets_one_message(f
     assert changed <= {"direction.arm1_joint1", "wrench.arm2.force_n", "mass_scale.arm2"} | {
         f"friction.{j}.{k}" for j in joints for k in ("viscous_nm_s_rad", "coulomb_nm")}
     # All of it in one message, which the simulator's decoder accepts as it stands.
-    (text,) = fault_graph.manual()
+    (msg,) = fault_graph.manual()
     scenario = fault_graph.scenario
-    fault = decode(text, scenario.events[0][2], joints, scenario.arms)
+    assert msg.node == "/scenario" and not msg.new_parameters
+    fault = decode(msg, scenario.events[0][2], joints, scenario.arms)
     assert fault.onset_s == 0.0  # no /clock yet: sim time 0
     assert fault.state.direction_gain[joints.index("arm1_joint1")] == -1.0
     assert list(fault.state.wrench_world[scenario.arms.index("arm2"), :3]) == [0.0, 0.0, 10.0]
@@ -245,8 +247,8 @@ def test_fault_at_waits_for_sim_time(fault_graph):
     assert result.returncode == 0, result.stderr
     assert "waiting for sim time 0.3 s" in result.stderr
     scenario = fault_graph.scenario
-    (text,) = fault_graph.manual()
-    fault = decode(text, scenario.events[0][2], scenario.joints, scenario.arms)
+    (msg,) = fault_graph.manual()
+    fault = decode(msg, scenario.events[0][2], scenario.joints, scenario.arms)
     assert 0.3 <= fault.onset_s < 5.0
     assert fault.state.direction_gain[scenario.joints.index("arm2_joint1")] == -0.3
     assert scenario.get_parameter("direction.arm2_joint1").value == -0.3

@@ -11,7 +11,8 @@ Record timestamps are **sim time**: the header stamp for messages that have one
 (`/joint_states`, `/effort_commands`, `/controller/internals`, the ground truth, and
 `/clock`'s own value), else the reception time mapped onto sim time, i.e. the latest
 `/clock` sample the recorder took before it (0 before the first one): the fault
-schedule, `/controller/info`, `/study/events` and Float64MultiArray commands.
+schedule (whose `stamp` is each fault's onset, not when it was sent), `/controller/info`,
+`/study/events` and Float64MultiArray commands.
 
 Only rclpy's QoS types and rosbags are imported at module level (no matplotlib), so
 nodes may import this module cheaply.
@@ -55,7 +56,10 @@ _INFINITE = RbTime(9223372036, 854775807)
 _CDR_HEADER_BYTES = 4
 _STAMP_LE = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")
-_STAMPED_FIRST_FIELDS = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+#: A sample's time is its Header's stamp, or a Clock's own value. (A fault message's
+#: stamp is its onset: the schedule goes out up front, its onsets in the future.)
+_STAMPED_FIRST_FIELD = "std_msgs/msg/Header"
+_STAMPED_TYPES = (tp.CLOCK.ros_type,)
 #: mcap Message record: opcode, record length, then channel id, sequence, log time,
 #: publish time (the data follows); rosbags closes a chunk past 1 MiB.
 _MCAP_MESSAGE = struct.Struct("<BQHIQQ")
@@ -277,7 +281,7 @@ def add_topic(writer: Writer, spec: tp.TopicSpec) -> Any:
 
 
 def stamp_reader(ros_type: str) -> Callable[[bytes], int] | None:
-    """For types whose first field is a Header or a Time (Clock): bytes -> stamp in ns.
+    """For types whose first field is a Header, and for Clock: bytes -> stamp in ns.
 
     Reads the 8 stamp bytes right after the CDR encapsulation header, without
     deserialising; None for types without such a stamp.
@@ -286,7 +290,7 @@ def stamp_reader(ros_type: str) -> Callable[[bytes], int] | None:
     if not fields:
         return None
     kind, rest = fields[0][1]
-    if kind != Nodetype.NAME or rest not in _STAMPED_FIRST_FIELDS:
+    if kind != Nodetype.NAME or not (rest == _STAMPED_FIRST_FIELD or ros_type in _STAMPED_TYPES):
         return None
 
     def read(data: bytes) -> int:
@@ -559,6 +563,38 @@ def _joint_state(names: Sequence[str], stamp_ns: int, position: Any = (), veloci
     return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
 
+#: numpy dtypes of rosbags' primitive sequences, where the ROS name is no numpy name.
+_NUMPY_DTYPES = {"byte": np.uint8, "char": np.uint8}
+
+
+def rosbags_message(msg: Any, ros_type: str) -> Any:
+    """An rclpy message as rosbags' own object, field by field.
+
+    rclpy's stand-alone serialize_message leaves bytes after the message, which rosbags
+    refuses ("CDR message size mismatch"); rosbags' serialisation of this is exact.
+    """
+    store = typestore()
+    values: dict[str, Any] = {}
+    for name, (kind, detail) in store.fielddefs[ros_type][1]:
+        value = getattr(msg, name)
+        if kind == Nodetype.NAME:
+            values[name] = rosbags_message(value, detail)
+            continue
+        if kind == Nodetype.BASE:
+            values[name] = value
+            continue
+        (element_kind, element), _ = detail  # an array or a sequence
+        if element_kind == Nodetype.NAME:
+            values[name] = [rosbags_message(v, element) for v in value]
+        elif element[0] in ("string", "wstring"):
+            values[name] = list(value)
+        elif element[0] in _NUMPY_DTYPES:
+            values[name] = np.frombuffer(b"".join(value), dtype=_NUMPY_DTYPES[element[0]])
+        else:
+            values[name] = np.asarray(value, dtype=element[0]).reshape(-1)
+    return store.types[ros_type](**values)
+
+
 def _string(text: str) -> bytes:
     store = typestore()
     return bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data=text),
@@ -581,7 +617,7 @@ def controller_info_json(law: str, joints: Sequence[str], n_arms: int, rate_hz: 
                        "signals": list(signals)}, separators=(",", ":"))
 
 
-def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
+def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
                        duration_s: float | None = None,
                        gain_set: str = "") -> list[tuple[tp.TopicSpec, int, bytes]]:
     """The graph's messages for a headless `StudyLog`, as the nodes publish them.
@@ -590,11 +626,12 @@ def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
     effort = the command held from step k-1, zeros at k = 0, as the simulator reports
     it), /effort_commands (the command answering t_k), /controller/internals (the law's
     internals plus q_d), /simulator/ground_truth (true_accel = true disturbance +
-    nominal_accel, direction_gain). Up front: the fault schedule (`fault_messages`, e.g.
-    dualarm_sim.faults.schedule_messages), /controller/info and a /study/events
-    "started" event carrying `duration_s` (the scenario's length, so phases after a
-    divergence keep their planned end); a diverged run ends with a "diverged" event, a
-    plant fault with a "plant_fault" event, and joint-limit hits are "joint_limit" events.
+    nominal_accel, direction_gain). Up front: the fault schedule (`fault_messages`, the
+    rclpy ParameterEvents of dualarm_sim.faults.schedule_messages), /controller/info and
+    a /study/events "started" event carrying `duration_s` (the scenario's length, so
+    phases after a divergence keep their planned end); a diverged run ends with a
+    "diverged" event, a plant fault with a "plant_fault" event, and joint-limit hits are
+    "joint_limit" events.
     """
     joints = list(log.joint_names)
     nv = len(joints)
@@ -603,7 +640,9 @@ def study_log_messages(log: Any, fault_messages: Sequence[str], period_ns: int,
     internals["q_d"] = log.q_d_rad
     nominal = internals.get("nominal_accel")
     out: list[tuple[tp.TopicSpec, int, bytes]] = [
-        (tp.FAULTS, 0, _string(text)) for text in fault_messages]
+        (tp.FAULTS, 0, bytes(typestore().serialize_cdr(
+            rosbags_message(msg, tp.FAULTS.ros_type), tp.FAULTS.ros_type)))
+        for msg in fault_messages]
     out.append((tp.CONTROLLER_INFO, 0, _string(controller_info_json(
         log.law, joints, log.n_arms, NS_PER_S / period_ns, gain_set, list(internals)))))
     if duration_s is not None:
@@ -661,7 +700,7 @@ def write_messages(path: str | os.PathLike[str],
 
 
 def write_study_log_bag(path: str | os.PathLike[str], log: Any,
-                        fault_messages: Sequence[str], period_ns: int,
+                        fault_messages: Sequence[Any], period_ns: int,
                         duration_s: float | None = None, storage: str = DEFAULT_STORAGE,
                         gain_set: str = "") -> Path:
     """A bag of a headless run exactly as a recorder on the node graph would write it."""

@@ -1,7 +1,8 @@
 """The graph's topic contract: names, ROS 2 types and QoS, in one place.
 
 Every node, the recorder, the replayer and the report take names from here, so a
-rename cannot leave one of them behind. Types are common_interfaces only.
+rename cannot leave one of them behind. Types are standard ROS 2 messages only
+(common_interfaces, and rcl_interfaces' ParameterEvent for faults).
 """
 
 from __future__ import annotations
@@ -56,8 +57,11 @@ CONTROLLER_INTERNALS = TopicSpec(
     "/controller/internals", "sensor_msgs/msg/JointState", QOS_STREAM,
     "law internals packed as names '<signal>/<joint>' in `position`; same stamp as the state")
 FAULTS = TopicSpec(
-    "/scenario/faults", "std_msgs/msg/String", QOS_FAULTS,
-    "fault inputs as JSON: onset time, phase, direction gains, friction, wrenches, mass scale")
+    "/scenario/faults", "rcl_interfaces/msg/ParameterEvent", QOS_FAULTS,
+    "fault inputs named as /scenario's fault parameters (direction.<joint>, friction.<joint>."
+    "<field>, wrench.<arm>.force_n|torque_nm, mass_scale.<arm>); stamp = onset (sim time); "
+    "a complete state in new_parameters (with schedule.phase|index|count), a partial one in "
+    "changed_parameters (dualarm_sim.faults)")
 GROUND_TRUTH = TopicSpec(
     "/simulator/ground_truth", "sensor_msgs/msg/JointState", QOS_STREAM,
     "simulator truth for analysis only (true acceleration, direction gains); "

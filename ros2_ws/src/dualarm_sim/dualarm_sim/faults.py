@@ -1,86 +1,170 @@
-"""Fault inputs on the wire: JSON in std_msgs/String on /scenario/faults.
+"""Fault messages on /scenario/faults: ParameterEvents named as /scenario's parameters.
 
-A message says when it takes effect (`onset_s`, sim time) and what changes, with
-joints and arms named exactly as in a scenario file's phase:
-
-    {"onset_s": 20.0, "source": "scenario", "phase": "p3", "index": 2, "count": 4,
-     "complete": true,
-     "direction": {"arm1_joint1": -1.0},
-     "friction": {"default": {"viscous_nm_s_rad": 0.2, "coulomb_nm": 0.3,
-                              "epsilon_rad_s": 0.01}},
-     "wrench": {"arm2": {"force_n": [0, 0, 10], "torque_nm": [0, 0, 0]}},
-     "mass_scale": {"arm2": 1.2}}
-
-`complete: true` (the scenario node's phases) states the whole fault state: it
-replaces the current one. `complete: false` (a fault injected by hand) changes
-only the fields it names, resolved against the fault state when it is received;
-the next scheduled phase replaces it like any other state. The scenario node
-publishes its whole schedule up front (`index`/`count` tell a simulator when it
-has all of it), so a lockstep
-run applies every fault at exactly its onset step. Messages are validated on
-receipt with the scenario file's own rules.
+`stamp` is the onset (sim time), `node` the sender. A complete fault state (a phase of the
+schedule) travels in `new_parameters` and replaces the state in force, starting from no
+fault; a partial one (a value set by hand) in `changed_parameters` changes only what it
+names. Schedule messages also carry `schedule.phase`, `schedule.index` and
+`schedule.count`. Every message is validated on receipt with the scenario file's rules.
 """
 
 from __future__ import annotations
 
-import json
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from dualarm_msgs_util.config import ConfigError, Fields
+from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
+
+from dualarm_msgs_util.config import ConfigError, Fields, unflatten
+from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, set_stamp, stamp_ns
 
 from .scenario import FaultState, Timeline, apply_fault_fields, healthy_faults
 
-FIELD_KEYS = ("direction", "friction", "wrench", "mass_scale")
+SOURCE = "/scenario/faults"
+FAULT_KINDS = ("direction", "friction", "wrench", "mass_scale")
+PHASE, INDEX, COUNT = "schedule.phase", "schedule.index", "schedule.count"
 #: The most messages a scenario schedule may have (each is remembered by its index, so a
 #: hostile "schedule" of endless indices would grow without bound).
 MAX_SCHEDULE_MESSAGES = 1000
-SOURCE = "/scenario/faults"
+#: builtin_interfaces/Time holds whole seconds in an int32.
+MAX_ONSET_S = float(2**31 - 1)
+_EXPECTED_NAMES = ("direction.<joint>, friction.<joint>.<field>, wrench.<arm>.force_n|torque_nm, "
+                   f"mass_scale.<arm>, {PHASE}, {INDEX}, {COUNT}")
+_TYPE_NAMES = {
+    ParameterType.PARAMETER_NOT_SET: "no value", ParameterType.PARAMETER_BOOL: "a bool",
+    ParameterType.PARAMETER_INTEGER: "an integer", ParameterType.PARAMETER_DOUBLE: "a double",
+    ParameterType.PARAMETER_STRING: "a string", ParameterType.PARAMETER_BYTE_ARRAY: "a byte array",
+    ParameterType.PARAMETER_BOOL_ARRAY: "a bool array",
+    ParameterType.PARAMETER_INTEGER_ARRAY: "an integer array",
+    ParameterType.PARAMETER_DOUBLE_ARRAY: "a double array",
+    ParameterType.PARAMETER_STRING_ARRAY: "a string array",
+}
+#: How to read a value of each type a fault message uses (rclpy or rosbags messages).
+_READ_VALUE = {
+    ParameterType.PARAMETER_DOUBLE: lambda v: float(v.double_value),
+    ParameterType.PARAMETER_DOUBLE_ARRAY: lambda v: [float(x) for x in v.double_array_value],
+    ParameterType.PARAMETER_INTEGER: lambda v: int(v.integer_value),
+    ParameterType.PARAMETER_STRING: lambda v: str(v.string_value),
+}
 
 
 @dataclass(frozen=True)
 class FaultMessage:
+    """A validated fault message: the state it puts in force from `onset_s`."""
+
     onset_s: float
     state: FaultState
     complete: bool
-    source: str = "manual"
+    source: str = ""
     phase: str = ""
     index: int | None = None
     count: int | None = None
-    fields: dict | None = None
 
 
-def fault_fields(state: FaultState, joints: list[str], arms: list[str]) -> dict[str, Any]:
-    """Every field of a fault state, by name (what a complete message carries)."""
-    friction = {j: {"viscous_nm_s_rad": float(state.viscous_nm_s_rad[i]),
-                    "coulomb_nm": float(state.coulomb_nm[i]),
-                    "epsilon_rad_s": float(state.epsilon_rad_s[i])} for i, j in enumerate(joints)}
-    out: dict[str, Any] = {
-        "direction": {j: float(state.direction_gain[i]) for i, j in enumerate(joints)},
-        "friction": friction,
-        "wrench": {a: {"force_n": [float(x) for x in state.wrench_world[i, :3]],
-                       "torque_nm": [float(x) for x in state.wrench_world[i, 3:]]}
-                   for i, a in enumerate(arms)},
-    }
-    scales = {a: float(state.mass_scale[i]) for i, a in enumerate(arms)
-              if not math.isnan(state.mass_scale[i])}
-    if scales:
-        out["mass_scale"] = scales
+@dataclass(frozen=True)
+class SchedulePhase:
+    """One message of a scenario's schedule as the analysis reads it, without the model."""
+
+    onset_s: float
+    phase: str
+    index: int
+    count: int
+    direction_gains: dict[str, float]  # by joint, as sent (complete messages name all)
+    arms: tuple[str, ...]  # the arms its wrenches name
+
+
+def value_type(name: str) -> int:
+    """The ParameterType a fault message's parameter `name` must have.
+
+    Raises:
+        ConfigError: `name` is no fault parameter of /scenario nor a schedule field.
+    """
+    if name in (INDEX, COUNT):
+        return ParameterType.PARAMETER_INTEGER
+    if name == PHASE:
+        return ParameterType.PARAMETER_STRING
+    kind, *rest = name.split(".")
+    parts = 1 if kind in ("direction", "mass_scale") else 2
+    if kind in FAULT_KINDS and len(rest) == parts and all(rest):
+        return (ParameterType.PARAMETER_DOUBLE_ARRAY if kind == "wrench"
+                else ParameterType.PARAMETER_DOUBLE)
+    raise ConfigError(SOURCE, name, f"unknown fault parameter (expected {_EXPECTED_NAMES})")
+
+
+def state_parameters(state: FaultState, joints: Sequence[str],
+                     arms: Sequence[str]) -> dict[str, float | list[float]]:
+    """Every parameter of a fault state, by name; a NaN mass scale (the description's own)
+    is left out, as a complete message starts from no fault."""
+    out: dict[str, float | list[float]] = {}
+    for i, joint in enumerate(joints):
+        out[f"direction.{joint}"] = float(state.direction_gain[i])
+        out[f"friction.{joint}.viscous_nm_s_rad"] = float(state.viscous_nm_s_rad[i])
+        out[f"friction.{joint}.coulomb_nm"] = float(state.coulomb_nm[i])
+        out[f"friction.{joint}.epsilon_rad_s"] = float(state.epsilon_rad_s[i])
+    for i, arm in enumerate(arms):
+        out[f"wrench.{arm}.force_n"] = [float(x) for x in state.wrench_world[i, :3]]
+        out[f"wrench.{arm}.torque_nm"] = [float(x) for x in state.wrench_world[i, 3:]]
+        if not math.isnan(state.mass_scale[i]):
+            out[f"mass_scale.{arm}"] = float(state.mass_scale[i])
     return out
 
 
-def encode(onset_s: float, fields: dict[str, Any], *, complete: bool, source: str = "manual",
-           phase: str = "", index: int | None = None, count: int | None = None) -> str:
-    """The JSON text of one fault message."""
-    msg: dict[str, Any] = {"onset_s": float(onset_s), "source": source, "phase": phase,
-                           "complete": bool(complete)}
+def apply_parameters(values: Mapping[str, Any], base: FaultState, joints: Sequence[str],
+                     arms: Sequence[str], source: str = SOURCE) -> FaultState:
+    """`base` changed by fault parameters (name -> value), with the scenario file's rules.
+
+    Raises:
+        ConfigError: naming the parameter that is unknown or out of range.
+    """
+    for name in values:
+        value_type(name)
+    fields = Fields(unflatten({n: _plain(v) for n, v in values.items()}), source)
+    return apply_fault_fields(fields, base, list(joints), list(arms))
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value as the scenario rules read it (rclpy keeps arrays as array('d'))."""
+    return value if isinstance(value, (str, int, float)) else list(value)
+
+
+def _parameter(name: str, value: Any) -> Parameter:
+    kind = value_type(name)
+    v = ParameterValue(type=kind)
+    if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        v.double_array_value = [float(x) for x in value]
+    elif kind == ParameterType.PARAMETER_DOUBLE:
+        v.double_value = float(value)
+    elif kind == ParameterType.PARAMETER_INTEGER:
+        v.integer_value = int(value)
+    else:
+        v.string_value = str(value)
+    return Parameter(name=name, value=v)
+
+
+def encode(onset_s: float, values: Mapping[str, Any], *, complete: bool, source: str,
+           phase: str = "", index: int | None = None,
+           count: int | None = None) -> ParameterEvent:
+    """One fault message: `values` (parameter name -> value) in force from `onset_s`.
+
+    Raises:
+        ValueError: the onset is not a time a ROS stamp holds.
+        ConfigError: a name is no fault parameter.
+    """
+    if not 0.0 <= onset_s <= MAX_ONSET_S:
+        raise ValueError(f"fault onset {onset_s!r} s is outside 0 .. {MAX_ONSET_S:g} s")
+    params = [_parameter(n, v) for n, v in values.items()]
+    if phase:
+        params.append(_parameter(PHASE, phase))
     if index is not None:
-        msg["index"], msg["count"] = int(index), int(count if count is not None else 0)
-    for key in FIELD_KEYS:
-        if key in fields:
-            msg[key] = fields[key]
-    return json.dumps(msg, allow_nan=False, separators=(",", ":"))
+        params += [_parameter(INDEX, index), _parameter(COUNT, count if count is not None else 0)]
+    msg = ParameterEvent(node=source)
+    set_stamp(msg.stamp, int(round(onset_s * NS_PER_S)))
+    if complete:
+        msg.new_parameters = params
+    else:
+        msg.changed_parameters = params
+    return msg
 
 
 def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
@@ -97,38 +181,95 @@ def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
     return events
 
 
-def schedule_messages(timeline: Timeline, joints: list[str], arms: list[str]) -> list[str]:
+def schedule_messages(timeline: Timeline, joints: Sequence[str], arms: Sequence[str],
+                      source: str = "/scenario") -> list[ParameterEvent]:
     """The scenario node's schedule as fault messages, one per schedule event."""
     events = schedule_events(timeline)
-    count = len(events)
-    return [encode(t, fault_fields(s, joints, arms), complete=True, source="scenario",
-                   phase=name, index=i, count=count) for i, (t, name, s) in enumerate(events)]
+    return [encode(t, state_parameters(s, joints, arms), complete=True, source=source,
+                   phase=name, index=i, count=len(events))
+            for i, (t, name, s) in enumerate(events)]
 
 
-def decode(text: str, current: FaultState, joints: list[str], arms: list[str]) -> FaultMessage:
-    """Parse and validate a fault message; ConfigError names the offending field.
+def _onset_s(msg: ParameterEvent) -> float:
+    if msg.stamp.sec < 0 or msg.stamp.nanosec >= NS_PER_S:
+        raise ConfigError(SOURCE, "stamp", f"expected a sim time >= 0, got sec = "
+                          f"{msg.stamp.sec}, nanosec = {msg.stamp.nanosec}")
+    return ns_to_s(stamp_ns(msg.stamp))
 
-    A complete message starts from no fault at all (healthy_faults), a partial one
-    from `current`."""
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(SOURCE, "", f"not JSON: {exc.msg} at column {exc.colno}") from None
-    f = Fields(data, SOURCE)
-    for key in f.keys():
-        if key not in FIELD_KEYS + ("onset_s", "source", "phase", "complete", "index", "count"):
-            raise f.error(key, "unknown field")
-    onset = f.number("onset_s", low=0.0)
-    complete = bool(f.raw("complete", False))
-    base = healthy_faults(len(joints), len(arms)) if complete else current
-    state = apply_fault_fields(f, base, joints, arms)
-    index, count = f.raw("index"), f.raw("count")
-    if index is not None and not (isinstance(index, int) and isinstance(count, int)
-                                  and 0 <= index < count):
-        raise f.error("index", f"expected 0 <= index < count, got {index!r} / {count!r}")
-    if index is not None and count > MAX_SCHEDULE_MESSAGES:
-        raise f.error("count", f"a schedule of at most {MAX_SCHEDULE_MESSAGES} messages, "
-                               f"got {count}")
-    return FaultMessage(onset, state, complete, str(f.raw("source", "manual")),
-                        str(f.raw("phase", "")), index, count,
-                        {k: data[k] for k in FIELD_KEYS if k in data})
+
+def _values(params: Sequence[Parameter]) -> dict[str, Any]:
+    """Name -> value of a message's parameters, each of the type its name asks for."""
+    out: dict[str, Any] = {}
+    for p in params:
+        if p.name in out:
+            raise ConfigError(SOURCE, p.name, "named twice in one message")
+        kind = value_type(p.name)
+        if p.value.type != kind:
+            got = _TYPE_NAMES.get(p.value.type, f"type {p.value.type}")
+            raise ConfigError(SOURCE, p.name, f"expected {_TYPE_NAMES[kind]}, got {got}")
+        out[p.name] = _READ_VALUE[kind](p.value)
+    return out
+
+
+def _parts(msg: ParameterEvent) -> tuple[bool, dict[str, Any], dict[str, Any]]:
+    """(complete, fault values, schedule fields) of a message, types and shape checked."""
+    if len(msg.deleted_parameters):
+        raise ConfigError(SOURCE, "deleted_parameters",
+                          "a fault is never deleted (set its healthy value instead)")
+    if len(msg.new_parameters) and len(msg.changed_parameters):
+        raise ConfigError(SOURCE, "", "both new_parameters (a complete state) and "
+                          "changed_parameters (a partial one): send one of them")
+    complete = bool(len(msg.new_parameters))
+    values = _values(msg.new_parameters if complete else msg.changed_parameters)
+    if not values:
+        raise ConfigError(SOURCE, "", "no parameters: a fault message names what it sets")
+    schedule = {k: values.pop(k) for k in (PHASE, INDEX, COUNT) if k in values}
+    index, count = schedule.get(INDEX), schedule.get(COUNT)
+    if (index is None) != (count is None):
+        raise ConfigError(SOURCE, INDEX if index is None else COUNT,
+                          f"{INDEX} and {COUNT} go together")
+    if index is not None and not 0 <= index < count:
+        raise ConfigError(SOURCE, INDEX, f"expected 0 <= index < count, got {index} / {count}")
+    if count is not None and count > MAX_SCHEDULE_MESSAGES:
+        raise ConfigError(SOURCE, COUNT, f"a schedule of at most {MAX_SCHEDULE_MESSAGES} "
+                          f"messages, got {count}")
+    return complete, values, schedule
+
+
+def decode(msg: ParameterEvent, current: FaultState | Callable[[float], FaultState],
+           joints: Sequence[str], arms: Sequence[str]) -> FaultMessage:
+    """Validate a fault message; ConfigError names the offending field.
+
+    A complete message starts from no fault at all (healthy_faults), a partial one from
+    `current`: a state, or a function of the onset giving the state then in force (the
+    simulator: the last pending message due by then, so back-to-back changes add up).
+    """
+    onset_s = _onset_s(msg)
+    complete, values, schedule = _parts(msg)
+    if complete:
+        base = healthy_faults(len(joints), len(arms))
+    else:
+        base = current(onset_s) if callable(current) else current
+    state = apply_parameters(values, base, joints, arms)
+    return FaultMessage(onset_s, state, complete, msg.node, schedule.get(PHASE, ""),
+                        schedule.get(INDEX), schedule.get(COUNT))
+
+
+def schedule_phase(msg: Any) -> SchedulePhase | None:
+    """A schedule message's phase (None for any other fault message), for the analysis.
+
+    Takes an rclpy or a rosbags ParameterEvent. Checks types and names, not the values
+    against a model (the simulator did that).
+
+    Raises:
+        ConfigError: naming the field of a malformed message.
+    """
+    onset_s = _onset_s(msg)
+    _, values, schedule = _parts(msg)
+    if INDEX not in schedule:
+        return None
+    gains = {n.partition(".")[2]: float(v) for n, v in values.items()
+             if n.startswith("direction.")}
+    arms = tuple(dict.fromkeys(n.split(".")[1] for n in values if n.startswith("wrench.")))
+    return SchedulePhase(onset_s, schedule.get(PHASE, ""), schedule[INDEX], schedule[COUNT],
+                         gains, arms)

@@ -1,10 +1,10 @@
 """`scenario` node: the fault timeline, and the fault state in force as parameters.
 
 The whole schedule goes out at start-up on /scenario/faults (latched), each
-message with its onset time, so the simulator applies every fault at exactly its
-step even in lockstep. The fault state is also this node's parameters, set by the
-schedule as each phase begins (so ``ros2 param get /scenario direction.arm1_joint1``
-shows the fault in force):
+message with its onset time (faults.py: ParameterEvents named as the parameters
+below), so the simulator applies every fault at exactly its step even in lockstep.
+The fault state is also this node's parameters, set by the schedule as each phase
+begins (so ``ros2 param get /scenario direction.arm1_joint1`` shows the fault in force):
 
     direction.<joint>                      control-direction gain (-1 reversed)
     friction.<joint>.viscous_nm_s_rad      F_v
@@ -23,77 +23,59 @@ scheduled phase.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import (
     DEFAULT_DESCRIPTION_FILE,
     DEFAULT_SCENARIO_FILE,
     ConfigError,
-    Fields,
 )
 from dualarm_msgs_util.node_main import run_node
 from dualarm_msgs_util.parameters import declare
 from dualarm_msgs_util.stamps import NS_PER_S
 
-from .faults import encode, schedule_events, schedule_messages
+from .faults import apply_parameters, encode, schedule_events, schedule_messages, state_parameters
 from .model import build_model, load_description
-from .scenario import FaultState, apply_fault_fields, load_timeline
+from .scenario import FaultState, load_timeline
 
 #: How often (sim s) the node checks whether a scheduled phase has begun.
 ANNOUNCE_PERIOD_S = 0.01
 #: Where a refused parameter value is said to come from.
 PARAMETER_SOURCE = "/scenario parameters"
-_FRICTION_FIELDS = ("viscous_nm_s_rad", "coulomb_nm", "epsilon_rad_s")
 _WRENCH_FIELDS = ("force_n", "torque_nm")
 
 
 def fault_parameters(state: FaultState, joints: Sequence[str], arms: Sequence[str],
                      default_mass_scale: Sequence[float]) -> dict[str, Any]:
     """The parameter names and values that state ``state`` (NaN mass scale: the default)."""
-    out: dict[str, Any] = {}
-    for i, joint in enumerate(joints):
-        out[f"direction.{joint}"] = float(state.direction_gain[i])
-        out[f"friction.{joint}.viscous_nm_s_rad"] = float(state.viscous_nm_s_rad[i])
-        out[f"friction.{joint}.coulomb_nm"] = float(state.coulomb_nm[i])
-        out[f"friction.{joint}.epsilon_rad_s"] = float(state.epsilon_rad_s[i])
-    for i, arm in enumerate(arms):
-        out[f"wrench.{arm}.force_n"] = [float(x) for x in state.wrench_world[i, :3]]
-        out[f"wrench.{arm}.torque_nm"] = [float(x) for x in state.wrench_world[i, 3:]]
-        scale = state.mass_scale[i]
-        out[f"mass_scale.{arm}"] = float(default_mass_scale[i] if math.isnan(scale) else scale)
+    out = state_parameters(state, joints, arms)
+    for arm, scale in zip(arms, default_mass_scale, strict=True):
+        out.setdefault(f"mass_scale.{arm}", float(scale))
     return out
 
 
-def fault_fields_of(values: dict[str, Any], names: Sequence[str]) -> dict[str, Any]:
-    """The fault-message fields that parameters ``names`` belong to, from ``values``.
+def changed_values(values: dict[str, Any], names: Sequence[str]) -> dict[str, Any]:
+    """The values a partial fault message carries for parameters ``names``.
 
-    A wrench or friction entry is sent whole (every field of that arm or joint), since
-    a message's entry replaces the previous one.
+    A wrench goes whole (force and torque of that arm): a message's wrench entry replaces
+    the arm's wrench, as in a scenario file.
     """
-    fields: dict[str, Any] = {}
+    out: dict[str, Any] = {}
     for name in names:
         kind, _, rest = name.partition(".")
-        if kind == "direction":
-            fields.setdefault("direction", {})[rest] = values[name]
-        elif kind == "mass_scale":
-            fields.setdefault("mass_scale", {})[rest] = values[name]
-        elif kind == "friction":
-            joint = rest.rpartition(".")[0]
-            fields.setdefault("friction", {})[joint] = {
-                k: values[f"friction.{joint}.{k}"] for k in _FRICTION_FIELDS}
-        elif kind == "wrench":
+        if kind == "wrench":
             arm = rest.rpartition(".")[0]
-            fields.setdefault("wrench", {})[arm] = {
-                k: list(values[f"wrench.{arm}.{k}"]) for k in _WRENCH_FIELDS}
-    return fields
+            out.update({f"wrench.{arm}.{k}": values[f"wrench.{arm}.{k}"]
+                        for k in _WRENCH_FIELDS})
+        else:
+            out[name] = values[name]
+    return out
 
 
 _DESCRIPTIONS = {
@@ -130,7 +112,8 @@ class ScenarioNode(Node):
         self.arms = list(description.arm_names)
         self._default_mass_scale = [a.plant_mass_scale for a in description.arms]
         self.events = schedule_events(self.timeline)
-        self.messages = schedule_messages(self.timeline, self.joints, self.arms)
+        self.messages = schedule_messages(self.timeline, self.joints, self.arms,
+                                          self.get_fully_qualified_name())
         self._state = self.events[0][2]
         self._fault_values = self._parameters_of(self._state)
         for name, value in self._fault_values.items():
@@ -139,9 +122,9 @@ class ScenarioNode(Node):
         self.add_on_set_parameters_callback(self._check_faults)
         self.add_post_set_parameters_callback(self._forward_faults)
 
-        self.pub = self.create_publisher(String, topics.FAULTS.name, topics.FAULTS.qos)
-        for text in self.messages:
-            self.pub.publish(String(data=text))
+        self.pub = self.create_publisher(ParameterEvent, topics.FAULTS.name, topics.FAULTS.qos)
+        for msg in self.messages:
+            self.pub.publish(msg)
         self._announced = 1
         self.create_timer(ANNOUNCE_PERIOD_S, self._announce)
         self.get_logger().info(f"published {len(self.messages)} fault phases from "
@@ -174,10 +157,9 @@ class ScenarioNode(Node):
         if not changed:
             return SetParametersResult(successful=True)
         values = {**self._fault_values, **{p.name: p.value for p in changed}}
-        fields = fault_fields_of(values, [p.name for p in changed])
         try:
-            apply_fault_fields(Fields(fields, PARAMETER_SOURCE), self._state, self.joints,
-                               self.arms)
+            apply_parameters(changed_values(values, [p.name for p in changed]), self._state,
+                             self.joints, self.arms, PARAMETER_SOURCE)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -189,12 +171,12 @@ class ScenarioNode(Node):
         if self._scheduling or not names:
             return
         values = self._fault_values
-        fields = fault_fields_of(values, names)
-        self._state = apply_fault_fields(Fields(fields, PARAMETER_SOURCE), self._state,
-                                         self.joints, self.arms)
+        sent = changed_values(values, names)
+        self._state = apply_parameters(sent, self._state, self.joints, self.arms,
+                                       PARAMETER_SOURCE)
         onset = max(self._now_s(), 0.0)
-        self.pub.publish(String(data=encode(onset, fields, complete=False,
-                                            source="parameter", phase="manual")))
+        self.pub.publish(encode(onset, sent, complete=False,
+                                source=self.get_fully_qualified_name()))
         self.get_logger().info(f"fault set by hand at t = {onset:.3f} s: "
                                + ", ".join(f"{n} = {values[n]}" for n in names))
 

@@ -29,7 +29,7 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.clock import Clock as RosClock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
@@ -39,7 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, ConfigError, Fields
+from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, ConfigError
 from dualarm_msgs_util.graph_guard import conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
@@ -47,8 +47,6 @@ from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
 from dualarm_msgs_util.parameters import declare
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
-from .faults import SOURCE as FAULTS_SOURCE
-from .faults import FaultMessage
 from .faults import decode as decode_fault
 from .model import build_model, load_description
 from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
@@ -63,7 +61,7 @@ from .safe_action import (
     check_hold_stability,
     smallest_joint_inertia_kgm2,
 )
-from .scenario import apply_fault_fields, load_timeline
+from .scenario import load_timeline
 from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, FaultRejected, SimulatorCore
 
 MODES = ("lockstep", "realtime")
@@ -197,7 +195,8 @@ class SimulatorNode(Node):
                 self.create_subscription(Float64MultiArray, spec.name,
                                          lambda msg, a=arm: self._on_arm_command(a, msg),
                                          spec.qos)
-        self.create_subscription(String, topics.FAULTS.name, self._on_fault, topics.FAULTS.qos)
+        self.create_subscription(ParameterEvent, topics.FAULTS.name, self._on_fault,
+                                 topics.FAULTS.qos)
 
         self.reasons = ThrottledReasons()
         self._clock_msg = Clock()
@@ -343,12 +342,16 @@ class SimulatorNode(Node):
         for report in self.reasons.due():
             self._emit(report)
 
-    def _on_fault(self, msg) -> None:
+    def _on_fault(self, msg: ParameterEvent) -> None:
+        """Schedule a fault message; a bad one is refused and logged, changing nothing.
+
+        A partial message builds on the state in force at its onset: the last message
+        still waiting to apply before it, else the current state (a SetParameters request
+        may be forwarded as several messages back to back; resolved each against the
+        current state, the last would undo the others)."""
         core = self.core
         try:
-            fault = decode_fault(msg.data, core.faults, core.joint_names, core.arm_names)
-            if not fault.complete:
-                fault = self._after_pending(fault)
+            fault = decode_fault(msg, core.faults_before, core.joint_names, core.arm_names)
         except ConfigError as exc:
             self._note("rejected fault message", f"rejected fault message: {exc}")
             return
@@ -357,22 +360,13 @@ class SimulatorNode(Node):
         except FaultRejected as exc:
             self._note("fault schedule full", f"rejected fault message: {exc}")
             return
-        line = f"fault '{fault.phase or fault.source}' scheduled at t = {fault.onset_s:g} s"
+        what = f"phase '{fault.phase}'" if fault.phase else f"fault from '{fault.source}'"
+        line = f"{what} scheduled at t = {fault.onset_s:g} s"
         if fault.index is not None:  # a scenario's schedule: one line per phase, once each
             self.get_logger().info(line)
         else:
-            self._note(f"fault scheduled ({fault.source})", line, severity="info")
-
-    def _after_pending(self, fault: FaultMessage) -> FaultMessage:
-        """A partial message builds on the state in force at its onset: the last message
-        still waiting to apply before it, else the current state. (A SetParameters request
-        on /scenario forwards one message per value, back to back: resolved each against
-        the current state, the last would undo the others.)"""
-        core = self.core
-        state = apply_fault_fields(Fields(fault.fields or {}, FAULTS_SOURCE),
-                                   core.faults_before(fault.onset_s), core.joint_names,
-                                   core.arm_names)
-        return dataclasses.replace(fault, state=state)
+            # One reason for all: `node` is the sender's to choose, a key per name would grow.
+            self._note("fault scheduled (partial)", line, severity="info")
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:

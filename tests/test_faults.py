@@ -1,0 +1,150 @@
+"""Fault messages on the wire: typed ParameterEvents named as /scenario's parameters, the
+schedule decoded back to the timeline's own states, and every bad message refused with the
+field named."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
+
+from dualarm_msgs_util.bag import decode as decode_cdr
+from dualarm_msgs_util.bag import rosbags_message, typestore
+from dualarm_msgs_util.config import ConfigError
+from dualarm_msgs_util.stamps import NS_PER_S, stamp_ns
+from dualarm_sim.faults import (
+    MAX_SCHEDULE_MESSAGES,
+    decode,
+    encode,
+    schedule_events,
+    schedule_messages,
+    schedule_phase,
+)
+from dualarm_sim.scenario import FaultState, healthy_faults, load_timeline
+
+from .conftest import CONFIG
+
+JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
+ARMS = ["arm1", "arm2"]
+FAULT_TYPE = "rcl_interfaces/msg/ParameterEvent"
+
+
+def _same(a: FaultState, b: FaultState) -> bool:
+    return all(np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True)
+               for k in FaultState.__dataclass_fields__)
+
+
+def _double(name: str, value: float) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                     double_value=value))
+
+
+def test_the_schedule_decodes_to_the_timelines_states_at_their_onsets():
+    timeline = load_timeline(CONFIG / "study_paper.yaml", JOINTS, ARMS)
+    events = schedule_events(timeline)
+    messages = schedule_messages(timeline, JOINTS, ARMS)
+    assert [type(m) for m in messages] == [ParameterEvent] * len(events)
+    for i, (msg, (onset_s, phase, state)) in enumerate(zip(messages, events, strict=True)):
+        assert stamp_ns(msg.stamp) == round(onset_s * NS_PER_S)  # the onset, in the stamp
+        assert msg.node == "/scenario" and not msg.changed_parameters
+        fault = decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
+        assert (fault.onset_s, fault.phase, fault.index, fault.count) == (
+            onset_s, phase, i, len(events))
+        assert fault.complete and _same(fault.state, state)
+    names = {p.name for p in messages[0].new_parameters}
+    assert {"direction.arm1_joint1", "friction.arm2_joint3.epsilon_rad_s",
+            "wrench.arm2.force_n", "wrench.arm1.torque_nm", "schedule.phase"} <= names
+
+
+def test_a_partial_message_builds_on_the_state_at_its_onset():
+    asked: list[float] = []
+    before = healthy_faults(6, 2)
+    before.direction_gain[0] = -1.0
+
+    def state_at(onset_s: float) -> FaultState:
+        asked.append(onset_s)
+        return before
+
+    msg = encode(2.5, {"mass_scale.arm2": 1.5}, complete=False, source="/scenario")
+    assert msg.changed_parameters and not msg.new_parameters
+    fault = decode(msg, state_at, JOINTS, ARMS)
+    assert asked == [2.5] and not fault.complete and fault.index is None
+    assert fault.state.direction_gain[0] == -1.0 and fault.state.mass_scale[1] == 1.5
+
+
+def _with(params: list[Parameter], **fields) -> ParameterEvent:
+    msg = ParameterEvent(node="/hostile", changed_parameters=params)
+    for key, value in fields.items():
+        setattr(msg, key, value)
+    return msg
+
+
+def _array(name: str, values: list[float]) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=values))
+
+
+def _integer(name: str, value: int) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+                                                     integer_value=value))
+
+
+@pytest.mark.parametrize("msg, field, why", [
+    (_with([_double("direction.arm1_joint1", math.nan)]), "direction.arm1_joint1", "finite"),
+    (_with([_double("direction.arm1_joint1", 0.0)]), "direction.arm1_joint1", "uncontrollable"),
+    (_with([_double("direction.arm3_joint1", -1.0)]), "direction.arm3_joint1", "unknown joint"),
+    (_with([_double("friction.arm1_joint2.coulomb_nm", -0.1)]),
+     "friction.arm1_joint2.coulomb_nm", ">= 0"),
+    (_with([_array("wrench.arm2.force_n", [0.0, 0.0, 2000.0])]), "wrench.arm2.force_n",
+     "beyond 1000 N"),
+    (_with([_array("wrench.arm2.force_n", [0.0, 0.0])]), "wrench.arm2.force_n", "3 numbers"),
+    (_with([_double("mass_scale.arm3", 1.0)]), "mass_scale.arm3", "unknown arm"),
+    (_with([_integer("direction.arm1_joint1", -1)]), "direction.arm1_joint1",
+     "expected a double, got an integer"),
+    (_with([_double("wrench.arm1.force_n", 1.0)]), "wrench.arm1.force_n",
+     "expected a double array, got a double"),
+    (_with([_double("gain.arm1_joint1", 1.0)]), "gain.arm1_joint1", "unknown fault parameter"),
+    (_with([_double("direction", 1.0)]), "direction", "unknown fault parameter"),
+    (_with([_double("direction.arm1_joint1", -1.0), _double("direction.arm1_joint1", 1.0)]),
+     "direction.arm1_joint1", "named twice"),
+    (_with([]), "/scenario/faults", "no parameters"),
+    (_with([_double("direction.arm1_joint1", -1.0)],
+           deleted_parameters=[_double("direction.arm1_joint2", 1.0)]),
+     "deleted_parameters", "never deleted"),
+    (_with([_double("direction.arm1_joint1", -1.0)],
+           new_parameters=[_double("direction.arm1_joint2", -1.0)]), "/scenario/faults",
+     "send one of them"),
+    (_with([_integer("schedule.index", 4), _integer("schedule.count", 4)]), "schedule.index",
+     "0 <= index < count"),
+    (_with([_integer("schedule.index", 0)]), "schedule.count", "go together"),
+    (_with([_integer("schedule.index", 0),
+            _integer("schedule.count", MAX_SCHEDULE_MESSAGES + 1)]), "schedule.count",
+     f"at most {MAX_SCHEDULE_MESSAGES}"),
+])
+def test_a_bad_message_is_refused_with_the_field_named(msg, field, why):
+    with pytest.raises(ConfigError) as caught:
+        decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
+    text = str(caught.value)
+    assert text.startswith("/scenario/faults") and field in text and why in text, text
+
+
+def test_a_stamp_before_zero_is_refused():
+    msg = encode(1.0, {"direction.arm1_joint1": -1.0}, complete=False, source="/t")
+    msg.stamp.sec = -1
+    with pytest.raises(ConfigError, match="stamp: expected a sim time >= 0"):
+        decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
+
+
+def test_the_analysis_reads_a_schedule_phase_from_a_bags_bytes():
+    """rosbags' Jazzy typestore writes and reads the type; the analysis needs no model."""
+    timeline = load_timeline(CONFIG / "study_paper.yaml", JOINTS, ARMS)
+    msg = schedule_messages(timeline, JOINTS, ARMS)[2]
+    data = bytes(typestore().serialize_cdr(rosbags_message(msg, FAULT_TYPE), FAULT_TYPE))
+    phase = schedule_phase(decode_cdr(data, FAULT_TYPE))
+    assert (phase.onset_s, phase.phase, phase.index, phase.count) == (
+        20.0, "p3_arm1_joint1_reversed", 2, 4)
+    assert phase.direction_gains["arm1_joint1"] == -1.0 and phase.arms == ("arm1", "arm2")
+    manual = encode(3.0, {"direction.arm1_joint1": -1.0}, complete=False, source="/scenario")
+    assert schedule_phase(manual) is None
