@@ -139,7 +139,7 @@ class StudyCollector:
         sub(JointState, topics.EFFORT_COMMANDS, self._on_command)
         sub(JointState, topics.CONTROLLER_INTERNALS, self._on_internals)
         sub(JointState, topics.GROUND_TRUTH, self._on_truth)
-        sub(String, topics.FAULTS, lambda m: self.assembler.add_fault(m.data))
+        sub(topics.message_class(topics.FAULTS.ros_type), topics.FAULTS, self.assembler.add_fault)
         sub(String, topics.STUDY_EVENTS, lambda m: self.assembler.add_event(m.data))
         # Latched, so a recorder's bag knows the study's length even if it ends early.
         self.pub_events.publish(String(data=json.dumps(
@@ -221,9 +221,8 @@ class StudyCollector:
 
     def schedule_complete(self) -> bool:
         """Every message of the scenario's fault schedule has arrived (phases need it)."""
-        scheduled = [m for m in self.assembler.fault_messages if m.get("source") == "scenario"]
-        return bool(scheduled) and len({m.get("index") for m in scheduled}) >= scheduled[0].get(
-            "count", 1)
+        scheduled = self.assembler.fault_messages
+        return bool(scheduled) and len({m.index for m in scheduled}) >= scheduled[0].count
 
 
 def _spin_collector(wait: Callable[[], None], collector: StudyCollector,

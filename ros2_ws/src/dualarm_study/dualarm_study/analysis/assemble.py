@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from dualarm_msgs_util.stamps import ns_to_s
+from dualarm_sim.faults import SchedulePhase, schedule_phase
 
 from .metrics import PhaseSpan, RunSamples
 
@@ -32,7 +34,7 @@ class RunAssembler:
     commands: dict[int, np.ndarray] = field(default_factory=dict)
     internals: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     truth: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
-    fault_messages: list[dict] = field(default_factory=list)
+    fault_messages: list[SchedulePhase] = field(default_factory=list)  # the schedule's
     events: list[dict] = field(default_factory=list)
 
     def add_state(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
@@ -47,8 +49,15 @@ class RunAssembler:
     def add_truth(self, stamp_ns: int, signals: dict[str, np.ndarray]) -> None:
         self.truth[stamp_ns] = signals
 
-    def add_fault(self, text: str) -> None:
-        self.fault_messages.append(json.loads(text))
+    def add_fault(self, msg: Any) -> None:
+        """Keep a /scenario/faults message of the schedule (a hand-set one names no phase).
+
+        Raises:
+            ConfigError: naming the field of a malformed message.
+        """
+        phase = schedule_phase(msg)
+        if phase is not None:
+            self.fault_messages.append(phase)
 
     def add_event(self, text: str) -> None:
         self.events.append(json.loads(text))
@@ -161,21 +170,19 @@ class RunAssembler:
 
     def phases(self, end_s: float) -> list[PhaseSpan]:
         """Phases from the scenario's fault messages: onsets, names, direction changes."""
-        scheduled = sorted((m for m in self.fault_messages if m.get("source") == "scenario"),
-                           key=lambda m: (m["onset_s"], m.get("index", 0)))
-        unique: dict[float, dict] = {}
-        for m in scheduled:
-            unique[float(m["onset_s"])] = m
+        unique: dict[float, SchedulePhase] = {}
+        for m in sorted(self.fault_messages, key=lambda m: (m.onset_s, m.index)):
+            unique[m.onset_s] = m
         ordered = [unique[t] for t in sorted(unique)]
         spans = []
         previous_gains = None
         for i, m in enumerate(ordered):
-            start = float(m["onset_s"])
-            stop = float(ordered[i + 1]["onset_s"]) if i + 1 < len(ordered) else end_s
-            gains = {j: float(m.get("direction", {}).get(j, 1.0)) for j in self.joint_names}
+            start = m.onset_s
+            stop = ordered[i + 1].onset_s if i + 1 < len(ordered) else end_s
+            gains = {j: m.direction_gains.get(j, 1.0) for j in self.joint_names}
             changed = previous_gains is not None and gains != previous_gains and start > 0
             previous_gains = gains
-            name = str(m.get("phase", ""))
+            name = m.phase
             if name == "defaults" or name.startswith(GAP_PREFIX):
                 continue  # the time between phases: not a phase of the study
             spans.append(PhaseSpan(name or f"phase{i}", start, stop, changed))

@@ -23,6 +23,7 @@ import numpy as np
 
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import BagContents, BagError, decode, read_bag
+from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.joint_io import JointNameError, joint_state_to_arrays
 from dualarm_msgs_util.stamps import NS_PER_S
 
@@ -62,13 +63,24 @@ def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
 
 
-def _n_arms(info: dict, faults: list[dict]) -> int:
-    if "n_arms" in info:
-        return int(info["n_arms"])
-    for message in faults:
-        if isinstance(message.get("wrench"), dict) and message["wrench"]:
-            return len(message["wrench"])  # complete fault messages name every arm
-    return 1
+def _add_faults(assembler: RunAssembler, contents: BagContents, info: dict) -> None:
+    """The fault schedule into `assembler`; the arms from it unless /controller/info says.
+
+    Raises:
+        BagError: the topic holds another type (a bag from before typed faults) or a
+            malformed message (naming its field).
+    """
+    topic = contents.topics.get(tp.FAULTS.name)
+    if topic is not None and topic.ros_type != tp.FAULTS.ros_type:
+        raise BagError(f"{contents.path}: {tp.FAULTS.name}: recorded as {topic.ros_type}, "
+                       f"expected {tp.FAULTS.ros_type}")
+    try:
+        for _, data in contents.of(tp.FAULTS.name):
+            assembler.add_fault(decode(data, tp.FAULTS.ros_type))
+    except ConfigError as exc:
+        raise BagError(f"{contents.path}: {exc}") from None
+    named = [len(p.arms) for p in assembler.fault_messages if p.arms]
+    assembler.n_arms = int(info.get("n_arms", named[0] if named else 1))
 
 
 def load_run(path: str | os.PathLike[str], name: str | None = None) -> BagRun:
@@ -83,14 +95,12 @@ def load_run(path: str | os.PathLike[str], name: str | None = None) -> BagRun:
             raise BagError(f"{contents.path}: no {spec.name} messages; cannot compute metrics")
     infos = [json.loads(t) for t in _texts(contents, tp.CONTROLLER_INFO)]
     info = infos[-1] if infos else {}
-    faults = _texts(contents, tp.FAULTS)
     events = _texts(contents, tp.STUDY_EVENTS)
     js_type = tp.JOINT_STATES.ros_type
     first_state = decode(contents.of(tp.JOINT_STATES.name)[0][1], js_type)
     joints = [str(j) for j in (info.get("joints") or first_state.name)]
-    assembler = RunAssembler(joints, _n_arms(info, [json.loads(t) for t in faults]))
-    for text in faults:
-        assembler.add_fault(text)
+    assembler = RunAssembler(joints, 1)
+    _add_faults(assembler, contents, info)
     for text in events:
         assembler.add_event(text)
     try:
