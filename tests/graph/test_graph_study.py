@@ -117,7 +117,7 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
 def test_lockstep_with_noisy_delayed_sensors_reproduces_the_headless_run(tmp_path, domain_id):
     """The issue's sensor block plus noise (17 bit, difference velocity, a period of
     delay each way): the same seed gives the same run over the graph and headless."""
-    from ..test_sensors import NOISY, no_reversal_scenario, sensor_description
+    from ..sim.test_sensors import NOISY, no_reversal_scenario, sensor_description
 
     scenario = no_reversal_scenario(tmp_path, duration_s=2.0)
     description = sensor_description(tmp_path, NOISY)

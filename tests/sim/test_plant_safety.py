@@ -17,8 +17,8 @@ from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import apply_fault_fields, healthy_faults
 from dualarm_study.experiment import controller_metrics, load_setup, run_controller
 
-from .conftest import CONFIG, REPO
-from .graph.scenarios import paper_first_phase
+from ..conftest import CONFIG, REPO
+from ..graph.scenarios import paper_first_phase
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 ARMS = ["arm1", "arm2"]

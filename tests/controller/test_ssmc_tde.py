@@ -12,7 +12,7 @@ from dualarm_controller.laws import LAWS, NominalDynamics, make_law
 from dualarm_msgs_util.config import ConfigError
 from dualarm_study.experiment import headless_study
 
-from .conftest import CONFIG
+from ..conftest import CONFIG
 
 RATE_HZ = 100.0
 #: The test plant integrates each control period in this many explicit sub-steps.

@@ -23,8 +23,8 @@ from dualarm_sim.sensors import (
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_study import experiment
 
-from .conftest import CONFIG, REPO
-from .graph.scenarios import no_reversal_scenario, short_scenario
+from ..conftest import CONFIG, REPO
+from ..graph.scenarios import no_reversal_scenario, short_scenario
 
 JOINTS = ["arm1_joint1", "arm1_joint2", "arm1_joint3",
           "arm2_joint1", "arm2_joint2", "arm2_joint3"]

@@ -13,7 +13,7 @@ from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import load_timeline
 
-from .conftest import CONFIG
+from ..conftest import CONFIG
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 ARMS = ["arm1", "arm2"]

@@ -24,7 +24,7 @@ from dualarm_sim.faults import (
 )
 from dualarm_sim.scenario import FaultState, healthy_faults, load_timeline
 
-from .conftest import CONFIG
+from ..conftest import CONFIG
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 ARMS = ["arm1", "arm2"]
