@@ -1,10 +1,16 @@
+# The graph's control rate, named once for every node (`/**`): the simulator steps at it,
+# the controller's law integrates over 1 / rate_hz and it warns when the joint states it
+# answers are not one period apart. The launch file hands this file to every node;
+# `dualarm up`, `dualarm study` and `dualarm sweep` read it here and pass it on.
+/**:
+  ros__parameters:
+    rate_hz: 100.0
 # Controller node parameters. `gain_set` picks one of the sets below.
 # Gains are per joint: one value for all, one per arm joint (n, repeated on each
 # arm) or one per joint stacked arm1-then-arm2 (K * n).
 controller:
   ros__parameters:
     law: proposed                  # proposed | ssmc | ssmc_tde | ctc
-    rate_hz: 100.0
     gain_set: tuned
     gains:
       # Tran, Dao & Ahn (2023), Table 1, as printed.

@@ -1,9 +1,15 @@
+# The graph's control rate, named once for every node (`/**`): the simulator steps at it,
+# the controller's law integrates over 1 / rate_hz and it warns when the joint states it
+# answers are not one period apart. The launch file hands this file to every node;
+# `dualarm up`, `dualarm study` and `dualarm sweep` read it here and pass it on.
+/**:
+  ros__parameters:
+    rate_hz: 100.0
 # Controller gains for six-joint arms (config/dualarm_ur5.yaml): the paper's values
 # where they are one number, the mid-range of its per-joint ones otherwise.
 controller:
   ros__parameters:
     law: proposed
-    rate_hz: 100.0
     gain_set: tuned
     gains:
       tuned:

@@ -4,6 +4,10 @@ It answers each state once: a state re-sent with a stamp already answered (a
 lockstep simulator repeating itself while the graph connects) gets the same
 command again without running the law twice, so observers and gains advance
 exactly once per control period.
+
+It also checks the time between the states it answers against its own period: the
+law integrates with dt = 1 / rate_hz, so states that come at another rate (a
+simulator started with another rate_hz) or with gaps (lost states) make it wrong.
 """
 
 from __future__ import annotations
@@ -17,6 +21,11 @@ from dualarm_sim.scenario import Reference
 
 from .laws import ControlLaw
 
+#: The stamps of two consecutive states may differ from one period by this fraction of
+#: it before the gap counts as off-period. A simulator's sim-time stamps are exact;
+#: 1 % still flags 100 Hz against 101 Hz.
+PERIOD_TOLERANCE = 0.01
+
 
 @dataclass(frozen=True)
 class ControlOutput:
@@ -24,14 +33,19 @@ class ControlOutput:
     torque_nm: np.ndarray
     signals: dict[str, np.ndarray]
     repeated: bool = False
+    #: The time since the previous state answered (ns) when it is not one period, else None.
+    off_period_ns: int | None = None
 
 
 class ControllerCore:
-    """A law, its reference, and the bookkeeping of which state was answered."""
+    """A law, its reference, its period, and the bookkeeping of which state was answered."""
 
-    def __init__(self, law: ControlLaw, reference: Reference) -> None:
+    def __init__(self, law: ControlLaw, reference: Reference, period_ns: int) -> None:
+        if period_ns <= 0:
+            raise ValueError(f"the control period must be > 0 ns, got {period_ns}")
         self.law = law
         self.reference = reference
+        self.period_ns = int(period_ns)
         self.started = False
         self.last: ControlOutput | None = None
         self.failure_reported = False
@@ -39,6 +53,7 @@ class ControllerCore:
     def on_state(self, q: np.ndarray, dq: np.ndarray, stamp_ns: int) -> ControlOutput:
         if self.last is not None and stamp_ns == self.last.stamp_ns:
             return ControlOutput(stamp_ns, self.last.torque_nm, self.last.signals, True)
+        off_period = None if self.last is None else self._off_period(stamp_ns - self.last.stamp_ns)
         if not self.started:
             self.law.reset(q, dq)
             self.started = True
@@ -46,8 +61,12 @@ class ControllerCore:
         torque = self.law.compute(q, dq, q_d, dq_d, ddq_d)
         signals = {name: np.array(self.law.internals[name]) for name in self.law.internal_names}
         signals["q_d"] = q_d
-        self.last = ControlOutput(stamp_ns, torque, signals)
+        self.last = ControlOutput(stamp_ns, torque, signals, off_period_ns=off_period)
         return self.last
+
+    def _off_period(self, gap_ns: int) -> int | None:
+        """`gap_ns` if it is not one period (within PERIOD_TOLERANCE), else None."""
+        return gap_ns if abs(gap_ns - self.period_ns) > PERIOD_TOLERANCE * self.period_ns else None
 
     @property
     def failure(self) -> str | None:

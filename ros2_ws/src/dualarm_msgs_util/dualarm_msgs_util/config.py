@@ -135,12 +135,15 @@ def unflatten(params: Mapping[str, Any]) -> dict[str, Any]:
 
 def node_parameters(path: str | os.PathLike[str], node_name: str) -> dict[str, Any]:
     """The `ros__parameters` of `node_name` in a ROS 2 parameter file, merged over `/**`."""
-    data = load_yaml(path)
+    return _node_parameters(load_yaml(path), path, node_name)
+
+
+def _node_parameters(data: Any, path: str | os.PathLike[str], node_name: str) -> dict[str, Any]:
     if not isinstance(data, Mapping):
         raise ConfigError(path, "", "expected a mapping of node names to ros__parameters")
     merged: dict[str, Any] = {}
     found = False
-    for key in (WILDCARD_NODE, node_name, "/" + node_name.lstrip("/")):
+    for key in dict.fromkeys((WILDCARD_NODE, node_name, "/" + node_name.lstrip("/"))):
         if key not in data:
             continue
         section = data[key]
@@ -154,6 +157,40 @@ def node_parameters(path: str | os.PathLike[str], node_name: str) -> dict[str, A
     if not found:
         raise ConfigError(path, node_name, f"no parameters for node '{node_name}' (nor '/**')")
     return merged
+
+
+#: The graph's control rate (Hz), named once: under `/**` of the controller file, so that
+#: every node started with that file as a parameter file (a launch file, `--params-file`)
+#: gets the same value from ROS, as ros2_control_demos name `update_rate` once.
+RATE_PARAMETER = "rate_hz"
+#: The control rates a node accepts (Hz).
+MIN_RATE_HZ = 1.0
+MAX_RATE_HZ = 10000.0
+
+
+def control_rate_hz(path: str | os.PathLike[str] | None = None) -> float:
+    """The graph's control rate: `rate_hz` under `/**` of a controller file (default
+    config/controller.yaml).
+
+    Raises:
+        ConfigError: it is missing there, out of range, or named again under a node.
+    """
+    resolved = resolve_path(path or DEFAULT_CONTROLLER_FILE)
+    data = load_yaml(resolved)
+    if not isinstance(data, Mapping):
+        raise ConfigError(resolved, "", "expected a mapping of node names to ros__parameters")
+    for key, section in data.items():
+        params = section.get("ros__parameters") if isinstance(section, Mapping) else None
+        if key != WILDCARD_NODE and isinstance(params, Mapping) and RATE_PARAMETER in params:
+            raise ConfigError(resolved, f"{key}.{RATE_PARAMETER}",
+                              f"the control rate is named once, under {WILDCARD_NODE} "
+                              "(every node reads it there)")
+    shared = _node_parameters(data, resolved, WILDCARD_NODE) if WILDCARD_NODE in data else {}
+    if RATE_PARAMETER not in shared:
+        raise ConfigError(resolved, f"{WILDCARD_NODE}.{RATE_PARAMETER}",
+                          "missing: the graph's control rate (Hz), for every node")
+    return Fields(shared, resolved, WILDCARD_NODE).number(RATE_PARAMETER, low=MIN_RATE_HZ,
+                                                          high=MAX_RATE_HZ)
 
 
 def _deep_update(dst: dict[str, Any], src: Mapping[str, Any]) -> None:

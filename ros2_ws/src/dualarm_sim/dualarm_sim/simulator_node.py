@@ -39,7 +39,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import DEFAULT_DESCRIPTION_FILE, ConfigError
+from dualarm_msgs_util.config import (
+    DEFAULT_DESCRIPTION_FILE,
+    MAX_RATE_HZ,
+    MIN_RATE_HZ,
+    ConfigError,
+    control_rate_hz,
+)
 from dualarm_msgs_util.graph_guard import conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
@@ -100,8 +106,10 @@ class SimulatorNode(Node):
                                      "scenario file: the start pose q_d(0) ('' : zeros)",
                                      read_only=True),
             "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
-            "rate_hz": declare(self, "rate_hz", 100.0, "control rate (Hz)", read_only=True,
-                               low=1.0, high=10000.0),
+            "rate_hz": declare(self, "rate_hz", control_rate_hz(),
+                               "control rate (Hz): the period of each step (default: the "
+                               "/** rate_hz of config/controller.yaml, the graph's one)",
+                               read_only=True, low=MIN_RATE_HZ, high=MAX_RATE_HZ),
             "substep_s": declare(self, "substep_s", DEFAULT_SUBSTEP_S, "physics sub-step (s)",
                                  read_only=True, low=1e-6, high=1.0),
             "command_timeout_s": declare(self, "command_timeout_s", 0.1,

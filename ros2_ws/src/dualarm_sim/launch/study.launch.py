@@ -7,6 +7,10 @@ Relative file paths are resolved by the nodes against the working directory, the
 against dualarm_sim's share folder (where colcon installs `config/` and `urdf/`), so
 the defaults below work from any directory. Only executables declared in the
 packages' setup.py entry points are started (tests/packaging checks this).
+
+The control rate is named once, as `rate_hz` under `/**` of the controller file: ROS
+loads that file into the simulator and the controller (a parameter file, the way
+ros2_control_demos hand `update_rate` to their nodes), so the two cannot disagree.
 """
 
 from launch import LaunchDescription
@@ -29,8 +33,7 @@ ARGUMENTS = [
     ("description_file", PathJoinSubstitution([SHARE, "config", "dualarm.yaml"]),
      "dual-arm description (arms, bases, plant scaling)"),
     ("controller_file", PathJoinSubstitution([SHARE, "config", "controller.yaml"]),
-     "controller gains"),
-    ("rate_hz", "100.0", "control rate of the simulator (Hz)"),
+     "controller gains, and the graph's control rate (its /** rate_hz)"),
     ("substep_s", str(DEFAULT_SUBSTEP_S), "physics sub-step inside a control period (s)"),
     ("use_sim_time", "true", "controller and scenario follow the simulator's /clock"),
     ("with_controller", "true", "start our controller (false: drive the plant yourself)"),
@@ -49,19 +52,20 @@ def generate_launch_description() -> LaunchDescription:
     """Declare the arguments, then the four nodes."""
     declared = [DeclareLaunchArgument(name, default_value=default, description=doc)
                 for name, default, doc in ARGUMENTS]
+    # The controller file as a parameter file: its /** rate_hz goes to every node given it.
+    rate = LaunchConfiguration("controller_file")
     simulator = Node(
         package="dualarm_sim", executable="simulator", name="simulator", output="screen",
-        parameters=[{
+        parameters=[rate, {
             "description_file": arg("description_file"),
             "scenario_file": arg("scenario_file"),
             "mode": arg("mode"),
-            "rate_hz": arg("rate_hz", float),
             "substep_s": arg("substep_s", float),
         }])
     controller = Node(
         package="dualarm_controller", executable="controller", name="controller",
         output="screen", condition=IfCondition(LaunchConfiguration("with_controller")),
-        parameters=[{
+        parameters=[rate, {
             "law": arg("law"),
             "description_file": arg("description_file"),
             "controller_file": arg("controller_file"),
