@@ -67,7 +67,7 @@ class SchedulePhase:
     """One message of a scenario's schedule as the analysis reads it, without the model."""
 
     onset_s: float
-    phase: str
+    phase: str  # "": the defaults, between phases
     index: int
     count: int
     direction_gains: dict[str, float]  # by joint, as sent (complete messages name all)
@@ -169,13 +169,14 @@ def encode(onset_s: float, values: Mapping[str, Any], *, complete: bool, source:
 
 def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
     """(onset s, phase name, fault state) of the schedule: the defaults at t = 0 (unless a
-    phase starts there), then each phase and each gap after a phase."""
-    events: list[tuple[float, str, FaultState]] = [(0.0, "defaults", timeline.defaults)]
+    phase starts there), then each phase, and the defaults again where a phase ends and
+    none follows at once. The defaults are no phase: their name is ""."""
+    events: list[tuple[float, str, FaultState]] = [(0.0, "", timeline.defaults)]
     for p in timeline.phases:
         events.append((p.t_start_s, p.name, p.faults))
         nxt = timeline.phase_index(p.t_end_s)
         if p.t_end_s < timeline.duration_s and nxt is None:
-            events.append((p.t_end_s, f"after_{p.name}", timeline.defaults))
+            events.append((p.t_end_s, "", timeline.defaults))
     if len(events) > 1 and events[1][0] == 0.0:
         events.pop(0)
     return events
@@ -187,6 +188,17 @@ def schedule_messages(timeline: Timeline, joints: Sequence[str], arms: Sequence[
     events = schedule_events(timeline)
     return [encode(t, state_parameters(s, joints, arms), complete=True, source=source,
                    phase=name, index=i, count=len(events))
+            for i, (t, name, s) in enumerate(events)]
+
+
+def schedule_phases(timeline: Timeline, joints: Sequence[str],
+                    arms: Sequence[str]) -> list[SchedulePhase]:
+    """The schedule as the analysis reads it, straight from the timeline: what
+    schedule_phase decodes from each of schedule_messages, with the onsets unrounded."""
+    events = schedule_events(timeline)
+    return [SchedulePhase(t, name, i, len(events),
+                          {j: float(g) for j, g in zip(joints, s.direction_gain, strict=True)},
+                          tuple(arms))
             for i, (t, name, s) in enumerate(events)]
 
 

@@ -149,7 +149,8 @@ class ScenarioNode(Node):
                                      for n, v in self._parameters_of(state).items()])
             finally:
                 self._scheduling = False
-            self.get_logger().info(f"phase '{phase}' from t = {onset:g} s")
+            what = f"phase '{phase}'" if phase else "the defaults (no phase)"
+            self.get_logger().info(f"{what} from t = {onset:g} s")
 
     def _check_faults(self, params: list[Parameter]) -> SetParametersResult:
         """Validate fault parameters with the scenario file's rules; refuse with a reason."""

@@ -368,7 +368,10 @@ class SimulatorNode(Node):
         except FaultRejected as exc:
             self._note("fault schedule full", f"rejected fault message: {exc}")
             return
-        what = f"phase '{fault.phase}'" if fault.phase else f"fault from '{fault.source}'"
+        if fault.index is None:
+            what = f"fault from '{fault.source}'"
+        else:
+            what = f"phase '{fault.phase}'" if fault.phase else "the defaults (no phase)"
         line = f"{what} scheduled at t = {fault.onset_s:g} s"
         if fault.index is not None:  # a scenario's schedule: one line per phase, once each
             self.get_logger().info(line)

@@ -16,9 +16,8 @@ import numpy as np
 from dualarm_msgs_util.stamps import ns_to_s
 from dualarm_sim.faults import SchedulePhase, schedule_phase
 
-from .metrics import PhaseSpan, RunSamples
+from .metrics import PhaseSpan, RunSamples, phase_spans
 
-GAP_PREFIX = "after_"  # see dualarm_sim.faults.schedule_messages
 LIMIT_KINDS = ("position", "velocity")  # see dualarm_sim.plant.LIMIT_KINDS
 #: Event times are stamps in seconds: equal within this (s), far below a control period.
 STAMP_TOLERANCE_S = 1e-12
@@ -169,21 +168,5 @@ class RunAssembler:
         )
 
     def phases(self, end_s: float) -> list[PhaseSpan]:
-        """Phases from the scenario's fault messages: onsets, names, direction changes."""
-        unique: dict[float, SchedulePhase] = {}
-        for m in sorted(self.fault_messages, key=lambda m: (m.onset_s, m.index)):
-            unique[m.onset_s] = m
-        ordered = [unique[t] for t in sorted(unique)]
-        spans = []
-        previous_gains = None
-        for i, m in enumerate(ordered):
-            start = m.onset_s
-            stop = ordered[i + 1].onset_s if i + 1 < len(ordered) else end_s
-            gains = {j: m.direction_gains.get(j, 1.0) for j in self.joint_names}
-            changed = previous_gains is not None and gains != previous_gains and start > 0
-            previous_gains = gains
-            name = m.phase
-            if name == "defaults" or name.startswith(GAP_PREFIX):
-                continue  # the time between phases: not a phase of the study
-            spans.append(PhaseSpan(name or f"phase{i}", start, stop, changed))
-        return spans
+        """The phases of the scenario's fault schedule as it arrived (metrics.phase_spans)."""
+        return phase_spans(self.fault_messages, self.joint_names, end_s)

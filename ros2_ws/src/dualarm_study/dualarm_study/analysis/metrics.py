@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_sim.faults import SchedulePhase
+
 RECOVERY_BAND_DEG = 1.0
 RECOVERY_HOLD_S = 1.0
 # The paper's effort limit, used when a run does not state its own.
@@ -26,6 +28,29 @@ class PhaseSpan:
     t_start_s: float
     t_end_s: float
     direction_change: bool  # the actuator directions change at t_start_s
+
+
+def phase_spans(schedule: Sequence[SchedulePhase], joint_names: Sequence[str],
+                end_s: float) -> list[PhaseSpan]:
+    """The study's phases from its fault schedule, as the scenario node sends it (or as
+    faults.schedule_phases reads it from the timeline): each entry lasts until the next
+    onset, the last until `end_s`; entries without a phase name (the defaults between
+    phases) are none. A phase after t = 0 changes direction when its gains differ from
+    those of the entry before it."""
+    by_onset: dict[float, SchedulePhase] = {}
+    for entry in sorted(schedule, key=lambda e: (e.onset_s, e.index)):
+        by_onset[entry.onset_s] = entry  # a message received twice counts once
+    entries = [by_onset[t] for t in sorted(by_onset)]
+    spans = []
+    before: dict[str, float] | None = None
+    for i, entry in enumerate(entries):
+        gains = {j: entry.direction_gains.get(j, 1.0) for j in joint_names}
+        changed = before is not None and gains != before and entry.onset_s > 0
+        before = gains
+        if entry.phase:
+            end = entries[i + 1].onset_s if i + 1 < len(entries) else end_s
+            spans.append(PhaseSpan(entry.phase, entry.onset_s, end, changed))
+    return spans
 
 
 @dataclass(frozen=True)
