@@ -32,14 +32,17 @@ controller:
           phi: [0.05]
       # Our default. Differs from Table 1 only in omega0: at 100 Hz, omega0 = 100
       # puts omega0 * dt at 1 and the ESO then hurts tracking (paper.md: 3.0 deg vs
-      # 1.7 deg worst-joint RMS in phase 1), while omega0 = 30 tracks to ~0.2 deg.
+      # 1.7 deg worst-joint RMS in phase 1). 50 (omega0 * dt = 0.5), measured against
+      # 30 (docs/sensors.md): paper study exact p2 0.36 vs 0.60 deg; under the issue-14
+      # sensor model recovery 0.39 vs 0.67 s; sweeps 197 vs 198/200 exact, 114 vs 108
+      # with sensors.
       tuned:
         alpha: [1.0]
         sigma: [0.002]
         lambda: [9.5, 9.0, 8.0]
         k: [3.0, 1.4, 0.8]
         eta: [0.5]
-        omega0_rad_s: 30.0
+        omega0_rad_s: 50.0
         ctc_kp: [100.0]
         ctc_kd: [20.0]
         ssmc_tde:
@@ -105,6 +108,16 @@ controller:
       # A sign change of b must lie flip_z standard errors (from the samples' noise
       # and coupling variances) beyond 0.
       flip_z: 1.0
+      # Sensor noise (the description's `sensors` block: noise levels, encoder counts,
+      # differenced velocity) is Gaussian where the model's error is not: where it
+      # dominates a joint's measured torque, a sign change needs sensor_flip_z standard
+      # errors (and any change of b that much significance), and an event may take up
+      # to sensor_event_samples samples, each saying less (docs/sensors.md).
+      sensor_flip_z: 3.0
+      sensor_event_samples: 12
+      # A joint whose |s| (rad/s) exceeds this and grows opens an event even without a
+      # step: under sensor noise a reversal need not show as one step above the noise.
+      runaway_s_rad_s: 1.0
       # While an undecided event looks like a reversal, |applied gain| <= the cap,
       # and a joint whose gain 1/b exceeds caution_coast_gain (a weak actuator)
       # coasts for that sample: pushing a restored weak actuator 1/|b| times too

@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from dualarm_controller.gains import load_controller_config
+from dualarm_controller.laws import ComputedTorqueLaw
 from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.model import build_model, load_description
 from dualarm_sim.plant import MultiArmPlant
@@ -213,9 +214,18 @@ def test_an_ideal_sensors_block_changes_nothing(tmp_path):
     assert without == ideal
 
 
-def test_headless_run_with_sensors_is_reproducible_and_logs_the_truth(tmp_path):
+def test_headless_run_with_sensors_is_reproducible_and_logs_the_truth(tmp_path, monkeypatch):
     scenario = no_reversal_scenario(tmp_path)
+    given: list[np.ndarray] = []
+    compute = ComputedTorqueLaw.compute
+
+    def recording(self, q, *args):
+        given.append(np.array(q))
+        return compute(self, q, *args)
+
+    monkeypatch.setattr(ComputedTorqueLaw, "compute", recording)
     log, first = _headless_log(tmp_path, NOISY, "ctc", scenario=scenario)
+    seen = np.array(given)  # the q the law was given
     _, second = _headless_log(tmp_path, NOISY, "ctc", "again.yaml", scenario)
     assert first == second
     _, other = _headless_log(tmp_path, {**NOISY, "seed": 8}, "ctc", "other.yaml", scenario)
@@ -223,7 +233,6 @@ def test_headless_run_with_sensors_is_reproducible_and_logs_the_truth(tmp_path):
     assert first["divergence_reason"] is None
     # The law saw the delayed, quantised, noisy reading; the log (and so the metrics)
     # keeps the truth: a period's motion, half a count and the noise separate them.
-    seen = log.internals["e"] + log.q_d_rad  # the q the law was given
     step = np.abs(np.diff(log.q_rad, axis=0)).max()
     assert np.abs(seen[1:] - log.q_rad[:-1]).max() < np.pi / 131072 + 6 * 1e-4
     assert np.abs(seen - log.q_rad).max() > 0.5 * step

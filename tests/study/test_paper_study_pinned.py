@@ -13,13 +13,17 @@ from dualarm_study.experiment import controller_metrics, load_setup, run_control
 from ..conftest import CONFIG
 
 #: Worst-joint RMS tracking error (deg) per phase p1..p4 of config/study_paper.yaml with
-#: config/controller.yaml and the default 2.5 ms sub-step, computed by the code of commit
-#: "Plant sub-step 2.5 ms by measured accuracy" (before the per-period speed work of issue
-#: 13). None: the run was lost before that phase (CTC after the p3 reversal).
+#: config/controller.yaml and the default 2.5 ms sub-step. ctc: computed by the code of
+#: commit "Plant sub-step 2.5 ms by measured accuracy" (before the per-period speed work
+#: of issue 13). proposed and ssmc: re-pinned by issue 14 on purpose - the tuned omega0
+#: went 30 -> 50 rad/s (proposed p2 0.604 -> 0.360) and the direction estimator's
+#: runaway test rescues SSMC's slow p3 recovery (ssmc p3 3.813 -> 2.337, p4 3.268 ->
+#: 0.477); docs/sensors.md has the before/after table. None: the run was lost before
+#: that phase (CTC after the p3 reversal).
 PINNED_WORST_RMS_DEG = {
-    "proposed": [0.15760012810064156, 0.6041474911151796, 0.6416498275200693,
-                 0.09522840013136219],
-    "ssmc": [3.2633952530852848, 12.72289941915889, 3.813443774460016, 3.267578067564824],
+    "proposed": [0.1515894409519293, 0.3604760685643641, 0.3582873403157251,
+                 0.11132996048044504],
+    "ssmc": [3.2633952530852848, 12.72289941915889, 2.3370010037198186, 0.47690725552792185],
     "ctc": [1.7536635950136668, 6.7715983260227555, 79.7678542681631, None],
 }
 #: When CTC loses the arm after the p3 reversal (s), same origin.

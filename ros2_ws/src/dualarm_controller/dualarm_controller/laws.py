@@ -24,6 +24,7 @@ import pinocchio as pin
 from dualarm_sim.model import MultiArmModel
 
 from .direction import DirectionEstimator
+from .drives import CommandHistory, StatePredictor, drive_spec
 from .eso import ExtendedStateObserver
 from .gains import Gains
 from .nussbaum import NussbaumGain
@@ -75,9 +76,36 @@ class ControlLaw(ABC):
             arms.n_arms, arms.n_joints, gains.alpha, gains.lam, arms.description.coupling)
         self.internals: dict[str, np.ndarray] = {}
         self.failure: str | None = None
+        #: The drives' delays and velocity source (drives.py): datasheet facts
+        #: from the description's `sensors` block, none of the plant's state.
+        self.drives = drive_spec(arms.description.sensors, arms.joint_names)
+        self.history = CommandHistory(self.drives, self.nv)
+        self.predictor = StatePredictor(self.drives, self.dt_s)
 
     def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
         self.failure = None
+        self.history.reset()
+
+    def landing_state(self, q: np.ndarray, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
+                      unexplained_nm: np.ndarray, drive_gain: np.ndarray,
+                      reference: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      observed_dq: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                 tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(q, dq, M, C dq + G, reference) at the moment this period's command lands:
+        the measured ones for ideal drives, else predicted through the commands in
+        flight (drives.StatePredictor). `unexplained_nm` is what the prediction
+        subtracts from the drive torque: C dq + G less the law's disturbance estimate.
+        `observed_dq`, a velocity estimated for the measurement instant (the ESO's),
+        replaces the measured one in the prediction."""
+        if self.drives.ideal:
+            return q, dq, m, nle, reference
+        if observed_dq is not None:
+            dq = observed_dq
+        q_p, dq_p = self.predictor.predict(q, dq, m, unexplained_nm, drive_gain, self.history,
+                                           velocity_at_measurement=observed_dq is not None)
+        m_p, nle_p = self.dynamics.evaluate(q_p, dq_p)
+        return q_p, dq_p, m_p, nle_p, self.predictor.lead_reference(*reference)
 
     @abstractmethod
     def compute(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
@@ -103,8 +131,13 @@ class SlidingModeLaw(ControlLaw):
         # `paper`: the literal Nussbaum law; `robust`: the hypothesis-testing estimator.
         self.direction: DirectionEstimator | None = None
         if gains.direction.mode == "robust":
-            self.direction = DirectionEstimator(arms.n_arms, arms.n_joints, gains.direction,
-                                                dt_s)
+            # A differenced velocity's change averages two consecutive commands, which
+            # cancels a probe alternating every period: hold each probe sign for two.
+            self.direction = DirectionEstimator(
+                arms.n_arms, arms.n_joints, gains.direction, dt_s,
+                probe_hold_periods=2 if self.drives.any_difference else 1,
+                velocity_change_autocovariance=self.drives.velocity_change_autocovariance(dt_s),
+                velocity_difference=np.array(self.drives.velocity_difference))
 
     def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
         super().reset(q, dq)
@@ -148,9 +181,15 @@ class SlidingModeLaw(ControlLaw):
         (paper.md), the command times the estimated direction in `robust` mode."""
         return tau if self.direction is None else self.direction.drive(tau)
 
+    def drive_gain(self) -> np.ndarray:
+        """Per joint, the drive torque per N*m commanded that the model assumes."""
+        return np.ones(self.nv) if self.direction is None else self.direction.b
+
     def adapt(self, sv_s: np.ndarray, tau0: np.ndarray, applied: np.ndarray) -> None:
+        """After this period's command joined the history: hand the direction estimator
+        the torque the next change of measured velocity answers, or advance N(zeta)."""
         if self.direction is not None:
-            self.direction.record(applied)
+            self.direction.record(self.history.paired_with_velocity_change())
             return
         self.nussbaum.update(sv_s, tau0)
         if self.nussbaum.overflowed:
@@ -160,12 +199,19 @@ class SlidingModeLaw(ControlLaw):
                 ddq_d: np.ndarray) -> np.ndarray:
         g = self.gains
         m, nle = self.dynamics.evaluate(q, dq)
-        sv = self.surface.evaluate(q, dq, q_d, dq_d)
         self.observe(q, dq, m, nle)
+        unexplained = nle - m @ self.eso.disturbance if self.use_eso else nle
+        # With real sensors the law with an ESO takes its velocity estimate x2: filtered
+        # by the model instead of differenced, and for the measurement instant instead
+        # of half a period before it (docs/sensors.md compares the two).
+        q_c, dq_c, m_c, nle_c, (q_d, dq_d, ddq_d) = self.landing_state(
+            q, dq, m, nle, unexplained, self.drive_gain(), (q_d, dq_d, ddq_d),
+            observed_dq=self.eso.x_hat[1].copy() if self.use_eso else None)
+        sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
         accel = ddq_d - g.lam * sv.de
         if self.use_eso:
             accel = accel - self.eso.disturbance
-        tau0 = m @ accel + nle - self.reaching_gain(m) * sv.s - g.eta * np.sign(sv.s)
+        tau0 = m_c @ accel + nle_c - self.reaching_gain(m_c) * sv.s - g.eta * np.sign(sv.s)
         tau0 = tau0 + self.excitation(sv.s)
         gain = self.direction_gain(sv.s, tau0)
         with np.errstate(over="ignore", invalid="ignore"):
@@ -173,9 +219,14 @@ class SlidingModeLaw(ControlLaw):
         # |tau| <= the effort limits, so tau @ tau is finite iff every entry is.
         if not math.isfinite(float(tau @ tau)):
             tau = np.where(np.isfinite(tau), tau, 0.0)
+        self.history.push(tau)
         # The ESO is fed the torque the drive was commanded after saturation (paper.md),
-        # times the estimated direction in `robust` mode.
-        nominal_accel = np.linalg.solve(m, self.modelled_drive(tau) - nle)
+        # times the estimated direction in `robust` mode: the command that moves the
+        # plant from this measurement to the next (this one, for undelayed drives).
+        nominal_accel = np.linalg.solve(m, self.modelled_drive(self.history.acting_now()) - nle)
+        eso_input = (nominal_accel if self.drives.lag_periods == self.drives.actuation_delay_periods
+                     else np.linalg.solve(
+                         m, self.modelled_drive(self.history.moving_measurement()) - nle))
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
             "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,
@@ -184,7 +235,7 @@ class SlidingModeLaw(ControlLaw):
             "nominal_accel": nominal_accel,
         }
         if self.use_eso:
-            self.eso.update(q, dq, nominal_accel)
+            self.eso.update(q, dq, eso_input)
         self.adapt(sv.s, tau0, tau)
         return tau
 
@@ -253,25 +304,31 @@ class SsmcTdeLaw(SlidingModeLaw):
                 ddq_d: np.ndarray) -> np.ndarray:
         t = self.tde
         m, nle = self.dynamics.evaluate(q, dq)
-        sv = self.surface.evaluate(q, dq, q_d, dq_d)
         self.observe(q, dq, m, nle)
         self.h_hat = self.estimate(dq, nle)
+        q_c, dq_c, m_c, _, (q_d, dq_d, ddq_d) = self.landing_state(
+            q, dq, m, nle, self.h_hat, self.drive_gain(), (q_d, dq_d, ddq_d))
+        sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
         k = t.k_s if self.direction is None else np.maximum(t.k_s, self.direction.reaching_rate)
-        tau0 = (m @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
+        tau0 = (m_c @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
                 - t.eta_nm * np.clip(sv.s / t.phi_rad_s, -1.0, 1.0))
         tau0 = tau0 + self.excitation(sv.s)
         gain = self.direction_gain(sv.s, tau0)
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
         tau = np.where(np.isfinite(tau), tau, 0.0)
+        self.history.push(tau)
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
             "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,
             "eso_disturbance": np.linalg.solve(m, nle - self.h_hat),
-            "nominal_accel": np.linalg.solve(m, self.modelled_drive(tau) - nle),
+            "nominal_accel": np.linalg.solve(
+                m, self.modelled_drive(self.history.acting_now()) - nle),
         }
         self.adapt(sv.s, tau0, tau)
-        self._last = (dq.copy(), m, tau.copy())
+        # The torque the next change of measured velocity answers (this command, for
+        # undelayed drives with the plant's velocity).
+        self._last = (dq.copy(), m, self.history.paired_with_velocity_change().copy())
         return tau
 
 
@@ -283,10 +340,13 @@ class ComputedTorqueLaw(ControlLaw):
                 ddq_d: np.ndarray) -> np.ndarray:
         g = self.gains
         m, nle = self.dynamics.evaluate(q, dq)
-        sv = self.surface.evaluate(q, dq, q_d, dq_d)
-        tau = self.saturate(m @ (ddq_d - g.ctc_kd * sv.de - g.ctc_kp * sv.e) + nle)
+        q_c, dq_c, m_c, nle_c, (q_d, dq_d, ddq_d) = self.landing_state(
+            q, dq, m, nle, nle, np.ones(self.nv), (q_d, dq_d, ddq_d))
+        sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
+        tau = self.saturate(m_c @ (ddq_d - g.ctc_kd * sv.de - g.ctc_kp * sv.e) + nle_c)
+        self.history.push(tau)
         self.internals = {"e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s,
-                          "nominal_accel": np.linalg.solve(m, tau - nle)}
+                          "nominal_accel": np.linalg.solve(m, self.history.acting_now() - nle)}
         return tau
 
 
