@@ -111,7 +111,9 @@ def write_figure(results: list[dict], laws: list[str], path: Path) -> None:
         rec = [np.nan if not r["recovery_s"] or r["recovery_s"][0] is None
                else max(v if v is not None else np.nan for v in r["recovery_s"])
                for r in rows]
-        axes[4].plot(sigma, rec, marker="o", label=law)
+        never = bool(np.all(np.isnan(rec)))
+        axes[4].plot(sigma, rec, marker="o",
+                     label=f"{law} (never within the band)" if never else law)
     for p, ax in enumerate(axes[:4]):
         ax.set_title(f"p{p + 1}: worst-joint RMS")
         ax.set_ylabel("deg")
@@ -122,6 +124,7 @@ def write_figure(results: list[dict], laws: list[str], path: Path) -> None:
         ax.set_xlabel("sigma_q (rad); 0 drawn at 1e-5")
         ax.grid(True, alpha=0.3)
     axes[0].legend()
+    axes[4].legend(fontsize="small")
     fig.suptitle("Paper study under the issue's sensor model (17 bit, differenced velocity, "
                  "1 + 1 periods of delay) with rising noise")
     fig.savefig(path, dpi=110)
