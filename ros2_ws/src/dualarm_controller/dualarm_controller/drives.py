@@ -113,49 +113,49 @@ class CommandHistory:
     received nothing applies nothing). `ago(i)` is the command sent i periods before
     the latest `push`."""
 
-    def __init__(self, timing: DriveSpec, nv: int) -> None:
-        self.timing = timing
+    def __init__(self, drives: DriveSpec, nv: int) -> None:
+        self.drives = drives
         self.nv = int(nv)
-        self._sent = np.zeros((timing.lag_periods + 2, self.nv))
-        self._mean_pair = np.array(timing.velocity_difference, dtype=bool)
+        self._sent = np.zeros((drives.lag_periods + 2, self.nv))
+        self._mean_pair = np.array(drives.velocity_difference, dtype=bool)
 
     def reset(self) -> None:
         self._sent[:] = 0.0
 
     def push(self, torque_nm: np.ndarray) -> None:
-        self._sent = np.roll(self._sent, 1, axis=0)
+        self._sent[1:] = self._sent[:-1]  # in place: numpy copies overlapping rows safely
         self._sent[0] = torque_nm
 
     def ago(self, periods: int) -> np.ndarray:
-        return self._sent[periods]
+        return self._sent[periods].copy()
 
     def in_flight(self) -> np.ndarray:
         """Before this period's push: the L commands that act between the measured state
         and the new command, oldest first (L x nv)."""
-        lag = self.timing.lag_periods
-        return self._sent[lag - 1::-1] if lag else self._sent[:0]
+        lag = self.drives.lag_periods
+        return self._sent[lag - 1::-1].copy() if lag else self._sent[:0].copy()
 
     def before_flight(self) -> np.ndarray:
         """Before this period's push: the command that acted over the period ending at
         the measured state (what a differenced velocity lags behind)."""
-        return self._sent[self.timing.lag_periods]
+        return self._sent[self.drives.lag_periods].copy()
 
     def moving_measurement(self) -> np.ndarray:
         """After this period's push: the command that moves the plant from this
         measurement to the next (the ESO's input)."""
-        return self._sent[self.timing.lag_periods]
+        return self._sent[self.drives.lag_periods].copy()
 
     def paired_with_velocity_change(self) -> np.ndarray:
         """After this period's push: the torque the change of the measured velocity
         from this period to the next answers; a differenced velocity's change answers
         the mean of two consecutive commands."""
-        lag = self.timing.lag_periods
+        lag = self.drives.lag_periods
         return np.where(self._mean_pair, 0.5 * (self._sent[lag] + self._sent[lag + 1]),
                         self._sent[lag])
 
     def acting_now(self) -> np.ndarray:
         """After this period's push: the command the drive applies this period."""
-        return self._sent[self.timing.actuation_delay_periods]
+        return self._sent[self.drives.actuation_delay_periods].copy()
 
 
 class StatePredictor:
@@ -170,10 +170,10 @@ class StatePredictor:
     advanced by half a period of the command that acted then; a velocity estimated for
     the measurement instant (the ESO's) is taken as it is."""
 
-    def __init__(self, timing: DriveSpec, dt_s: float) -> None:
-        self.timing = timing
+    def __init__(self, drives: DriveSpec, dt_s: float) -> None:
+        self.drives = drives
         self.dt_s = float(dt_s)
-        self._half = np.array(timing.velocity_difference, dtype=bool)
+        self._half = np.array(drives.velocity_difference, dtype=bool)
 
     def predict(self, q_rad: np.ndarray, dq_rad_s: np.ndarray, m: np.ndarray,
                 unexplained_nm: np.ndarray, drive_gain: np.ndarray,
@@ -195,7 +195,7 @@ class StatePredictor:
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The reference at the moment the new command lands (a periods after the
         stamp), extrapolated from its value, rate and acceleration at the stamp."""
-        lead = self.timing.actuation_delay_periods * self.dt_s
+        lead = self.drives.actuation_delay_periods * self.dt_s
         if lead == 0.0:
             return q_d, dq_d, ddq_d
         return q_d + dq_d * lead + 0.5 * ddq_d * lead * lead, dq_d + ddq_d * lead, ddq_d
