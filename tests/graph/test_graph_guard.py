@@ -41,14 +41,31 @@ def test_conflicts_name_the_other_writer_not_ourselves(executor) -> None:
     try:
         assert spin_until(executor, lambda: graph_guard.conflicts(
             me, limits, {topics.JOINT_STATES.name: 1}), 10.0)
-        (line,) = graph_guard.conflicts(me, limits, {topics.JOINT_STATES.name: 1})
-        assert "/joint_states has 2 writers" in line
-        assert spin_until(executor, lambda: "/other_simulator" in "".join(
-            graph_guard.conflicts(me, limits, {topics.JOINT_STATES.name: 1})), 10.0)
-        assert "/simulator" not in line.split("other:")[1]
+        (conflict,) = graph_guard.conflicts(me, limits, {topics.JOINT_STATES.name: 1})
+        assert str(conflict).startswith("/joint_states has 2 writers, 1 expected; other: ")
+        assert len(conflict.others) == 1
+        assert spin_until(executor, lambda: graph_guard.conflicts(
+            me, limits, {topics.JOINT_STATES.name: 1})[0].others == ("/other_simulator",),
+            10.0)
     finally:
         other.destroy_node()
         me.destroy_node()
+
+
+def test_a_verdict_waits_for_the_name_of_a_writer_being_discovered() -> None:
+    """rmw can know a writer before its node's name (seen under load): a refusal given
+    then named nobody. The verdict waits for the name, within its bound."""
+    wait = graph_guard.NameWait(bound_s=2.0)
+    assert wait.settled([], 10.0) and wait.first_seen_s is None
+    assert not wait.settled([graph_guard.UNNAMED], 10.5)
+    assert wait.waiting and wait.first_seen_s == 10.5
+    assert not wait.settled(["/x", graph_guard.UNNAMED], 12.0)
+    assert wait.settled(["/x", "/other_simulator"], 12.1)
+    assert not wait.waiting and wait.first_seen_s == 10.5  # when the other graph came
+    assert wait.settled([], 13.0) and wait.first_seen_s is None
+    assert not wait.settled([graph_guard.UNNAMED], 20.0)
+    assert wait.settled([graph_guard.UNNAMED], 22.0)  # the bound: report it unnamed
+    assert not wait.waiting
 
 
 def test_a_second_simulator_refuses_to_start_and_names_the_other(tmp_path, executor,

@@ -9,7 +9,8 @@ those it writes, counting its own), and asks who else is there.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import rclpy
 from rclpy.node import Node
@@ -19,6 +20,8 @@ from . import topics
 
 #: rmw's name for an endpoint whose node's information has not been discovered yet.
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+#: How we name such an endpoint's node in a report.
+UNNAMED = "a node still being discovered"
 #: Topics only one dual-arm graph may write on a domain (its simulator, its controller,
 #: its scenario node).
 GRAPH_OUTPUTS = (topics.JOINT_STATES.name, topics.CLOCK.name,
@@ -28,11 +31,16 @@ GRAPH_OUTPUTS = (topics.JOINT_STATES.name, topics.CLOCK.name,
 #: keeps watching after start-up.
 DOMAIN_CHECK_S = 1.0
 DOMAIN_CHECK_POLL_S = 0.05
+#: How long a verdict waits for the node name of a writer already seen (wall s). rmw
+#: learns an endpoint from DDS discovery and the node owning it from a separate message
+#: (ros_discovery_info); on a loaded machine the name came up to ~0.1 s later (2 of 20
+#: tries at load 7). Past this bound the report says the writer is still unnamed.
+NAME_DISCOVERY_S = 3.0
 
 
 def qualified(namespace: str, name: str) -> str:
     if name == UNKNOWN_NODE_NAME:
-        return "a node still being discovered"
+        return UNNAMED
     return f"{namespace.rstrip('/')}/{name}"
 
 
@@ -42,8 +50,23 @@ def writers(node: Node, topic: str) -> list[str]:
             for i in node.get_publishers_info_by_topic(topic)]
 
 
-def conflicts(node: Node, expected: Mapping[str, int], own: Mapping[str, int]) -> list[str]:
-    """A line per topic with more writers than ``expected`` (ours, counted in ``own``,
+@dataclass(frozen=True)
+class Conflict:
+    """A topic with more writers than expected; ``others`` are the writers not ours."""
+
+    topic: str
+    writers: int
+    expected: int
+    others: tuple[str, ...]
+
+    def __str__(self) -> str:
+        return (f"{self.topic} has {self.writers} writers, {self.expected} expected; other: "
+                f"{', '.join(self.others)}")
+
+
+def conflicts(node: Node, expected: Mapping[str, int],
+              own: Mapping[str, int]) -> list[Conflict]:
+    """The topics with more writers than ``expected`` (ours, counted in ``own``,
     included), naming the others."""
     me = qualified(node.get_namespace(), node.get_name())
     found = []
@@ -55,20 +78,50 @@ def conflicts(node: Node, expected: Mapping[str, int], own: Mapping[str, int]) -
         for _ in range(own.get(topic, 0)):
             if me in others:
                 others.remove(me)
-        found.append(f"{topic} has {len(names)} writers, {limit} expected; other: "
-                     f"{', '.join(sorted(others))}")
+        found.append(Conflict(topic, len(names), limit, tuple(sorted(others))))
     return found
 
 
-def other_graph(node: Node, window_s: float = DOMAIN_CHECK_S) -> list[str]:
+class NameWait:
+    """Holds a verdict back while a writer already seen has no node name yet.
+
+    A verdict on an endpoint whose node is still being discovered names nobody, and a
+    refusal is final: the user is told to stop a graph we cannot name. So the caller
+    waits, at most ``bound_s`` from when the other writers first showed up.
+    """
+
+    def __init__(self, bound_s: float = NAME_DISCOVERY_S) -> None:
+        self.bound_s = bound_s
+        #: When other writers were first seen (monotonic s), None while there are none.
+        self.first_seen_s: float | None = None
+        #: Other writers are there but not all named yet, and the bound has not passed.
+        self.waiting = False
+
+    def settled(self, others: Sequence[str], now_s: float) -> bool:
+        """Whether a verdict on ``others`` (the other writers' names seen at ``now_s``,
+        empty when alone) can be given now."""
+        if not others:
+            self.first_seen_s = None
+        elif self.first_seen_s is None:
+            self.first_seen_s = now_s
+        self.waiting = (UNNAMED in others and self.first_seen_s is not None
+                        and now_s - self.first_seen_s < self.bound_s)
+        return not self.waiting
+
+
+def other_graph(node: Node, window_s: float = DOMAIN_CHECK_S,
+                name_bound_s: float = NAME_DISCOVERY_S) -> list[str]:
     """Writers of the graph's outputs already on the domain, looked for during
-    ``window_s`` (returns as soon as one shows up); empty when the domain is free."""
+    ``window_s`` (returns once one shows up and its node is named, waiting up to
+    ``name_bound_s`` for the name); empty when the domain is free."""
     deadline = time.monotonic() + window_s
+    names_known = NameWait(name_bound_s)
     while True:
-        found = [f"{topic} written by {', '.join(names)}"
-                 for topic in GRAPH_OUTPUTS if (names := writers(node, topic))]
-        if found or time.monotonic() >= deadline:
-            return found
+        seen = {topic: names for topic in GRAPH_OUTPUTS if (names := writers(node, topic))}
+        now = time.monotonic()
+        settled = names_known.settled([n for names in seen.values() for n in names], now)
+        if (seen and settled) or (not seen and now >= deadline):
+            return [f"{topic} written by {', '.join(names)}" for topic, names in seen.items()]
         time.sleep(DOMAIN_CHECK_POLL_S)
 
 

@@ -46,7 +46,7 @@ from dualarm_msgs_util.config import (
     ConfigError,
     control_rate_hz,
 )
-from dualarm_msgs_util.graph_guard import conflicts
+from dualarm_msgs_util.graph_guard import NameWait, conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
 from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
@@ -221,6 +221,8 @@ class SimulatorNode(Node):
         self._started_wall = time.monotonic()
         #: Why commands are ignored (another graph on the domain), None while alone.
         self.conflict: str | None = None
+        #: Holds the verdict on another graph until its writers' nodes are named.
+        self._names = NameWait()
         command_topics = [topics.EFFORT_COMMANDS.name] + [
             topics.ros2_control_topic(arm).name for arm in description.arm_names]
         self._expected_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1,
@@ -241,12 +243,20 @@ class SimulatorNode(Node):
 
     def _check_graph(self) -> None:
         """Another simulator or controller on this domain: refuse to start if we are the
-        newcomer, else ignore commands (safe action) until it is gone."""
-        found = "; ".join(conflicts(self, self._expected_writers, self._own_writers)) or None
+        newcomer, else ignore commands (safe action) until it is gone. While one of its
+        writers' nodes is still being discovered, commands are ignored and the verdict
+        waits (NameWait) so that the report can name it."""
+        now = time.monotonic()
+        seen = conflicts(self, self._expected_writers, self._own_writers)
+        if not self._names.settled([name for c in seen for name in c.others], now):
+            return
+        found = "; ".join(map(str, seen)) or None
         if found == self.conflict:
             return
         log = self.get_logger()
-        if found and time.monotonic() - self._started_wall < GRAPH_REFUSAL_WINDOW_S:
+        first_seen_s = self._names.first_seen_s
+        if (found and first_seen_s is not None
+                and first_seen_s - self._started_wall < GRAPH_REFUSAL_WINDOW_S):
             raise StartRefused(f"simulator: another graph is on this domain ({found}); stop "
                                "it or choose another ROS_DOMAIN_ID")
         if found:
@@ -304,8 +314,12 @@ class SimulatorNode(Node):
         self.core.max_command_age_ns = self._max_age_ns()
 
     # -- inputs ------------------------------------------------------------------------------
+    def _commands_blocked(self) -> bool:
+        """Another graph is reported, or seen and still being named."""
+        return self.conflict is not None or self._names.waiting
+
     def _on_command(self, msg: JointState) -> None:
-        if self.conflict:
+        if self._commands_blocked():
             return
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         try:
@@ -319,7 +333,7 @@ class SimulatorNode(Node):
             self._advance()
 
     def _on_arm_command(self, arm: str, msg) -> None:
-        if self.conflict:
+        if self._commands_blocked():
             return
         try:
             self.core.offer_arm_command(self.arm_joints[arm], list(msg.data))
@@ -444,12 +458,17 @@ class SimulatorNode(Node):
         self._publish_truth(result)
 
     # -- timing modes ------------------------------------------------------------------------
+    def _still_checking_graph(self, now: float) -> bool:
+        """Before the first state: the graph_check_s look for another graph, and any wait
+        for the name of a writer it found."""
+        return now - self._started_wall < self.params["graph_check_s"] or self._names.waiting
+
     def _lockstep_watch(self) -> None:
         """Publish the first state once the graph is ready; re-send a state nobody answered."""
         if self.finished:
             return
         if self._published_ns is None:
-            if time.monotonic() - self._started_wall < self.params["graph_check_s"]:
+            if self._still_checking_graph(time.monotonic()):
                 return
             if self.params["wait_for_scenario"] and not self.core.schedule_complete:
                 return
@@ -463,9 +482,9 @@ class SimulatorNode(Node):
         if self.finished:
             return
         now = time.monotonic()
-        if self._rt_origin is None and now - self._started_wall < self.params["graph_check_s"]:
+        if self._rt_origin is None and self._still_checking_graph(now):
             return
-        fresh = (self.conflict is None and self._last_command_wall is not None
+        fresh = (not self._commands_blocked() and self._last_command_wall is not None
                  and now - self._last_command_wall <= self.params["command_timeout_s"])
         if not fresh and self._last_command_wall is not None and not self._silent:
             self._note("safe action", f"no valid command for "
