@@ -167,8 +167,7 @@ class StatePredictor:
 
     held over each period (constant acceleration, M and h at the measured state). A
     differenced velocity (the average over the period before the measurement) is first
-    advanced by half a period of the command that acted then; a velocity estimated for
-    the measurement instant (the ESO's) is taken as it is."""
+    advanced by half a period of the command that acted then."""
 
     def __init__(self, drives: DriveSpec, dt_s: float) -> None:
         self.drives = drives
@@ -177,15 +176,13 @@ class StatePredictor:
 
     def predict(self, q_rad: np.ndarray, dq_rad_s: np.ndarray, m: np.ndarray,
                 unexplained_nm: np.ndarray, drive_gain: np.ndarray,
-                history: CommandHistory, velocity_at_measurement: bool = False
-                ) -> tuple[np.ndarray, np.ndarray]:
+                history: CommandHistory) -> tuple[np.ndarray, np.ndarray]:
         dt = self.dt_s
         flight = history.in_flight()
         torques = np.vstack([history.before_flight(), flight]) * drive_gain
         accel = np.linalg.solve(m, (torques - unexplained_nm).T).T
         q = np.array(q_rad, dtype=float)
-        dq = (np.array(dq_rad_s, dtype=float) if velocity_at_measurement
-              else np.where(self._half, dq_rad_s + 0.5 * dt * accel[0], dq_rad_s))
+        dq = np.where(self._half, dq_rad_s + 0.5 * dt * accel[0], dq_rad_s)
         for a in accel[1:]:
             q = q + dq * dt + 0.5 * a * dt * dt
             dq = dq + a * dt

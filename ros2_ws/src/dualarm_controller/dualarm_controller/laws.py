@@ -88,22 +88,18 @@ class ControlLaw(ABC):
 
     def landing_state(self, q: np.ndarray, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
                       unexplained_nm: np.ndarray, drive_gain: np.ndarray,
-                      reference: tuple[np.ndarray, np.ndarray, np.ndarray],
-                      observed_dq: np.ndarray | None = None
+                      reference: tuple[np.ndarray, np.ndarray, np.ndarray]
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                  tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """(q, dq, M, C dq + G, reference) at the moment this period's command lands:
         the measured ones for ideal drives, else predicted through the commands in
         flight (drives.StatePredictor). `unexplained_nm` is what the prediction
         subtracts from the drive torque: C dq + G less the law's disturbance estimate.
-        `observed_dq`, a velocity estimated for the measurement instant (the ESO's),
-        replaces the measured one in the prediction."""
+        Every law predicts from the measured velocity, the ESO's law too: its x2 leans on
+        the model, which a direction fault makes wrong (docs/sensors.md measures both)."""
         if self.drives.ideal:
             return q, dq, m, nle, reference
-        if observed_dq is not None:
-            dq = observed_dq
-        q_p, dq_p = self.predictor.predict(q, dq, m, unexplained_nm, drive_gain, self.history,
-                                           velocity_at_measurement=observed_dq is not None)
+        q_p, dq_p = self.predictor.predict(q, dq, m, unexplained_nm, drive_gain, self.history)
         m_p, nle_p = self.dynamics.evaluate(q_p, dq_p)
         return q_p, dq_p, m_p, nle_p, self.predictor.lead_reference(*reference)
 
@@ -201,12 +197,8 @@ class SlidingModeLaw(ControlLaw):
         m, nle = self.dynamics.evaluate(q, dq)
         self.observe(q, dq, m, nle)
         unexplained = nle - m @ self.eso.disturbance if self.use_eso else nle
-        # With real sensors the law with an ESO takes its velocity estimate x2: filtered
-        # by the model instead of differenced, and for the measurement instant instead
-        # of half a period before it (docs/sensors.md compares the two).
         q_c, dq_c, m_c, nle_c, (q_d, dq_d, ddq_d) = self.landing_state(
-            q, dq, m, nle, unexplained, self.drive_gain(), (q_d, dq_d, ddq_d),
-            observed_dq=self.eso.x_hat[1].copy() if self.use_eso else None)
+            q, dq, m, nle, unexplained, self.drive_gain(), (q_d, dq_d, ddq_d))
         sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
         accel = ddq_d - g.lam * sv.de
         if self.use_eso:
