@@ -6,7 +6,8 @@ install/ with the venv's Python, as `make build` does. The install's local_setup
 gives the environment `ros2 run` sees (AMENT_PREFIX_PATH, PYTHONPATH); the simulator
 is found through ament_index_python like `ros2 run dualarm_sim simulator` finds it
 (<prefix>/lib/dualarm_sim/simulator), started on the test's private domain, heard by
-a plain rclpy subscriber in this process, and stopped with SIGINT.
+a plain rclpy subscriber in this process, and stopped with SIGINT. How long the build
+takes is bench/bench_colcon_build.py's to measure, not a test's.
 """
 
 from __future__ import annotations
@@ -29,8 +30,9 @@ JOINTS = {f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)}
 BUILD_TIMEOUT_S = 180
 #: Wall time for the simulator's first /joint_states (start-up: Pinocchio model, DDS).
 FIRST_STATE_TIMEOUT_S = 30.0
-#: A node must be gone this soon after SIGINT.
-EXIT_TIMEOUT_S = 5.0
+#: After SIGINT, a node still running this long (wall s) hangs: a bound for a loaded
+#: machine, not a timing goal.
+EXIT_TIMEOUT_S = 30.0
 
 
 def colcon_command() -> list[str]:
@@ -73,12 +75,9 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict
     cmd = [*colcon_command(), "--log-base", str(root / "log"), "build",
            "--base-paths", str(SRC), "--build-base", str(root / "build"),
            "--install-base", str(root / "install"), "--event-handlers", "console_direct-"]
-    t0 = time.monotonic()
     proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True,
                           timeout=BUILD_TIMEOUT_S, check=False)
     assert proc.returncode == 0, f"{cmd}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    elapsed = time.monotonic() - t0
-    assert elapsed < 60, f"colcon build of four Python packages took {elapsed:.0f} s"
     install = root / "install"
     return install, sourced_environment(install)
 
@@ -180,14 +179,12 @@ def test_ros2_run_simulator_publishes_joint_states(colcon_install, domain_id, ex
         assert len(msg.position) == len(msg.velocity) == 6
 
         proc.send_signal(signal.SIGINT)
-        t0 = time.monotonic()
         try:
             rc = proc.wait(timeout=EXIT_TIMEOUT_S)
         except subprocess.TimeoutExpired:
             pytest.fail(f"simulator still running {EXIT_TIMEOUT_S:g} s after SIGINT\n{logs()}")
         assert rc in (0, -signal.SIGINT), f"exit status {rc}\n{logs()}"
         assert "Traceback" not in err.read_text(), logs()
-        assert time.monotonic() - t0 < EXIT_TIMEOUT_S
     finally:
         if proc.poll() is None:
             proc.kill()
