@@ -1,7 +1,8 @@
 """The direction estimator's results are pinned to the bit (issue 12: its rewrite for
 readability must not move one bit of any result).
 
-Every pin below was computed by the code of commit 45bd50a (before the rewrite):
+Every pin below was computed by the code of commit 45bd50a (before the rewrite),
+the noisy proposed run's by e390f33 (its law predicts from the measured velocity again):
 
 - the paper study (config/study_paper.yaml, headless, 40 s) for `proposed` and
   `ssmc_tde`, with exact sensors and under the issue-14 sensor model (17-bit encoder,
@@ -44,8 +45,8 @@ PINNED_PAPER = {
                            "133384aa352cc03a03919c92d4ea358cce3eb712668f0b2ec0a87314f26e4a45"),
     ("exact", "ssmc_tde"): ("a4ad452526c83991fac49f11660b67f7c7ef3b0e3b78520c2e623ce6a8fd1f5b",
                            "532f9e8cd5e313e7e62775e6069c1e0df3898e33771bd9d5c1033b6057a2c743"),
-    ("noisy", "proposed"): ("82f17f487d7243a0612824e8a58321d2f6b2d09331733522379a256609840ad8",
-                           "08272395a56e12d6b64eae6273cee5fe26c646fd1f056d0523e1b6368813e889"),
+    ("noisy", "proposed"): ("660db42fe3fd26c1c11d0863031510112f915fd90b8de463b3fc2f11ba68a661",
+                           "f26a64f6d42528fcee5d9f442858fab8a7aaed189fb7fbf7708165bb59f6364b"),
     ("noisy", "ssmc_tde"): ("0790914d43dd47dff0d50834793b5c279f1005737c6e2e771ac47450f3d8425a",
                            "aa8c4971914900d259bc52c5b008bf6b91cca00753d053a0f1bd09d59977e821"),
 }
