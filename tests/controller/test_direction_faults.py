@@ -252,9 +252,9 @@ def test_caution_coasts_a_weak_joint_and_caps_a_healthy_one():
     cfg = DirectionConfig()
     est = DirectionEstimator(1, 3, cfg, 0.01)
     est.b[:] = [-0.3, 0.8, 1.0]
-    est.caution[:] = True
+    est.cautious[:] = True
     np.testing.assert_array_equal(est.gain, [0.0, cfg.caution_max_gain, 1.0])
-    est.caution[:] = False
+    est.cautious[:] = False
     np.testing.assert_allclose(est.gain, [-1.0 / 0.3, 1.25, 1.0])
 
 

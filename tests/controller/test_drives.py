@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from dualarm_controller.direction import DirectionEstimator
+from dualarm_controller.direction import sensor_event_covariance
 from dualarm_controller.drives import CommandHistory, DriveSpec, StatePredictor, drive_spec
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError
@@ -139,7 +139,7 @@ def test_the_sensor_covariance_of_an_event_matches_monte_carlo():
     sigma_q, sigma_v, n = 1e-3, 0.05, 6
     spec = DriveSpec(0, 0, (True,), (sigma_q,), (sigma_v,))
     acov = spec.velocity_change_autocovariance(DT_S)[0] / DT_S**2  # (rad/s^2)^2, M = 1
-    model = DirectionEstimator._sensor_covariance(acov, n)
+    model = sensor_event_covariance(acov, n)
     rng = np.random.default_rng(5)
     draws = 200_000
     p = rng.normal(0.0, sigma_q, (draws, n + 3))

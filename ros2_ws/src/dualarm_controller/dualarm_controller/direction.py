@@ -82,6 +82,220 @@ class DirectionConfig:
     runaway_s_rad_s: float = 1.0
 
 
+def sensor_event_covariance(autocovariance_nm2: np.ndarray, n: int) -> np.ndarray:
+    """Covariance of an event's n samples e_i = eps_i - eps_-1 from the sensors' noise,
+    whose autocovariance at lags 0, 1, 2 is `autocovariance_nm2` (nothing beyond lag 2):
+    every sample shares the baseline's noise, and neighbours share readings."""
+    lags = np.zeros(n + 2)
+    lags[:3] = autocovariance_nm2
+    i = np.arange(n)
+    return (lags[np.abs(i[:, None] - i[None, :])] - lags[i + 1][:, None]
+            - lags[i + 1][None, :] + lags[0])
+
+
+class SensorNoise:
+    """What the sensors' noise does to the measured torque r = M dq'/dt + C dq + G, and
+    the test levels that follow from it. All per joint, at the last measured inertia;
+    with exact readings the model's noise alone counts (ratio 1, flip_z, no sensor term).
+    """
+
+    def __init__(self, config: DirectionConfig, nv: int,
+                 velocity_change_autocovariance: np.ndarray | None, dt_s: float) -> None:
+        self.config = config
+        self.nv = int(nv)
+        self.dt_s = float(dt_s)
+        #: Per joint (rows), the autocovariance at lags 0, 1, 2 of the change of the
+        #: measured velocity that the sensors add ((rad/s)^2; drives.DriveSpec); None:
+        #: exact readings.
+        self.velocity_autocovariance: np.ndarray | None = None
+        if velocity_change_autocovariance is not None and np.any(velocity_change_autocovariance):
+            self.velocity_autocovariance = np.asarray(velocity_change_autocovariance, dtype=float)
+        #: Samples an event may take where the model's noise dominates, and at most.
+        self.fewest_event_samples = max(2, int(config.event_samples))
+        self.most_event_samples = max(self.fewest_event_samples, int(config.sensor_event_samples))
+        self.reset()
+
+    def reset(self) -> None:
+        cfg = self.config
+        #: The noise of the sample-to-sample change of the measured torque relative to
+        #: `noise_nm`: the step test's thresholds, the slow tracking's noise and its
+        #: ridge scale by it.
+        self.ratio = np.ones(self.nv)
+        #: Per joint (rows), the autocovariance at lags 0, 1, 2 of the measured torque's
+        #: sensor noise (N*m^2); None: exact readings.
+        self.torque_autocovariance_nm2: np.ndarray | None = None
+        #: The standard errors a sign change needs: flip_z where the model's noise
+        #: dominates, towards sensor_flip_z as the sensors' (Gaussian) noise does; any
+        #: other change of b needs the sensors' part of it (0 for exact readings).
+        self.flip_z = np.full(self.nv, cfg.flip_z)
+        self.change_z = np.zeros(self.nv)
+        #: The samples an event may take: event_samples, towards sensor_event_samples
+        #: as sensor noise dominates (each sample says less).
+        self.event_samples = np.full(self.nv, self.fewest_event_samples)
+
+    def update(self, inertia: np.ndarray) -> None:
+        """The levels at the inertia M the measured torque was formed with."""
+        if self.velocity_autocovariance is None:
+            return
+        cfg = self.config
+        # Joints' sensor noises are independent: var(sum_k M_jk n_k) adds M_jk^2.
+        acov = (inertia * inertia) @ self.velocity_autocovariance / self.dt_s**2
+        self.torque_autocovariance_nm2 = acov
+        change_var = 2.0 * (acov[:, 0] - acov[:, 1])
+        self.ratio = np.sqrt(1.0 + change_var / cfg.noise_nm**2)
+        share = 1.0 - 1.0 / self.ratio**2  # the sensors' share of the variance
+        self.flip_z = cfg.flip_z + (cfg.sensor_flip_z - cfg.flip_z) * share
+        self.change_z = cfg.sensor_flip_z * share
+        self.event_samples = np.round(
+            self.fewest_event_samples
+            + (self.most_event_samples - self.fewest_event_samples) * share).astype(int)
+
+    def event_covariance(self, joint: int, n: int) -> np.ndarray | None:
+        """The sensors' covariance of an event's n samples on `joint` (None: exact)."""
+        if self.torque_autocovariance_nm2 is None:
+            return None
+        return sensor_event_covariance(self.torque_autocovariance_nm2[joint], n)
+
+
+class MagnitudeTracker:
+    """Slow tracking of |b| between events: per joint, a weighted recursive least
+    squares with forgetting of the change of the unexplained torque on the change of
+    the command (so a constant or slowly varying disturbance carries no weight)."""
+
+    def __init__(self, nv: int, forgetting: float) -> None:
+        self.nv = int(nv)
+        self.forgetting = float(forgetting)
+        self.reset()
+
+    def reset(self) -> None:
+        #: Sum of weight x dtau^2 in memory (N*m^2): how much the command moved.
+        self.excitation_nm2 = np.zeros(self.nv)
+        #: Sum of weight x dtau x (change of unexplained torque) in memory (N*m^2).
+        self.correlation_nm2 = np.zeros(self.nv)
+
+    def add(self, unexplained_change_nm: np.ndarray, command_change_nm: np.ndarray,
+            weight: np.ndarray) -> None:
+        weighted = weight * command_change_nm
+        self.excitation_nm2 = self.forgetting * self.excitation_nm2 + weighted * command_change_nm
+        self.correlation_nm2 = (self.forgetting * self.correlation_nm2
+                                + weighted * unexplained_change_nm)
+
+    def slope(self, ridge_nm2: np.ndarray) -> np.ndarray:
+        """The fitted change of b, with a ridge towards "no change"."""
+        return self.correlation_nm2 / (self.excitation_nm2 + ridge_nm2)
+
+    def rebase(self, joints: np.ndarray, gain_change: np.ndarray) -> None:
+        """b moved by `gain_change` on `joints`: the memory now fits the new b."""
+        self.correlation_nm2 = np.where(
+            joints, self.correlation_nm2 - gain_change * self.excitation_nm2, self.correlation_nm2)
+
+    def forget(self, joint: int) -> None:
+        self.excitation_nm2[joint] = self.correlation_nm2[joint] = 0.0
+
+
+class Events:
+    """Per joint, the event a step of its unexplained torque opened: the samples since
+    (command tau, and e = the unexplained torque less its level before the step) and,
+    per sample, every joint's measured torque change since the step (a neighbour's part
+    leaks into e through the inertia coupling). A joint has at most one open event."""
+
+    def __init__(self, nv: int, room: int) -> None:
+        self.nv = int(nv)
+        self.room = int(room)
+        self.reset()
+
+    def reset(self) -> None:
+        nv, room = self.nv, self.room
+        #: Samples taken by each joint's open event (0: none open).
+        self.samples = np.zeros(nv, dtype=int)
+        self.command_nm = np.zeros((nv, room))
+        self.excess_nm = np.zeros((nv, room))
+        self.torque_change_nm = np.zeros((nv, room, nv))
+        #: The unexplained torque, and every joint's measured torque, before the step.
+        self.level_nm = np.zeros(nv)
+        self.torque_before_nm = np.zeros((nv, nv))
+
+    def open(self, joints: np.ndarray, level_nm: np.ndarray, torque_nm: np.ndarray) -> None:
+        self.level_nm = np.where(joints, level_nm, self.level_nm)
+        self.torque_before_nm[joints] = torque_nm
+
+    def add(self, joint: int, command_nm: float, unexplained_nm: float,
+            torque_nm: np.ndarray) -> int:
+        """One more sample of `joint`'s event; returns how many it now holds."""
+        n = self.samples[joint]
+        self.command_nm[joint, n] = command_nm
+        self.excess_nm[joint, n] = unexplained_nm - self.level_nm[joint]
+        self.torque_change_nm[joint, n] = torque_nm - self.torque_before_nm[joint]
+        self.samples[joint] = n + 1
+        return n + 1
+
+    def close(self, joint: int) -> None:
+        self.samples[joint] = 0
+
+    def latest(self, joint: int) -> tuple[float, float]:
+        """(tau, e) of the open event's latest sample."""
+        n = self.samples[joint]
+        return self.command_nm[joint, n - 1], self.excess_nm[joint, n - 1]
+
+
+@dataclass(frozen=True)
+class EventFit:
+    """The best "gain change" fit of an event against "a disturbance step"."""
+
+    gain_change: float     # beta: e = beta tau (+ D)
+    misfit: float          # its weighted residual, in units of the noise
+    standard_error: float  # of beta
+    step_misfit: float     # the weighted residual of e = D
+
+
+def fit_event(command_nm: np.ndarray, excess_nm: np.ndarray, neighbours_nm: np.ndarray,
+              config: DirectionConfig, sensor_covariance: np.ndarray | None,
+              free_first: bool) -> EventFit | None:
+    """Generalised least squares of the event's e under "step" (e = D), "gain change"
+    (e = beta tau) and, from 3 samples, both (e = beta tau + D); None when the event
+    holds no torque at all (nothing to compare).
+
+    Noise: noise_nm^2 per sample, the sensors' noise and the inertia coupling: the
+    neighbours' measured torque changes since the step (`neighbours_nm`, U, one column
+    per neighbour) leak into e with an unknown gain ~ N(0, coupling_gate^2), the same
+    over the event, so the covariance is noise^2 I + coupling_gate^2 U U^T (+ sensors).
+    Residuals are in units of the noise: a pure-noise fit leaves about one per sample.
+    `free_first`: the velocity is differenced, so a step reaches the first sample at
+    about half its size under either hypothesis; every model then gives that sample a
+    free value of its own (an indicator column) and the test weighs the samples after."""
+    x, e = command_nm, excess_nm
+    n = len(x)
+    if float(x @ x) <= 0.0 or (free_first and n < 3):
+        return None
+    u = neighbours_nm
+    cov = config.noise_nm**2 * np.eye(n) + config.coupling_gate**2 * (u @ u.T)
+    if sensor_covariance is not None:
+        cov = cov + sensor_covariance
+    weight = np.linalg.inv(cov)
+    first = np.zeros(n)
+    first[0] = 1.0
+
+    def fit(columns: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        if free_first:
+            columns = np.column_stack([columns, first])
+        normal = columns.T @ weight @ columns
+        coef = np.linalg.solve(normal, columns.T @ weight @ e)
+        res = e - columns @ coef
+        return coef, float(res @ weight @ res), np.linalg.inv(normal)
+
+    ones = np.ones(n)
+    _, step_misfit, _ = fit(ones[:, None])
+    coef, misfit, coef_cov = fit(x[:, None])
+    beta, error = float(coef[0]), float(np.sqrt(coef_cov[0, 0]))
+    skip = int(free_first)
+    if n >= 3 + skip and float(np.ptp(x[skip:])) > 0.0:
+        coef, with_step, coef_cov = fit(np.column_stack([x, ones]))
+        # The free constant must explain more than the noise floor, too.
+        if with_step * config.evidence_ratio + n < misfit:
+            beta, misfit, error = float(coef[0]), with_step, float(np.sqrt(coef_cov[0, 0]))
+    return EventFit(beta, misfit, error, step_misfit)
+
+
 class DirectionEstimator:
     """Per-joint actuator-gain estimate b; `gain` = 1 / b is what the law applies."""
 
@@ -96,96 +310,78 @@ class DirectionEstimator:
         self.nv = self.n_arms * self.n
         self.config = config
         self.dt_s = float(dt_s)
-        self.boost_steps = int(round(config.boost_time_s / self.dt_s))
-        self.max_event = max(2, int(config.event_samples))
-        #: Room for the longest event: sensor noise lengthens them (`event_limit`).
-        self._event_room = max(self.max_event, int(config.sensor_event_samples))
-        self.forget = float(np.exp(-self.dt_s / config.rls_time_s))
+        self.boost_periods = int(round(config.boost_time_s / self.dt_s))
         #: Periods each probe sign is held (see `excitation`).
         self.probe_hold = max(1, int(probe_hold_periods))
-        #: Per joint (rows), the autocovariance at lags 0, 1, 2 of the change of the
-        #: measured velocity that the sensors add ((rad/s)^2; drives.DriveSpec); None:
-        #: exact readings.
-        self._dv_acov: np.ndarray | None = None
         #: Per joint: the velocity is differenced, so a step (of disturbance or gain)
-        #: shows at half its size in the event's first sample (see `_fit`).
-        self._transition = (np.zeros(self.nv, dtype=bool) if velocity_difference is None
-                            else np.asarray(velocity_difference, dtype=bool))
-        if velocity_change_autocovariance is not None and np.any(velocity_change_autocovariance):
-            self._dv_acov = np.asarray(velocity_change_autocovariance, dtype=float)
+        #: shows at half its size in the event's first sample (see `fit_event`).
+        self._differenced = (np.zeros(self.nv, dtype=bool) if velocity_difference is None
+                             else np.asarray(velocity_difference, dtype=bool))
+        self.noise = SensorNoise(config, self.nv, velocity_change_autocovariance, self.dt_s)
+        self.tracker = MagnitudeTracker(self.nv, float(np.exp(-self.dt_s / config.rls_time_s)))
+        self.events = Events(self.nv, self.noise.most_event_samples)
         #: Per joint, the index of its arm: arm values to joints by cheap indexing.
         self._arm_of = np.repeat(np.arange(self.n_arms), self.n)
+        #: Per joint, the other joints of its arm.
+        self._neighbours = [[k for k in range(arm * self.n, (arm + 1) * self.n) if k != j]
+                            for j, arm in enumerate(self._arm_of)]
         self._no_rate = np.zeros(self.nv)
         self.reset()
 
     def reset(self) -> None:
         nv = self.nv
+        self.noise.reset()
+        self.tracker.reset()
+        self.events.reset()
+        #: The estimated actuator gain (drive torque per N*m commanded).
         self.b = np.ones(nv)
-        self.since_change = np.full(nv, self.boost_steps)
-        self.switches = np.zeros(nv, dtype=int)
-        self.changed = np.zeros(nv, dtype=bool)
-        self.opened = np.zeros(nv, dtype=bool)
-        self.caution = np.zeros(nv, dtype=bool)
-        # Open events: per joint the samples (tau, level innovation e) since a step.
-        self.event_len = np.zeros(nv, dtype=int)
-        self.event_tau = np.zeros((nv, self._event_room))
-        self.event_e = np.zeros((nv, self._event_room))
-        # Per event sample, every joint's measured torque change since the event's
-        # baseline: the neighbours' part leaks into e through the inertia coupling.
-        self.event_u = np.zeros((nv, self._event_room, nv))
-        self.event_r0 = np.zeros((nv, nv))
-        self._r_prev: np.ndarray | None = None
-        self.baseline = np.zeros(nv)
-        self.sxx = np.zeros(nv)
-        self.sxz = np.zeros(nv)
-        self._x3_at_event = np.zeros(nv)
-        self.tracked = np.zeros(nv)  # change of b by the slow tracking this period
-        self._m_tau: tuple[np.ndarray, np.ndarray] | None = None
+        #: Periods since an event (or level) decision last set b.
+        self.periods_since_decision = np.full(nv, self.boost_periods)
+        #: Joints looking reversed in an undecided event: their gain is held (`gain`).
+        self.cautious = np.zeros(nv, dtype=bool)
+        # What this period changed, for the repair of the ESO's x3.
+        self._opened_now = np.zeros(nv, dtype=bool)
+        self._decided_now = np.zeros(nv, dtype=bool)
+        self._tracked_change = np.zeros(nv)
+        #: x3 when the latest event of each arm opened (still clean of the step).
+        self._x3_before_step = np.zeros(nv)
+        #: Inertia and command of the latest measured interval.
+        self._interval: tuple[np.ndarray, np.ndarray] | None = None
+        # What the probe and the runaway trigger remember of s.
         self._s_sign = np.zeros(nv)
-        self._abs_s = np.zeros(nv)
-        self._s_rising = np.zeros(nv, dtype=bool)
-        self._same_sign = np.zeros(nv, dtype=int)
-        self._parity = 1.0
-        self._probe_count = 0
-        #: Per joint, the noise of the sample-to-sample change of the measured torque
-        #: relative to `noise_nm` (1 for exact readings): the step test's thresholds,
-        #: the slow tracking's noise and its ridge scale by it.
-        self.noise_ratio = np.ones(nv)
-        #: Per joint (rows), the autocovariance at lags 0, 1, 2 of the measured torque's
-        #: sensor noise (N*m^2), at the last measured inertia; None: exact readings.
-        self._sensor_acov_nm2: np.ndarray | None = None
-        #: Per joint, the standard errors a sign change needs: flip_z where the model's
-        #: noise dominates, towards sensor_flip_z as the sensors' (Gaussian) noise does;
-        #: any other change of b needs the sensors' part of it (0 for exact readings).
-        self.flip_z = np.full(nv, self.config.flip_z)
-        self.change_z = np.zeros(nv)
-        #: Per joint, the samples an event may take: event_samples, towards
-        #: sensor_event_samples as sensor noise dominates (each sample says less).
-        self.event_limit = np.full(nv, self.max_event)
-        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._reach: Callable[[], np.ndarray] | None = None
-        self._tau: np.ndarray | None = None
-        self._eps_prev: np.ndarray | None = None
-        self._tau_prev: np.ndarray | None = None
+        self._s_magnitude = np.zeros(nv)
+        self._s_growing = np.zeros(nv, dtype=bool)
+        self._same_sign_periods = np.zeros(nv, dtype=int)
+        self._probe_sign = 1.0
+        self._probe_held = 0
+        #: The previous reading: velocity, M and C dq + G, and its force reach.
+        self._last_reading: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._last_reach: Callable[[], np.ndarray] | None = None
+        self._command: np.ndarray | None = None
+        #: The previous sample: measured torque, command and unexplained torque (under b
+        #: as it stood after that sample).
+        self._last_sample: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        #: This period's largest tool-force torque per joint (computed when needed).
+        self._tool_force_nm: np.ndarray | None = None
 
     @property
     def gain(self) -> np.ndarray:
         """The gain multiplying tau0: the inverse of the estimated actuator gain. While
-        a joint is in caution (see `_update`) |gain| <= caution_max_gain, and a joint
-        whose gain amplifies beyond caution_coast_gain (a weak actuator) coasts."""
+        a joint is cautious |gain| <= caution_max_gain, and a joint whose gain amplifies
+        beyond caution_coast_gain (a weak actuator) coasts."""
         g = 1.0 / self.b
-        if not np.count_nonzero(self.caution):
+        if not np.count_nonzero(self.cautious):
             return g
         cfg = self.config
         held = np.where(np.abs(g) > cfg.caution_coast_gain, 0.0,
                         np.clip(g, -cfg.caution_max_gain, cfg.caution_max_gain))
-        return np.where(self.caution, held, g)
+        return np.where(self.cautious, held, g)
 
     @property
     def reaching_rate(self) -> np.ndarray:
         """Minimum s-decay rate (1/s) per joint: `reaching_rate_s` on every joint of an
         arm shortly after its b changed, else 0 (the law's own K applies)."""
-        recent = self.since_change < self.boost_steps
+        recent = self.periods_since_decision < self.boost_periods
         if not np.count_nonzero(recent):
             return self._no_rate.copy()
         arm_recent = np.logical_or.reduce(recent.reshape(self.n_arms, self.n), axis=1)
@@ -200,17 +396,17 @@ class DirectionEstimator:
         sign is held `probe_hold` samples (2 where velocity is differenced, whose change
         averages two commands and would cancel a Nyquist probe)."""
         sign = np.sign(s)
-        abs_s = np.abs(s)
-        self._s_rising = abs_s > self._abs_s
-        self._abs_s = abs_s
-        self._same_sign = np.where(sign == self._s_sign, self._same_sign + 1, 0)
+        magnitude = np.abs(s)
+        self._s_growing = magnitude > self._s_magnitude
+        self._s_magnitude = magnitude
+        self._same_sign_periods = np.where(sign == self._s_sign, self._same_sign_periods + 1, 0)
         self._s_sign = sign
-        self._probe_count += 1
-        if self._probe_count >= self.probe_hold:
-            self._probe_count = 0
-            self._parity = -self._parity
-        on = self._same_sign >= self.config.probe_after
-        return np.where(on, self._parity * self.config.probe_nm, 0.0)
+        self._probe_held += 1
+        if self._probe_held >= self.probe_hold:
+            self._probe_held = 0
+            self._probe_sign = -self._probe_sign
+        on = self._same_sign_periods >= self.config.probe_after
+        return np.where(on, self._probe_sign * self.config.probe_nm, 0.0)
 
     def drive(self, tau: np.ndarray) -> np.ndarray:
         """The drive torque the estimate predicts for the command `tau`."""
@@ -218,160 +414,86 @@ class DirectionEstimator:
 
     def record(self, tau: np.ndarray) -> None:
         """The saturated command sent to the drives this period."""
-        self._tau = np.array(tau, dtype=float)
+        self._command = np.array(tau, dtype=float)
 
     def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
                 reach_m: Callable[[], np.ndarray] | None = None) -> None:
         """Take the newly measured velocity (and M, C dq + G at it) and update b.
         `reach_m` gives, per joint at this state, the torque (N*m) a 1 N tool force can
         make at most (norm of the joint's column of the tool's linear Jacobian); it is
-        called only in a period where an event opens."""
-        self.changed[:] = False
-        self.opened[:] = False
-        self.tracked[:] = 0.0
-        self.since_change += 1
-        if self._prev is not None and self._tau is not None:
-            dq0, m0, nle0 = self._prev
-            r = m0 @ ((dq - dq0) / self.dt_s) + nle0  # torque the plant really got
-            if self._dv_acov is not None:
-                # Joints' sensor noises are independent: var(sum_k M_jk n_k) adds M_jk^2.
-                acov = (m0 * m0) @ self._dv_acov / self.dt_s**2
-                self._sensor_acov_nm2 = acov
-                change_var = 2.0 * (acov[:, 0] - acov[:, 1])
-                self.noise_ratio = np.sqrt(1.0 + change_var / self.config.noise_nm**2)
-                share = 1.0 - 1.0 / self.noise_ratio**2  # the sensors' share of the variance
-                self.flip_z = (self.config.flip_z
-                               + (self.config.sensor_flip_z - self.config.flip_z) * share)
-                self.change_z = self.config.sensor_flip_z * share
-                self.event_limit = np.round(
-                    self.max_event + (self._event_room - self.max_event) * share).astype(int)
-            self._update(r, self._tau, self._reach)
-            self._m_tau = (m0, self._tau)
-        self._prev = (dq.copy(), m.copy(), nle.copy())
-        self._reach = reach_m
+        called only in a period where it is needed."""
+        self._opened_now[:] = False
+        self._decided_now[:] = False
+        self._tracked_change[:] = 0.0
+        self._tool_force_nm = None
+        self.periods_since_decision += 1
+        if self._last_reading is not None and self._command is not None:
+            dq0, m0, nle0 = self._last_reading
+            torque_nm = m0 @ ((dq - dq0) / self.dt_s) + nle0  # torque the plant really got
+            self.noise.update(m0)
+            self._take_sample(torque_nm, self._command, self._last_reach)
+            self._interval = (m0, self._command)
+        self._last_reading = (dq.copy(), m.copy(), nle.copy())
+        self._last_reach = reach_m
 
-    def _update(self, r: np.ndarray, tau: np.ndarray,
-                reach: Callable[[], np.ndarray] | None) -> None:
+    def _take_sample(self, torque_nm: np.ndarray, command_nm: np.ndarray,
+                     reach: Callable[[], np.ndarray] | None) -> None:
+        """One measured torque, against the command it answers: the steps of the
+        estimate in their order (each may use what the ones before it decided)."""
         cfg = self.config
-        noise_nm = cfg.noise_nm * self.noise_ratio
-        step_nm = cfg.step_nm * self.noise_ratio
-        eps = r - self.b * tau  # unexplained torque under the current estimate
-        if self._eps_prev is not None and self._tau_prev is not None:
-            z = eps - self._eps_prev
-            dtau = tau - self._tau_prev
-            abs_z, abs_dtau = np.abs(z), np.abs(dtau)
-            idle = self.event_len == 0
-            step = idle & (abs_z > step_nm) & (abs_z > cfg.step_gate * abs_dtau)
-            # A joint running away (|s| large and growing) opens an event too: a
-            # reversal under sensor noise need not show as one step above the noise.
-            step |= idle & self._s_rising & (self._abs_s > cfg.runaway_s_rad_s)
-            # Most periods no event is open and none opens: skip the event bookkeeping
-            # (its every line would leave the state as it is).
-            quiet = not (np.count_nonzero(step) or np.count_nonzero(self.event_len))
-            if not quiet:
-                self.baseline = np.where(step, self._eps_prev, self.baseline)
-                self.event_r0[step] = self._r_prev
-            self.opened = step
-            # Under a mass error M_nom M_true^-1 is not diagonal: a torque change of
-            # another joint of the arm leaks into r_j. The slow tracking discounts such
-            # samples (the event test models the leak itself, see _fit).
-            leak = (self._arm_sum(abs_dtau) - abs_dtau) * cfg.coupling_gate
-            var = noise_nm**2 + leak**2
-            if quiet:
-                self._track(z, dtau, noise_nm**2 / var)
-            else:
-                self._track(np.where(step, 0.0, z), np.where(step, 0.0, dtau),
-                            noise_nm**2 / var)
-            if quiet:
-                self.caution[:] = False
-                self._decide_by_level(eps, tau, reach)
-                self._end_update(r, tau)
-                return
+        step_nm = cfg.step_nm * self.noise.ratio
+        unexplained_nm = torque_nm - self.b * command_nm
+        if self._last_sample is not None:
+            last_torque, last_command, last_unexplained = self._last_sample
+            change_nm = unexplained_nm - last_unexplained
+            command_change_nm = command_nm - last_command
+            idle = self.events.samples == 0
+            step = self._steps(idle, change_nm, command_change_nm, step_nm)
+            if np.count_nonzero(step):
+                self.events.open(step, last_unexplained, last_torque)
+            self._opened_now = step
+            self._track_magnitude(np.where(step, 0.0, change_nm),
+                                  np.where(step, 0.0, command_change_nm),
+                                  self._tracking_weight(np.abs(command_change_nm)))
             active = ~idle | step
-            if reach is not None and cfg.max_wrench_n > 0.0 and np.any(step):
-                # What a tool force up to max_wrench_n (its torque seen through a mass
-                # error: x (1 + mass_gate) on the joint, 2 coupling_gate from the
-                # others), the own mass error and the neighbours' coupling can add to
-                # e in one sample: a larger step is no force, decide it now.
-                moved = np.abs(z + self.b * dtau)
-                force = cfg.max_wrench_n * np.asarray(reach(), dtype=float)
-                force_bound = ((1.0 + cfg.mass_gate) * force + step_nm
-                               + cfg.mass_gate * np.abs(dtau)
-                               + 2.0 * cfg.coupling_gate * (self._arm_sum(moved + force)
-                                                            - moved - force))
-            else:
-                force_bound = np.full(self.nv, np.inf)
-            for j in np.flatnonzero(active):
-                n = self.event_len[j]
-                self.event_tau[j, n] = tau[j]
-                self.event_e[j, n] = eps[j] - self.baseline[j]
-                self.event_u[j, n] = r - self.event_r0[j]
-                self.event_len[j] = n + 1
-                if n == 0 and abs(self.event_e[j, 0]) > force_bound[j]:
-                    self._decide_at_once(j)
-                else:
-                    self._decide(j)
-            # While an undecided event's latest sample says "reversed", either answer
-            # may be wrong: do not amplify (|gain| <= caution_max_gain), and let a
-            # joint with an amplifying gain (|1/b| > caution_coast_gain) coast. With
-            # opposite signs under the two hypotheses zero torque minimises the
-            # worst-case torque error, and a zero-torque sample separates them best
-            # (a gain change then leaves e ~ 0, a step keeps e = D); a restored weak
-            # actuator is no longer driven 1/|b| times too hard the wrong way. A
-            # healthy joint is not made to coast: at a force step (the paper's p3
-            # removal) the lost compensation costs more than a reversal's one sample.
-            self.caution[:] = False
-            for j in np.flatnonzero(self.event_len > 0):
-                n = self.event_len[j]
-                x, e = self.event_tau[j, n - 1], self.event_e[j, n - 1]
-                if abs(e) > step_nm[j] and x != 0.0:
-                    implied = self.b[j] + e / x
-                    self.caution[j] = (np.sign(implied) != np.sign(self.b[j])
-                                       and abs(implied) >= cfg.min_gain)
-            self._decide_by_level(eps, tau, reach)
-        self._end_update(r, tau)
+            if np.count_nonzero(active):
+                force_bound = (self._step_force_bound(change_nm, command_change_nm, step_nm,
+                                                      reach)
+                               if np.count_nonzero(step) else None)
+                self._extend_events(np.flatnonzero(active), command_nm, unexplained_nm,
+                                    torque_nm, force_bound)
+            self._update_caution(step_nm)
+            self._decide_by_level(unexplained_nm, command_nm, step_nm, reach)
+        self._last_sample = (torque_nm.copy(), command_nm, torque_nm - self.b * command_nm)
 
-    def _decide_by_level(self, eps: np.ndarray, tau: np.ndarray,
-                         reach: Callable[[], np.ndarray] | None) -> None:
-        """A joint whose unexplained torque itself (not its change) exceeds everything a
-        disturbance within the stated bounds could be - a tool force up to
-        max_wrench_n, the mass error's share of the torques, the neighbours' coupling
-        and the sensors' noise at sensor_flip_z - is driven with the wrong gain: switch
-        it to the gain eps implies. This is what is left when a runaway under sensor
-        noise (or a saturated command) shows no step the event test can use."""
+    def _steps(self, idle: np.ndarray, change_nm: np.ndarray, command_change_nm: np.ndarray,
+               step_nm: np.ndarray) -> np.ndarray:
+        """Joints without an open event whose unexplained torque jumped (beyond the noise
+        and what the command's own change explains through a mass error), or that run
+        away (|s| large and growing: under sensor noise a reversal need not show as one
+        step above the noise)."""
         cfg = self.config
-        abs_tau = np.abs(tau)
-        own = cfg.mass_gate * abs_tau + cfg.step_nm * self.noise_ratio
-        candidates = np.abs(eps) > own
-        if not np.count_nonzero(candidates) or reach is None or cfg.max_wrench_n <= 0.0:
-            return
-        force = cfg.max_wrench_n * np.asarray(reach(), dtype=float)
-        bound = ((1.0 + cfg.mass_gate) * force + own
-                 + 2.0 * cfg.coupling_gate * (self._arm_sum(abs_tau + force) - abs_tau - force))
-        if self._sensor_acov_nm2 is not None:
-            bound = bound + cfg.sensor_flip_z * np.sqrt(self._sensor_acov_nm2[:, 0])
-        for j in np.flatnonzero(candidates & (np.abs(eps) > bound) & (abs_tau > 0.0)):
-            implied = self.b[j] + eps[j] / tau[j]
-            if np.sign(implied) != np.sign(self.b[j]) and abs(implied) >= cfg.min_gain:
-                self._switch(j, implied)
+        jump = np.abs(change_nm)
+        step = idle & (jump > step_nm) & (jump > cfg.step_gate * np.abs(command_change_nm))
+        return step | (idle & self._s_growing & (self._s_magnitude > cfg.runaway_s_rad_s))
 
-    def _end_update(self, r: np.ndarray, tau: np.ndarray) -> None:
-        """Keep this sample's unexplained torque (under the possibly updated b), command and
-        measured torque for the next."""
-        self._eps_prev = r - self.b * tau
-        self._tau_prev = tau
-        self._r_prev = r.copy()
+    def _tracking_weight(self, command_change_nm: np.ndarray) -> np.ndarray:
+        """Per joint, the slow tracking's weight of this sample: under a mass error
+        M_nom M_true^-1 is not diagonal, so the other joints' torque changes leak into
+        r_j; samples where they moved much count less (the event test models the leak
+        itself, see `fit_event`)."""
+        noise_nm = self.config.noise_nm * self.noise.ratio
+        leak = (self._arm_sum(command_change_nm) - command_change_nm) * self.config.coupling_gate
+        return noise_nm**2 / (noise_nm**2 + leak**2)
 
-    def _track(self, z: np.ndarray, dtau: np.ndarray, weight: np.ndarray) -> None:
-        """Slow magnitude tracking, sign kept: weighted recursive least squares of z
-        on dtau with forgetting and a ridge towards "no change" (steps are left out;
-        `weight` discounts samples where a neighbour's torque change leaks in)."""
+    def _track_magnitude(self, change_nm: np.ndarray, command_change_nm: np.ndarray,
+                         weight: np.ndarray) -> None:
+        """Slow magnitude tracking, sign kept (steps are left out): b moves on joints
+        without an open event when the fitted change exceeds update_threshold |b|."""
         cfg = self.config
-        weighted = weight * dtau
-        self.sxx = self.forget * self.sxx + weighted * dtau
-        self.sxz = self.forget * self.sxz + weighted * z
-        beta = self.sxz / (self.sxx + cfg.ridge_nm2 * self.noise_ratio**2)
-        act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.event_len == 0)
+        self.tracker.add(change_nm, command_change_nm, weight)
+        beta = self.tracker.slope(cfg.ridge_nm2 * self.noise.ratio**2)
+        act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.events.samples == 0)
         if not np.count_nonzero(act):  # the usual period: nothing to change
             return
         # The fit says the sign changed (no event saw it, e.g. a joint with small
@@ -379,18 +501,98 @@ class DirectionEstimator:
         # clear magnitude; never move b through 0 by clipping.
         implied = self.b + beta
         flip = np.sign(implied) != np.sign(self.b)
-        sure = (self.sxx >= cfg.flip_info_nm2) & (np.abs(implied) >= cfg.min_gain)
+        sure = (self.tracker.excitation_nm2 >= cfg.flip_info_nm2) & (
+            np.abs(implied) >= cfg.min_gain)
         act &= ~flip | sure
         if not np.count_nonzero(act):
             return
         new = np.clip(np.abs(implied), cfg.min_gain, cfg.max_gain) * np.where(
             flip, -np.sign(self.b), np.sign(self.b))
-        self.sxz = np.where(act, self.sxz - (new - self.b) * self.sxx, self.sxz)
-        self.switches += act & flip
+        self.tracker.rebase(act, new - self.b)
         # x3 has absorbed the old gain's error only long after an event's change.
-        settled = (self.since_change >= self.boost_steps) | flip
-        self.tracked = np.where(act & settled, new - self.b, 0.0)
+        settled = (self.periods_since_decision >= self.boost_periods) | flip
+        self._tracked_change = np.where(act & settled, new - self.b, 0.0)
         self.b = np.where(act, new, self.b)
+
+    def _tool_force(self, reach: Callable[[], np.ndarray] | None) -> np.ndarray | None:
+        """Per joint, the largest torque a tool force up to max_wrench_n makes at the
+        state the measured interval began at (None: not known or not bounded)."""
+        if reach is None or self.config.max_wrench_n <= 0.0:
+            return None
+        if self._tool_force_nm is None:
+            self._tool_force_nm = self.config.max_wrench_n * np.asarray(reach(), dtype=float)
+        return self._tool_force_nm
+
+    def _step_force_bound(self, change_nm: np.ndarray, command_change_nm: np.ndarray,
+                          step_nm: np.ndarray, reach: Callable[[], np.ndarray] | None
+                          ) -> np.ndarray | None:
+        """What a tool force up to max_wrench_n (its torque seen through a mass error: x
+        (1 + mass_gate) on the joint, 2 coupling_gate from the others), the own mass
+        error and the neighbours' coupling can add to e in one sample: a larger first
+        event sample is no force, and is decided at once."""
+        force = self._tool_force(reach)
+        if force is None:
+            return None
+        cfg = self.config
+        moved = np.abs(change_nm + self.b * command_change_nm)
+        return ((1.0 + cfg.mass_gate) * force + step_nm
+                + cfg.mass_gate * np.abs(command_change_nm)
+                + 2.0 * cfg.coupling_gate * (self._arm_sum(moved + force) - moved - force))
+
+    def _extend_events(self, joints: np.ndarray, command_nm: np.ndarray,
+                       unexplained_nm: np.ndarray, torque_nm: np.ndarray,
+                       force_bound: np.ndarray | None) -> None:
+        """Add this sample to each open event and test it."""
+        for j in joints:
+            n = self.events.add(j, command_nm[j], unexplained_nm[j], torque_nm)
+            if (n == 1 and force_bound is not None
+                    and abs(self.events.excess_nm[j, 0]) > force_bound[j]):
+                self._decide_at_once(j)
+            else:
+                self._decide(j)
+
+    def _update_caution(self, step_nm: np.ndarray) -> None:
+        """While an undecided event's latest sample says "reversed", either answer may
+        be wrong: do not amplify (|gain| <= caution_max_gain), and let a joint with an
+        amplifying gain (|1/b| > caution_coast_gain) coast. With opposite signs under
+        the two hypotheses zero torque minimises the worst-case torque error, and a
+        zero-torque sample separates them best (a gain change then leaves e ~ 0, a step
+        keeps e = D); a restored weak actuator is no longer driven 1/|b| times too hard
+        the wrong way. A healthy joint is not made to coast: at a force step (the
+        paper's p3 removal) the lost compensation costs more than a reversal's sample."""
+        self.cautious[:] = False
+        for j in np.flatnonzero(self.events.samples > 0):
+            x, e = self.events.latest(j)
+            if abs(e) > step_nm[j] and x != 0.0:
+                implied = self.b[j] + e / x
+                self.cautious[j] = (np.sign(implied) != np.sign(self.b[j])
+                                    and abs(implied) >= self.config.min_gain)
+
+    def _decide_by_level(self, unexplained_nm: np.ndarray, command_nm: np.ndarray,
+                         step_nm: np.ndarray, reach: Callable[[], np.ndarray] | None) -> None:
+        """A joint whose unexplained torque itself (not its change) exceeds everything a
+        disturbance within the stated bounds could be - a tool force up to
+        max_wrench_n, the mass error's share of the torques, the neighbours' coupling
+        and the sensors' noise at sensor_flip_z - is driven with the wrong gain: switch
+        it to the gain eps implies. This is what is left when a runaway under sensor
+        noise (or a saturated command) shows no step the event test can use."""
+        cfg = self.config
+        size = np.abs(command_nm)
+        own = cfg.mass_gate * size + step_nm
+        candidates = np.abs(unexplained_nm) > own
+        if not np.count_nonzero(candidates):
+            return
+        force = self._tool_force(reach)
+        if force is None:
+            return
+        bound = ((1.0 + cfg.mass_gate) * force + own
+                 + 2.0 * cfg.coupling_gate * (self._arm_sum(size + force) - size - force))
+        if self.noise.torque_autocovariance_nm2 is not None:
+            bound = bound + cfg.sensor_flip_z * np.sqrt(self.noise.torque_autocovariance_nm2[:, 0])
+        for j in np.flatnonzero(candidates & (np.abs(unexplained_nm) > bound) & (size > 0.0)):
+            implied = self.b[j] + unexplained_nm[j] / command_nm[j]
+            if np.sign(implied) != np.sign(self.b[j]) and abs(implied) >= cfg.min_gain:
+                self._switch(j, implied)
 
     def _arm_sum(self, v: np.ndarray) -> np.ndarray:
         """Per joint, the sum of v over the joints of its arm."""
@@ -399,139 +601,76 @@ class DirectionEstimator:
     def _decide_at_once(self, j: int) -> None:
         """A first event sample no tool force can explain: if it implies a gain of the
         other sign, switch to it now (else leave it to the usual test)."""
-        cfg = self.config
-        x, e = self.event_tau[j, 0], self.event_e[j, 0]
+        x, e = self.events.command_nm[j, 0], self.events.excess_nm[j, 0]
         implied = self.b[j] + e / x if x != 0.0 else 0.0
-        if np.sign(implied) == np.sign(self.b[j]) or abs(implied) < cfg.min_gain:
+        if np.sign(implied) == np.sign(self.b[j]) or abs(implied) < self.config.min_gain:
             return
         self._switch(j, implied)
 
     def _switch(self, j: int, new: float) -> None:
+        """Set b_j by a decision: bounded, the slow tracking restarted, the event closed."""
         cfg = self.config
-        new = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
-        self.switches[j] += int(np.sign(new) != np.sign(self.b[j]))
-        self.b[j] = new
-        self.sxx[j] = self.sxz[j] = 0.0
-        self.since_change[j] = 0
-        self.changed[j] = True
-        self.event_len[j] = 0
+        self.b[j] = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
+        self.tracker.forget(j)
+        self.periods_since_decision[j] = 0
+        self._decided_now[j] = True
+        self.events.close(j)
 
     def _decide(self, j: int) -> None:
         """Compare, over the event's samples, "a step in the disturbance" (e = D) with
         "a change of gain" (e = beta tau, and from 3 samples e = beta tau + D)."""
         cfg = self.config
-        n = self.event_len[j]
-        x, e = self.event_tau[j, :n], self.event_e[j, :n]
+        events = self.events
+        n = events.samples[j]
         if n < 2:
             return
-        fit = self._fit(j, x, e)
+        fit = fit_event(events.command_nm[j, :n], events.excess_nm[j, :n],
+                        events.torque_change_nm[j, :n][:, self._neighbours[j]], cfg,
+                        self.noise.event_covariance(j, n), bool(self._differenced[j]))
+        limit = self.noise.event_samples[j]
         if fit is None:  # no torque at all in the event: nothing to compare
-            if n >= self.event_limit[j]:
-                self.event_len[j] = 0
+            if n >= limit:
+                events.close(j)
             return
-        best_beta, best_ssr, best_se, ssr0 = fit
-        new = self.b[j] + best_beta
+        beta, se = fit.gain_change, fit.standard_error
+        gained = fit.step_misfit - fit.misfit
+        new = self.b[j] + beta
         # A fit near 0 on the old side (the fit is biased towards 0) may be a reversal
         # as well as a weakening: leave it to further samples or the slow tracking.
         weakened = abs(new) < cfg.min_gain and np.sign(new) == np.sign(self.b[j])
         # A sign change must be significant: the new gain `flip_z` standard errors
         # past 0 (a slope fitted across nearly equal torques is not evidence), and the
         # fit must beat "a step" by as much (a likelihood-ratio test at that level).
-        z = self.flip_z[j]
+        z = self.noise.flip_z[j]
         unsure_flip = (np.sign(new) != np.sign(self.b[j])
-                       and (abs(new) < z * best_se or ssr0 - best_ssr < z * z))
+                       and (abs(new) < z * se or gained < z * z))
         # Under sensor noise any change must be significant at its level, too.
-        zc = self.change_z[j]
-        unsure_change = abs(best_beta) < zc * best_se or ssr0 - best_ssr < zc * zc
-        if (ssr0 > cfg.evidence_ratio * best_ssr + n
-                and abs(best_beta) > cfg.update_threshold * abs(self.b[j])
+        zc = self.noise.change_z[j]
+        unsure_change = abs(beta) < zc * se or gained < zc * zc
+        if (fit.step_misfit > cfg.evidence_ratio * fit.misfit + n
+                and abs(beta) > cfg.update_threshold * abs(self.b[j])
                 and not weakened and not unsure_flip and not unsure_change):
-            # The fit is biased towards 0 by the inertia error the arm's own
-            # acceleration adds: keep its sign, bound its size.
             self._switch(j, new)
-        elif n >= self.event_limit[j]:
-            self.event_len[j] = 0  # a disturbance step (or nothing decisive): keep b
-
-    def _fit(self, j: int, x: np.ndarray, e: np.ndarray
-             ) -> tuple[float, float, float, float] | None:
-        """Generalised least squares of the event's e under "step" (e = D), "gain
-        change" (e = beta tau) and, from 3 samples, both (e = beta tau + D).
-
-        Noise: noise_nm^2 per sample, the sensors' noise (`_sensor_covariance`) and the
-        inertia coupling. Under mass errors
-        M_nom M_true^-1 is not diagonal, so the change of every other joint's measured
-        torque since the event's baseline (U, one column per neighbour) leaks into e
-        with an unknown gain ~ N(0, coupling_gate^2), the same over the event: the
-        covariance is noise^2 I + coupling_gate^2 U U^T. Returns (beta, its weighted
-        residual, its standard error, the step's weighted residual); residuals are in
-        units of the noise, so a pure-noise fit leaves about one per sample.
-
-        Where the velocity is differenced, a step reaches the first sample at about half
-        its size, under either hypothesis: every model then gives that sample a free
-        value of its own (an indicator column), so the test weighs the samples after it."""
-        cfg = self.config
-        n = len(x)
-        transition = bool(self._transition[j])
-        if float(x @ x) <= 0.0 or (transition and n < 3):
-            return None
-        arm = j // self.n
-        neighbours = [k for k in range(arm * self.n, (arm + 1) * self.n) if k != j]
-        u = self.event_u[j, :n][:, neighbours]
-        cov = cfg.noise_nm**2 * np.eye(n) + cfg.coupling_gate**2 * (u @ u.T)
-        if self._sensor_acov_nm2 is not None:
-            cov = cov + self._sensor_covariance(self._sensor_acov_nm2[j], n)
-        weight = np.linalg.inv(cov)
-
-        first = np.zeros(n)
-        first[0] = 1.0
-
-        def fit(columns: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-            if transition:
-                columns = np.column_stack([columns, first])
-            normal = columns.T @ weight @ columns
-            coef = np.linalg.solve(normal, columns.T @ weight @ e)
-            res = e - columns @ coef
-            return coef, float(res @ weight @ res), np.linalg.inv(normal)
-
-        ones = np.ones(n)
-        _, ssr0, _ = fit(ones[:, None])
-        coef, best_ssr, cov = fit(x[:, None])
-        best_beta, best_se = float(coef[0]), float(np.sqrt(cov[0, 0]))
-        if n >= 3 + transition and float(np.ptp(x[transition:])) > 0.0:
-            coef, ssr2, cov = fit(np.column_stack([x, ones]))
-            # The free constant must explain more than the noise floor, too.
-            if ssr2 * cfg.evidence_ratio + n < best_ssr:
-                best_beta, best_ssr, best_se = float(coef[0]), ssr2, float(np.sqrt(cov[0, 0]))
-        return best_beta, best_ssr, best_se, ssr0
-
-    @staticmethod
-    def _sensor_covariance(acov_nm2: np.ndarray, n: int) -> np.ndarray:
-        """Covariance of an event's n samples e_i = eps_i - eps_-1 from the sensors' noise,
-        whose autocovariance at lags 0, 1, 2 is acov_nm2 (nothing beyond lag 2): every
-        sample shares the baseline's noise, and neighbours share readings."""
-        lags = np.zeros(n + 2)
-        lags[:3] = acov_nm2
-        i = np.arange(n)
-        return (lags[np.abs(i[:, None] - i[None, :])] - lags[i + 1][:, None]
-                - lags[i + 1][None, :] + lags[0])
+        elif n >= limit:
+            events.close(j)  # a disturbance step (or nothing decisive): keep b
 
     def repair_disturbance(self, x3: np.ndarray) -> np.ndarray:
         """x3 to use from now on. When a step is seen the ESO has not yet taken in its
         effect (it was last updated with the state before it): keep that x3, and return
         to it if the step turns out to be a change of b, since x3 has absorbed the old
         gain's torque error in between."""
-        if not (np.count_nonzero(self.opened) or np.count_nonzero(self.changed)
-                or np.count_nonzero(self.tracked)):
+        if not (np.count_nonzero(self._opened_now) or np.count_nonzero(self._decided_now)
+                or np.count_nonzero(self._tracked_change)):
             return x3  # the usual period: nothing to keep, return to or move
         per_arm = (self.n_arms, self.n)
-        opened = np.logical_or.reduce(self.opened.reshape(per_arm), axis=1)[self._arm_of]
-        self._x3_at_event = np.where(opened, x3, self._x3_at_event)
-        arm = np.logical_or.reduce(self.changed.reshape(per_arm), axis=1)[self._arm_of]
-        x3 = np.where(arm, self._x3_at_event, x3)
-        if np.count_nonzero(self.tracked) and self._m_tau is not None:
+        opened = np.logical_or.reduce(self._opened_now.reshape(per_arm), axis=1)[self._arm_of]
+        self._x3_before_step = np.where(opened, x3, self._x3_before_step)
+        arm = np.logical_or.reduce(self._decided_now.reshape(per_arm), axis=1)[self._arm_of]
+        x3 = np.where(arm, self._x3_before_step, x3)
+        if np.count_nonzero(self._tracked_change) and self._interval is not None:
             # A slow change of b moves the torque error x3 had absorbed, M^-1 (b_new -
             # b_old) tau, into the drive model: the next command stays continuous
             # instead of jumping by b_old / b_new.
-            m, tau = self._m_tau
-            x3 = np.where(arm, x3, x3 - np.linalg.solve(m, self.tracked * tau))
+            m, tau = self._interval
+            x3 = np.where(arm, x3, x3 - np.linalg.solve(m, self._tracked_change * tau))
         return x3
