@@ -118,6 +118,7 @@ class CommandHistory:
         self.nv = int(nv)
         self._sent = np.zeros((drives.lag_periods + 2, self.nv))
         self._mean_pair = np.array(drives.velocity_difference, dtype=bool)
+        self._any_mean_pair = bool(np.any(self._mean_pair))
 
     def reset(self) -> None:
         self._sent[:] = 0.0
@@ -150,6 +151,8 @@ class CommandHistory:
         from this period to the next answers; a differenced velocity's change answers
         the mean of two consecutive commands."""
         lag = self.drives.lag_periods
+        if not self._any_mean_pair:  # the usual case: one command, no blend to compute
+            return self._sent[lag].copy()
         return np.where(self._mean_pair, 0.5 * (self._sent[lag] + self._sent[lag + 1]),
                         self._sent[lag])
 
