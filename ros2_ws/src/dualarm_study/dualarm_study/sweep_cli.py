@@ -30,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help=f"random seed: the same seed draws the same cases "
                             f"(default {DEFAULT_SEED})")
     sweep.add_argument("--laws", default="proposed,ssmc",
-                       help="comma-separated laws (proposed, ssmc, ctc); default proposed,ssmc")
+                       help="comma-separated laws (proposed, ssmc, ssmc_tde, ctc); default "
+                            "proposed,ssmc")
     sweep.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                        help="worker processes (default: one per core)")
     sweep.add_argument("--config", help="sweep ranges (default config/sweep.yaml)")
