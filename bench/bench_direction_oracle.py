@@ -71,7 +71,7 @@ class PiOracleLaw(ProposedLaw):
     def observe(self, q, dq, m, nle) -> None:
         return
 
-    def direction_gain(self, sv_s, tau0):
+    def direction_gain(self):
         return 1.0 / self.known
 
     def modelled_drive(self, tau):
@@ -83,7 +83,7 @@ class PiOracleLaw(ProposedLaw):
     def excitation(self, s):
         return np.zeros(self.nv)
 
-    def adapt(self, sv_s, tau0, applied) -> None:
+    def adapt(self, s, tau0) -> None:
         return
 
     def reaching_gain(self, m):

@@ -7,7 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dualarm_controller.direction import DirectionConfig, DirectionEstimator
+from dualarm_controller.direction import (
+    DirectionConfig,
+    DirectionEstimator,
+    Reading,
+    SentCommand,
+    applied_gain,
+)
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
@@ -25,19 +31,19 @@ def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
     dt, m, sub = 0.01, 0.5, 10
     est = DirectionEstimator(1, 1, DirectionConfig(), dt)
     q, dq, b, w = 0.1, 0.0, 1.0, 0.0
-    gains, dithers = [], 0.5
+    gains, dithers, sent = [], 0.5, None
     for k in range(300):
         t = k * dt
         b = -1.0 if t >= 1.0 else 1.0
         w = 2.0 if t >= 0.5 else 0.0
-        est.observe(np.array([dq]), np.array([[m]]), np.zeros(1))
+        estimate = est.update(Reading(np.array([dq]), np.array([[m]]), np.zeros(1)), sent)
         tau0 = -m * (40.0 * q + 12.0 * dq) - dithers * np.sign(dq + 5.0 * q)
-        tau = float(np.clip(est.gain[0] * tau0, -100.0, 100.0))
-        est.record(np.array([tau]))
+        tau = float(np.clip(estimate.applied_gain[0] * tau0, -100.0, 100.0))
+        sent = SentCommand(np.array([tau]))
         for _ in range(sub):
             ddq = (b * tau + w) / m
             q, dq = q + dt / sub * dq, dq + dt / sub * ddq
-        gains.append(est.gain[0])
+        gains.append(estimate.applied_gain[0])
     gains = np.array(gains)
     assert np.all(gains[:100] > 0), "no switch before the reversal (the force step is no flip)"
     first_negative = int(np.argmax(gains < 0))
@@ -49,10 +55,18 @@ def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
 
 def test_probe_only_while_s_keeps_its_sign():
     """The excitation probe is off while s chatters and alternates +-probe_nm once s
-    has kept its sign for `probe_after` samples."""
+    has kept its sign for `probe_after` samples. Asking for the probe twice gives the
+    same torque: s joins the probe's memory in the next update."""
     cfg = DirectionConfig()
     est = DirectionEstimator(1, 2, cfg, 0.01)
-    out = [est.excitation(np.array([(-1.0) ** k, 1.0])) for k in range(8)]
+    still = Reading(np.zeros(2), np.eye(2), np.zeros(2))
+    out, sent = [], None
+    for k in range(8):
+        est.update(still, sent)
+        s = np.array([(-1.0) ** k, 1.0])
+        out.append(est.probe_nm(s))
+        np.testing.assert_array_equal(est.probe_nm(s), out[-1])
+        sent = SentCommand(np.zeros(2), s)
     out = np.array(out)
     assert np.all(out[:, 0] == 0.0), "chattering joint: no probe"
     assert np.all(out[: int(cfg.probe_after), 1] == 0.0)
@@ -66,20 +80,20 @@ def test_weak_toy_actuator_found_without_a_sign_change():
     dt, m, sub = 0.01, 0.5, 10
     est = DirectionEstimator(1, 1, DirectionConfig(), dt)
     q, dq = 0.0, 0.0
-    gains = []
+    gains, sent = [], None
     for k in range(150):
         t = k * dt
         b = 0.3 if t >= 0.5 else 1.0
         qd, dqd, ddqd = 0.5 * t, 0.5, 0.0
-        est.observe(np.array([dq]), np.array([[m]]), np.zeros(1))
-        s = (dq - dqd) + 8.0 * (q - qd)
-        tau0 = m * ddqd - 20.0 * m * s + 2.0 + est.excitation(np.array([s]))[0]
-        tau = float(np.clip(est.gain[0] * tau0, -100.0, 100.0))
-        est.record(np.array([tau]))
+        estimate = est.update(Reading(np.array([dq]), np.array([[m]]), np.zeros(1)), sent)
+        s = np.array([(dq - dqd) + 8.0 * (q - qd)])
+        tau0 = m * ddqd - 20.0 * m * s[0] + 2.0 + est.probe_nm(s)[0]
+        tau = float(np.clip(estimate.applied_gain[0] * tau0, -100.0, 100.0))
+        sent = SentCommand(np.array([tau]), s)
         for _ in range(sub):
             ddq = (b * tau - 2.0) / m
             q, dq = q + dt / sub * dq, dq + dt / sub * ddq
-        gains.append(est.gain[0])
+        gains.append(estimate.applied_gain[0])
     gains = np.array(gains)
     assert np.all(gains > 0), "a weaker actuator is no reversal"
     assert np.all(np.abs(gains[:50] - 1.0) < 0.25)
@@ -104,8 +118,8 @@ def test_paper_mode_is_the_literal_nussbaum_law(description):
     x = np.array([0.5])
     for _ in range(20000):
         u0 = -2.0 * x
-        u = law.direction_gain(x, u0)[:1] * u0
-        law.adapt(x, u0, u)
+        u = law.direction_gain()[:1] * u0
+        law.adapt(x, u0)
         x = x + 1e-3 * -1.0 * u
     assert np.ptp(toy.zeta) >= 0 and abs(toy.zeta[0]) > 0.5
     assert toy.gain[0] < 0.0 and abs(x[0]) < 1e-2
@@ -193,15 +207,13 @@ def _feed(est: DirectionEstimator, taus: np.ndarray, drives: np.ndarray, dt: flo
     """Drive the estimator with commanded torques and the torques the plant 'received'
     (unit inertia, no C dq + G): r[k] = (dq[k+1] - dq[k]) / dt. Returns b after each."""
     nv = taus.shape[1]
-    dq, out = np.zeros(nv), []
+    dq, out, sent = np.zeros(nv), [], None
     reach = None if reach_m is None else (lambda: reach_m)
     for tau, drive in zip(taus, drives, strict=True):
-        est.observe(dq, np.eye(nv), np.zeros(nv), reach)
-        est.record(tau)
+        out.append(est.update(Reading(dq, np.eye(nv), np.zeros(nv), reach), sent).drive_gain)
+        sent = SentCommand(tau)
         dq = dq + dt * drive
-        out.append(est.b.copy())
-    est.observe(dq, np.eye(nv), np.zeros(nv), reach)
-    out.append(est.b.copy())
+    out.append(est.update(Reading(dq, np.eye(nv), np.zeros(nv), reach), sent).drive_gain)
     return out
 
 
@@ -250,12 +262,11 @@ def test_caution_coasts_a_weak_joint_and_caps_a_healthy_one():
     """Undecided and looking reversed: a joint whose gain 1/b amplifies beyond
     caution_coast_gain gets no torque, others at most caution_max_gain."""
     cfg = DirectionConfig()
-    est = DirectionEstimator(1, 3, cfg, 0.01)
-    est.b[:] = [-0.3, 0.8, 1.0]
-    est.cautious[:] = True
-    np.testing.assert_array_equal(est.gain, [0.0, cfg.caution_max_gain, 1.0])
-    est.cautious[:] = False
-    np.testing.assert_allclose(est.gain, [-1.0 / 0.3, 1.25, 1.0])
+    b = np.array([-0.3, 0.8, 1.0])
+    np.testing.assert_array_equal(applied_gain(b, np.ones(3, dtype=bool), cfg),
+                                  [0.0, cfg.caution_max_gain, 1.0])
+    np.testing.assert_allclose(applied_gain(b, np.zeros(3, dtype=bool), cfg),
+                               [-1.0 / 0.3, 1.25, 1.0])
 
 
 def test_a_coasting_sample_is_no_direction_switch():

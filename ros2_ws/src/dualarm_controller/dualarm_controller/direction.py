@@ -296,8 +296,89 @@ def fit_event(command_nm: np.ndarray, excess_nm: np.ndarray, neighbours_nm: np.n
     return EventFit(beta, misfit, error, step_misfit)
 
 
+@dataclass(frozen=True)
+class Reading:
+    """One period's measurement, with the nominal model evaluated at it."""
+
+    dq_rad_s: np.ndarray
+    inertia: np.ndarray   # M(q) (kg m^2)
+    bias_nm: np.ndarray   # C(q, dq) dq + G(q)
+    #: Per joint, the largest torque (N*m) a 1 N tool force makes at this state (the
+    #: norm of the joint's column of the tool's linear Jacobian); called only in a
+    #: period that needs it. None: unknown, so no decision rests on a force bound.
+    force_reach_m: Callable[[], np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class SentCommand:
+    """What the law sent in the period before a reading."""
+
+    #: The saturated command the change of the measured velocity since answers.
+    command_nm: np.ndarray
+    #: The sliding variable that command was computed for (None: no sliding surface,
+    #: as in a toy test; the probe and the runaway test then keep what they had).
+    s_rad_s: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class DirectionEstimate:
+    """What one period's update gives the law to apply in that period."""
+
+    #: b: the estimated drive torque per N*m commanded (sign and efficiency).
+    drive_gain: np.ndarray
+    #: The gain multiplying tau0: 1 / b, held while an undecided event looks reversed.
+    applied_gain: np.ndarray
+    #: Minimum decay rate of s (1/s) per joint: reaching_rate_s on an arm shortly after
+    #: a decision changed its b, else 0 (the law's own gain applies).
+    reaching_rate_s: np.ndarray
+    #: The ESO's x3 to use from now on (None when no x3 was handed in).
+    disturbance: np.ndarray | None = None
+
+
+def applied_gain(drive_gain: np.ndarray, cautious: np.ndarray,
+                 config: DirectionConfig) -> np.ndarray:
+    """1 / b; on a cautious joint at most caution_max_gain in size, and zero (the joint
+    coasts) where 1 / b amplifies beyond caution_coast_gain (a weak actuator)."""
+    g = 1.0 / drive_gain
+    if not np.count_nonzero(cautious):
+        return g
+    held = np.where(np.abs(g) > config.caution_coast_gain, 0.0,
+                    np.clip(g, -config.caution_max_gain, config.caution_max_gain))
+    return np.where(cautious, held, g)
+
+
+@dataclass(frozen=True)
+class ProbeState:
+    """What the excitation probe and the runaway test remember of s, per joint, and the
+    probe's phase."""
+
+    sign: np.ndarray               # of s in the latest period
+    magnitude_rad_s: np.ndarray    # |s| in the latest period
+    growing: np.ndarray            # |s| grew in the latest period
+    same_sign_periods: np.ndarray  # periods s has kept its sign
+    probe_sign: float = 1.0
+    periods_held: int = 0          # of probe_sign
+
+    @classmethod
+    def initial(cls, nv: int) -> ProbeState:
+        return cls(np.zeros(nv), np.zeros(nv), np.zeros(nv, dtype=bool), np.zeros(nv, dtype=int))
+
+    def after(self, s_rad_s: np.ndarray, hold_periods: int) -> ProbeState:
+        """The state once s_rad_s is the latest s; the probe sign turns every
+        `hold_periods` periods."""
+        sign = np.sign(s_rad_s)
+        magnitude = np.abs(s_rad_s)
+        held, probe_sign = self.periods_held + 1, self.probe_sign
+        if held >= hold_periods:
+            held, probe_sign = 0, -probe_sign
+        return ProbeState(sign, magnitude, magnitude > self.magnitude_rad_s,
+                          np.where(sign == self.sign, self.same_sign_periods + 1, 0),
+                          probe_sign, held)
+
+
 class DirectionEstimator:
-    """Per-joint actuator-gain estimate b; `gain` = 1 / b is what the law applies."""
+    """Per-joint actuator-gain estimate b, advanced once per control period by `update`;
+    the law applies tau = sat(applied_gain tau0) (docs/direction-faults.md)."""
 
     def __init__(self, n_arms: int, n_joints: int, config: DirectionConfig, dt_s: float,
                  probe_hold_periods: int = 1,
@@ -311,7 +392,7 @@ class DirectionEstimator:
         self.config = config
         self.dt_s = float(dt_s)
         self.boost_periods = int(round(config.boost_time_s / self.dt_s))
-        #: Periods each probe sign is held (see `excitation`).
+        #: Periods each probe sign is held (see `probe_nm`).
         self.probe_hold = max(1, int(probe_hold_periods))
         #: Per joint: the velocity is differenced, so a step (of disturbance or gain)
         #: shows at half its size in the event's first sample (see `fit_event`).
@@ -333,12 +414,13 @@ class DirectionEstimator:
         self.noise.reset()
         self.tracker.reset()
         self.events.reset()
-        #: The estimated actuator gain (drive torque per N*m commanded).
-        self.b = np.ones(nv)
+        #: b, the estimated actuator gain (drive torque per N*m commanded).
+        self.drive_gain = np.ones(nv)
         #: Periods since an event (or level) decision last set b.
         self.periods_since_decision = np.full(nv, self.boost_periods)
-        #: Joints looking reversed in an undecided event: their gain is held (`gain`).
+        #: Joints looking reversed in an undecided event: their gain is held.
         self.cautious = np.zeros(nv, dtype=bool)
+        self.probe = ProbeState.initial(nv)
         # What this period changed, for the repair of the ESO's x3.
         self._opened_now = np.zeros(nv, dtype=bool)
         self._decided_now = np.zeros(nv, dtype=bool)
@@ -347,94 +429,73 @@ class DirectionEstimator:
         self._x3_before_step = np.zeros(nv)
         #: Inertia and command of the latest measured interval.
         self._interval: tuple[np.ndarray, np.ndarray] | None = None
-        # What the probe and the runaway trigger remember of s.
-        self._s_sign = np.zeros(nv)
-        self._s_magnitude = np.zeros(nv)
-        self._s_growing = np.zeros(nv, dtype=bool)
-        self._same_sign_periods = np.zeros(nv, dtype=int)
-        self._probe_sign = 1.0
-        self._probe_held = 0
-        #: The previous reading: velocity, M and C dq + G, and its force reach.
-        self._last_reading: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._last_reach: Callable[[], np.ndarray] | None = None
-        self._command: np.ndarray | None = None
+        self._last_reading: Reading | None = None
         #: The previous sample: measured torque, command and unexplained torque (under b
         #: as it stood after that sample).
         self._last_sample: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         #: This period's largest tool-force torque per joint (computed when needed).
         self._tool_force_nm: np.ndarray | None = None
+        self.estimate = self._estimate(None)
 
-    @property
-    def gain(self) -> np.ndarray:
-        """The gain multiplying tau0: the inverse of the estimated actuator gain. While
-        a joint is cautious |gain| <= caution_max_gain, and a joint whose gain amplifies
-        beyond caution_coast_gain (a weak actuator) coasts."""
-        g = 1.0 / self.b
-        if not np.count_nonzero(self.cautious):
-            return g
-        cfg = self.config
-        held = np.where(np.abs(g) > cfg.caution_coast_gain, 0.0,
-                        np.clip(g, -cfg.caution_max_gain, cfg.caution_max_gain))
-        return np.where(self.cautious, held, g)
+    def update(self, reading: Reading, sent: SentCommand | None = None,
+               disturbance: np.ndarray | None = None) -> DirectionEstimate:
+        """One control period: this period's reading, and what the law sent in the
+        previous one (None in the first period). In this order:
 
-    @property
-    def reaching_rate(self) -> np.ndarray:
-        """Minimum s-decay rate (1/s) per joint: `reaching_rate_s` on every joint of an
-        arm shortly after its b changed, else 0 (the law's own K applies)."""
-        recent = self.periods_since_decision < self.boost_periods
-        if not np.count_nonzero(recent):
-            return self._no_rate.copy()
-        arm_recent = np.logical_or.reduce(recent.reshape(self.n_arms, self.n), axis=1)
-        return np.where(arm_recent[self._arm_of], self.config.reaching_rate_s, 0.0)
+        1. the previous period's s joins the probe's memory (the runaway test reads it);
+        2. the torque the plant received over the interval between the previous reading
+           and this one, r = M (dq[k+1] - dq[k]) / dt + C dq + G at the previous one,
+           against the command sent (no sample in the first period);
+        3. the sensor-noise levels at that interval's inertia;
+        4. the sample: steps open events, the slow tracking, the events' tests, caution,
+           the level test (`_take_sample`);
+        5. the ESO's x3 `disturbance`, if handed in, repaired for what was decided.
 
-    def excitation(self, s: np.ndarray) -> np.ndarray:
-        """A +-probe_nm torque alternating every sample (added to tau0) on the joints
-        whose s kept its sign for `probe_after` samples. Normally eta sign(s) chatters
-        and excites the estimate of b; while a joint lags steadily (e.g. a weak actuator
-        whose command only ramps) it does not, and b would be found only slowly. At the
-        Nyquist rate the probe moves the joint by ~probe_nm dt^2 / M_jj (0.02 deg). Each
-        sign is held `probe_hold` samples (2 where velocity is differenced, whose change
-        averages two commands and would cancel a Nyquist probe)."""
-        sign = np.sign(s)
-        magnitude = np.abs(s)
-        self._s_growing = magnitude > self._s_magnitude
-        self._s_magnitude = magnitude
-        self._same_sign_periods = np.where(sign == self._s_sign, self._same_sign_periods + 1, 0)
-        self._s_sign = sign
-        self._probe_held += 1
-        if self._probe_held >= self.probe_hold:
-            self._probe_held = 0
-            self._probe_sign = -self._probe_sign
-        on = self._same_sign_periods >= self.config.probe_after
-        return np.where(on, self._probe_sign * self.config.probe_nm, 0.0)
-
-    def drive(self, tau: np.ndarray) -> np.ndarray:
-        """The drive torque the estimate predicts for the command `tau`."""
-        return self.b * tau
-
-    def record(self, tau: np.ndarray) -> None:
-        """The saturated command sent to the drives this period."""
-        self._command = np.array(tau, dtype=float)
-
-    def observe(self, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
-                reach_m: Callable[[], np.ndarray] | None = None) -> None:
-        """Take the newly measured velocity (and M, C dq + G at it) and update b.
-        `reach_m` gives, per joint at this state, the torque (N*m) a 1 N tool force can
-        make at most (norm of the joint's column of the tool's linear Jacobian); it is
-        called only in a period where it is needed."""
+        Returns the estimate for this period (also kept as `estimate`)."""
         self._opened_now[:] = False
         self._decided_now[:] = False
         self._tracked_change[:] = 0.0
         self._tool_force_nm = None
         self.periods_since_decision += 1
-        if self._last_reading is not None and self._command is not None:
-            dq0, m0, nle0 = self._last_reading
-            torque_nm = m0 @ ((dq - dq0) / self.dt_s) + nle0  # torque the plant really got
-            self.noise.update(m0)
-            self._take_sample(torque_nm, self._command, self._last_reach)
-            self._interval = (m0, self._command)
-        self._last_reading = (dq.copy(), m.copy(), nle.copy())
-        self._last_reach = reach_m
+        if sent is not None and sent.s_rad_s is not None:
+            self.probe = self.probe.after(sent.s_rad_s, self.probe_hold)
+        last = self._last_reading
+        if last is not None and sent is not None:
+            command_nm = np.array(sent.command_nm, dtype=float)
+            torque_nm = (last.inertia @ ((reading.dq_rad_s - last.dq_rad_s) / self.dt_s)
+                         + last.bias_nm)
+            self.noise.update(last.inertia)
+            self._take_sample(torque_nm, command_nm, last.force_reach_m)
+            self._interval = (last.inertia, command_nm)
+        self._last_reading = Reading(reading.dq_rad_s.copy(), reading.inertia.copy(),
+                                     reading.bias_nm.copy(), reading.force_reach_m)
+        self.estimate = self._estimate(
+            None if disturbance is None else self._repaired_disturbance(disturbance))
+        return self.estimate
+
+    def probe_nm(self, s_rad_s: np.ndarray) -> np.ndarray:
+        """The excitation probe for this period's s (added to tau0; the state moves on
+        only in the next `update`): +-probe_nm alternating on the joints whose s kept
+        its sign for `probe_after` periods, where eta sign(s) does not chatter and so
+        does not excite the estimate (e.g. a weak actuator whose command only ramps).
+        At the Nyquist rate it moves the joint by ~probe_nm dt^2 / M_jj (0.02 deg). Each
+        sign is held `probe_hold` periods (2 where velocity is differenced, whose change
+        averages two commands and would cancel a Nyquist probe)."""
+        state = self.probe.after(s_rad_s, self.probe_hold)
+        return np.where(state.same_sign_periods >= self.config.probe_after,
+                        state.probe_sign * self.config.probe_nm, 0.0)
+
+    def _estimate(self, disturbance: np.ndarray | None) -> DirectionEstimate:
+        return DirectionEstimate(self.drive_gain.copy(),
+                                 applied_gain(self.drive_gain, self.cautious, self.config),
+                                 self._reaching_rate(), disturbance)
+
+    def _reaching_rate(self) -> np.ndarray:
+        recent = self.periods_since_decision < self.boost_periods
+        if not np.count_nonzero(recent):
+            return self._no_rate.copy()
+        arm_recent = np.logical_or.reduce(recent.reshape(self.n_arms, self.n), axis=1)
+        return np.where(arm_recent[self._arm_of], self.config.reaching_rate_s, 0.0)
 
     def _take_sample(self, torque_nm: np.ndarray, command_nm: np.ndarray,
                      reach: Callable[[], np.ndarray] | None) -> None:
@@ -442,7 +503,7 @@ class DirectionEstimator:
         estimate in their order (each may use what the ones before it decided)."""
         cfg = self.config
         step_nm = cfg.step_nm * self.noise.ratio
-        unexplained_nm = torque_nm - self.b * command_nm
+        unexplained_nm = torque_nm - self.drive_gain * command_nm
         if self._last_sample is not None:
             last_torque, last_command, last_unexplained = self._last_sample
             change_nm = unexplained_nm - last_unexplained
@@ -464,7 +525,9 @@ class DirectionEstimator:
                                     torque_nm, force_bound)
             self._update_caution(step_nm)
             self._decide_by_level(unexplained_nm, command_nm, step_nm, reach)
-        self._last_sample = (torque_nm.copy(), command_nm, torque_nm - self.b * command_nm)
+        # The next sample's reference, under b as this one left it.
+        self._last_sample = (torque_nm.copy(), command_nm,
+                             torque_nm - self.drive_gain * command_nm)
 
     def _steps(self, idle: np.ndarray, change_nm: np.ndarray, command_change_nm: np.ndarray,
                step_nm: np.ndarray) -> np.ndarray:
@@ -475,7 +538,8 @@ class DirectionEstimator:
         cfg = self.config
         jump = np.abs(change_nm)
         step = idle & (jump > step_nm) & (jump > cfg.step_gate * np.abs(command_change_nm))
-        return step | (idle & self._s_growing & (self._s_magnitude > cfg.runaway_s_rad_s))
+        runaway = self.probe.growing & (self.probe.magnitude_rad_s > cfg.runaway_s_rad_s)
+        return step | (idle & runaway)
 
     def _tracking_weight(self, command_change_nm: np.ndarray) -> np.ndarray:
         """Per joint, the slow tracking's weight of this sample: under a mass error
@@ -493,26 +557,27 @@ class DirectionEstimator:
         cfg = self.config
         self.tracker.add(change_nm, command_change_nm, weight)
         beta = self.tracker.slope(cfg.ridge_nm2 * self.noise.ratio**2)
-        act = (np.abs(beta) > cfg.update_threshold * np.abs(self.b)) & (self.events.samples == 0)
+        b = self.drive_gain
+        act = (np.abs(beta) > cfg.update_threshold * np.abs(b)) & (self.events.samples == 0)
         if not np.count_nonzero(act):  # the usual period: nothing to change
             return
         # The fit says the sign changed (no event saw it, e.g. a joint with small
         # torques): act on it only with `flip_info_nm2` of excitation in memory and a
         # clear magnitude; never move b through 0 by clipping.
-        implied = self.b + beta
-        flip = np.sign(implied) != np.sign(self.b)
+        implied = b + beta
+        flip = np.sign(implied) != np.sign(b)
         sure = (self.tracker.excitation_nm2 >= cfg.flip_info_nm2) & (
             np.abs(implied) >= cfg.min_gain)
         act &= ~flip | sure
         if not np.count_nonzero(act):
             return
         new = np.clip(np.abs(implied), cfg.min_gain, cfg.max_gain) * np.where(
-            flip, -np.sign(self.b), np.sign(self.b))
-        self.tracker.rebase(act, new - self.b)
+            flip, -np.sign(b), np.sign(b))
+        self.tracker.rebase(act, new - b)
         # x3 has absorbed the old gain's error only long after an event's change.
         settled = (self.periods_since_decision >= self.boost_periods) | flip
-        self._tracked_change = np.where(act & settled, new - self.b, 0.0)
-        self.b = np.where(act, new, self.b)
+        self._tracked_change = np.where(act & settled, new - b, 0.0)
+        self.drive_gain = np.where(act, new, b)
 
     def _tool_force(self, reach: Callable[[], np.ndarray] | None) -> np.ndarray | None:
         """Per joint, the largest torque a tool force up to max_wrench_n makes at the
@@ -534,7 +599,7 @@ class DirectionEstimator:
         if force is None:
             return None
         cfg = self.config
-        moved = np.abs(change_nm + self.b * command_change_nm)
+        moved = np.abs(change_nm + self.drive_gain * command_change_nm)
         return ((1.0 + cfg.mass_gate) * force + step_nm
                 + cfg.mass_gate * np.abs(command_change_nm)
                 + 2.0 * cfg.coupling_gate * (self._arm_sum(moved + force) - moved - force))
@@ -564,8 +629,8 @@ class DirectionEstimator:
         for j in np.flatnonzero(self.events.samples > 0):
             x, e = self.events.latest(j)
             if abs(e) > step_nm[j] and x != 0.0:
-                implied = self.b[j] + e / x
-                self.cautious[j] = (np.sign(implied) != np.sign(self.b[j])
+                implied = self.drive_gain[j] + e / x
+                self.cautious[j] = (np.sign(implied) != np.sign(self.drive_gain[j])
                                     and abs(implied) >= self.config.min_gain)
 
     def _decide_by_level(self, unexplained_nm: np.ndarray, command_nm: np.ndarray,
@@ -590,8 +655,8 @@ class DirectionEstimator:
         if self.noise.torque_autocovariance_nm2 is not None:
             bound = bound + cfg.sensor_flip_z * np.sqrt(self.noise.torque_autocovariance_nm2[:, 0])
         for j in np.flatnonzero(candidates & (np.abs(unexplained_nm) > bound) & (size > 0.0)):
-            implied = self.b[j] + unexplained_nm[j] / command_nm[j]
-            if np.sign(implied) != np.sign(self.b[j]) and abs(implied) >= cfg.min_gain:
+            implied = self.drive_gain[j] + unexplained_nm[j] / command_nm[j]
+            if np.sign(implied) != np.sign(self.drive_gain[j]) and abs(implied) >= cfg.min_gain:
                 self._switch(j, implied)
 
     def _arm_sum(self, v: np.ndarray) -> np.ndarray:
@@ -602,15 +667,15 @@ class DirectionEstimator:
         """A first event sample no tool force can explain: if it implies a gain of the
         other sign, switch to it now (else leave it to the usual test)."""
         x, e = self.events.command_nm[j, 0], self.events.excess_nm[j, 0]
-        implied = self.b[j] + e / x if x != 0.0 else 0.0
-        if np.sign(implied) == np.sign(self.b[j]) or abs(implied) < self.config.min_gain:
+        implied = self.drive_gain[j] + e / x if x != 0.0 else 0.0
+        if np.sign(implied) == np.sign(self.drive_gain[j]) or abs(implied) < self.config.min_gain:
             return
         self._switch(j, implied)
 
     def _switch(self, j: int, new: float) -> None:
         """Set b_j by a decision: bounded, the slow tracking restarted, the event closed."""
         cfg = self.config
-        self.b[j] = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
+        self.drive_gain[j] = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
         self.tracker.forget(j)
         self.periods_since_decision[j] = 0
         self._decided_now[j] = True
@@ -634,34 +699,34 @@ class DirectionEstimator:
             return
         beta, se = fit.gain_change, fit.standard_error
         gained = fit.step_misfit - fit.misfit
-        new = self.b[j] + beta
+        new = self.drive_gain[j] + beta
         # A fit near 0 on the old side (the fit is biased towards 0) may be a reversal
         # as well as a weakening: leave it to further samples or the slow tracking.
-        weakened = abs(new) < cfg.min_gain and np.sign(new) == np.sign(self.b[j])
+        weakened = abs(new) < cfg.min_gain and np.sign(new) == np.sign(self.drive_gain[j])
         # A sign change must be significant: the new gain `flip_z` standard errors
         # past 0 (a slope fitted across nearly equal torques is not evidence), and the
         # fit must beat "a step" by as much (a likelihood-ratio test at that level).
         z = self.noise.flip_z[j]
-        unsure_flip = (np.sign(new) != np.sign(self.b[j])
+        unsure_flip = (np.sign(new) != np.sign(self.drive_gain[j])
                        and (abs(new) < z * se or gained < z * z))
         # Under sensor noise any change must be significant at its level, too.
         zc = self.noise.change_z[j]
         unsure_change = abs(beta) < zc * se or gained < zc * zc
         if (fit.step_misfit > cfg.evidence_ratio * fit.misfit + n
-                and abs(beta) > cfg.update_threshold * abs(self.b[j])
+                and abs(beta) > cfg.update_threshold * abs(self.drive_gain[j])
                 and not weakened and not unsure_flip and not unsure_change):
             self._switch(j, new)
         elif n >= limit:
             events.close(j)  # a disturbance step (or nothing decisive): keep b
 
-    def repair_disturbance(self, x3: np.ndarray) -> np.ndarray:
+    def _repaired_disturbance(self, x3: np.ndarray) -> np.ndarray:
         """x3 to use from now on. When a step is seen the ESO has not yet taken in its
         effect (it was last updated with the state before it): keep that x3, and return
         to it if the step turns out to be a change of b, since x3 has absorbed the old
         gain's torque error in between."""
         if not (np.count_nonzero(self._opened_now) or np.count_nonzero(self._decided_now)
                 or np.count_nonzero(self._tracked_change)):
-            return x3  # the usual period: nothing to keep, return to or move
+            return x3.copy()  # the usual period: nothing to keep, return to or move
         per_arm = (self.n_arms, self.n)
         opened = np.logical_or.reduce(self._opened_now.reshape(per_arm), axis=1)[self._arm_of]
         self._x3_before_step = np.where(opened, x3, self._x3_before_step)

@@ -7,9 +7,10 @@
 - `ctc`: computed-torque PD, tau = M (ddq_d - Kd de - Kp e) + C dq + G
 
 Sliding-mode laws apply tau = sat(g tau0) elementwise, where the direction gain g is
-N(zeta) of the literal Nussbaum law (`direction_mode: paper`) or the sign estimate of
-a bank of per-arm predictors (`robust`, the default; direction.py). A law sees only
-what a real controller has: measured q and dq, its own commands and the nominal model.
+N(zeta) of the literal Nussbaum law (`direction_mode: paper`) or 1 / b of the actuator
+gain estimate (`robust`, the default; direction.py, one update per period). A law sees
+only what a real controller has: measured q and dq, its own commands and the nominal
+model.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import pinocchio as pin
 
 from dualarm_sim.model import MultiArmModel
 
-from .direction import DirectionEstimator
+from .direction import DirectionEstimator, Reading, SentCommand
 from .drives import CommandHistory, StatePredictor, drive_spec
 from .eso import ExtendedStateObserver
 from .gains import Gains
@@ -134,60 +135,67 @@ class SlidingModeLaw(ControlLaw):
                 probe_hold_periods=2 if self.drives.any_difference else 1,
                 velocity_change_autocovariance=self.drives.velocity_change_autocovariance(dt_s),
                 velocity_difference=np.array(self.drives.velocity_difference))
+        #: What the direction estimator's next update needs of this period (robust mode).
+        self._sent: SentCommand | None = None
 
     def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
         super().reset(q, dq)
         self.eso.reset(q, dq)
         self.nussbaum.reset()
+        self._sent = None
         if self.direction is not None:
             self.direction.reset()
 
     def observe(self, q: np.ndarray, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
-        """Hand the new measurement to the direction estimator; on a switch it also
+        """The direction estimator's one update of this period (robust mode): the new
+        measurement and what the law sent last period. On a change of direction it also
         repairs the ESO's disturbance estimate (else x3 would keep the old direction's
         torque error and take ~3/omega0 to shed it)."""
         if self.direction is None:
             return
-        self.direction.observe(dq, m, nle, partial(self.dynamics.force_reach, q.copy()))
-        if self.use_eso:
-            self.eso.x_hat[2] = self.direction.repair_disturbance(self.eso.x_hat[2])
+        reading = Reading(dq, m, nle, partial(self.dynamics.force_reach, q.copy()))
+        estimate = self.direction.update(reading, self._sent,
+                                         self.eso.x_hat[2] if self.use_eso else None)
+        if estimate.disturbance is not None:
+            self.eso.x_hat[2] = estimate.disturbance
 
     def reaching_gain(self, m: np.ndarray) -> np.ndarray:
         """K; for a short while after a direction change at least M_jj times the
         estimator's reaching rate, so that s decays in ~1/rate instead of ~M_jj/K_j."""
         if self.direction is None:
             return self.gains.k
-        return np.maximum(self.gains.k, self.direction.reaching_rate * m.diagonal())
+        return np.maximum(self.gains.k, self.direction.estimate.reaching_rate_s * m.diagonal())
 
-    def direction_gain(self, sv_s: np.ndarray, tau0: np.ndarray) -> np.ndarray:
-        """The gain multiplying tau0 this period: N(zeta) (paper) or the sign estimate."""
+    def direction_gain(self) -> np.ndarray:
+        """The gain multiplying tau0 this period: N(zeta) (paper) or the estimate's."""
         if self.direction is None:
             return self.nussbaum.gain
-        return self.direction.gain
+        return self.direction.estimate.applied_gain
 
     def excitation(self, s: np.ndarray) -> np.ndarray:
         """Extra torque in tau0 that keeps the direction estimate excited (robust mode
         only; direction.py): zero in `paper` mode."""
         if self.direction is None:
             return np.zeros(self.nv)
-        return self.direction.excitation(s)
+        return self.direction.probe_nm(s)
 
     def modelled_drive(self, tau: np.ndarray) -> np.ndarray:
         """The drive torque the ESO's model assumes: the command itself in `paper` mode
         (paper.md), the command times the estimated direction in `robust` mode."""
-        return tau if self.direction is None else self.direction.drive(tau)
+        return tau if self.direction is None else self.direction.estimate.drive_gain * tau
 
     def drive_gain(self) -> np.ndarray:
         """Per joint, the drive torque per N*m commanded that the model assumes."""
-        return np.ones(self.nv) if self.direction is None else self.direction.b
+        return np.ones(self.nv) if self.direction is None else self.direction.estimate.drive_gain
 
-    def adapt(self, sv_s: np.ndarray, tau0: np.ndarray, applied: np.ndarray) -> None:
-        """After this period's command joined the history: hand the direction estimator
-        the torque the next change of measured velocity answers, or advance N(zeta)."""
+    def adapt(self, s: np.ndarray, tau0: np.ndarray) -> None:
+        """After this period's command joined the history: keep what the direction
+        estimator's next update needs (the torque the next change of measured velocity
+        answers, and s), or advance N(zeta)."""
         if self.direction is not None:
-            self.direction.record(self.history.paired_with_velocity_change())
+            self._sent = SentCommand(self.history.paired_with_velocity_change(), s.copy())
             return
-        self.nussbaum.update(sv_s, tau0)
+        self.nussbaum.update(s, tau0)
         if self.nussbaum.overflowed:
             self.failure = "Nussbaum gain overflow (|zeta| reached its limit)"
 
@@ -205,7 +213,7 @@ class SlidingModeLaw(ControlLaw):
             accel = accel - self.eso.disturbance
         tau0 = m_c @ accel + nle_c - self.reaching_gain(m_c) * sv.s - g.eta * np.sign(sv.s)
         tau0 = tau0 + self.excitation(sv.s)
-        gain = self.direction_gain(sv.s, tau0)
+        gain = self.direction_gain()
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
         # |tau| <= the effort limits, so tau @ tau is finite iff every entry is.
@@ -228,7 +236,7 @@ class SlidingModeLaw(ControlLaw):
         }
         if self.use_eso:
             self.eso.update(q, dq, eso_input)
-        self.adapt(sv.s, tau0, tau)
+        self.adapt(sv.s, tau0)
         return tau
 
 
@@ -301,11 +309,12 @@ class SsmcTdeLaw(SlidingModeLaw):
         q_c, dq_c, m_c, _, (q_d, dq_d, ddq_d) = self.landing_state(
             q, dq, m, nle, self.h_hat, self.drive_gain(), (q_d, dq_d, ddq_d))
         sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
-        k = t.k_s if self.direction is None else np.maximum(t.k_s, self.direction.reaching_rate)
+        k = (t.k_s if self.direction is None
+             else np.maximum(t.k_s, self.direction.estimate.reaching_rate_s))
         tau0 = (m_c @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
                 - t.eta_nm * np.clip(sv.s / t.phi_rad_s, -1.0, 1.0))
         tau0 = tau0 + self.excitation(sv.s)
-        gain = self.direction_gain(sv.s, tau0)
+        gain = self.direction_gain()
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
         tau = np.where(np.isfinite(tau), tau, 0.0)
@@ -317,7 +326,7 @@ class SsmcTdeLaw(SlidingModeLaw):
             "nominal_accel": np.linalg.solve(
                 m, self.modelled_drive(self.history.acting_now()) - nle),
         }
-        self.adapt(sv.s, tau0, tau)
+        self.adapt(sv.s, tau0)
         # The torque the next change of measured velocity answers (this command, for
         # undelayed drives with the plant's velocity).
         self._last = (dq.copy(), m, self.history.paired_with_velocity_change().copy())
