@@ -8,6 +8,10 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+# A helper module's asserts get pytest's detailed messages only when registered before
+# its import (pytest rewrites test modules and conftests by itself).
+pytest.register_assert_rewrite("tests.graph.same_metrics")
+
 
 @pytest.fixture()
 def spin_nodes(executor: SingleThreadedExecutor) -> Iterator[Callable[..., None]]:

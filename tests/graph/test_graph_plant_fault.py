@@ -17,8 +17,8 @@ from dualarm_study.analysis.assemble import RunAssembler
 from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.graph_study import GraphStudyConfig, run_in_process
 
+from .same_metrics import assert_same_metrics
 from .scenarios import short_scenario
-from .test_graph_study import _assert_same_metrics
 
 DURATION_S = 2.0
 #: The plant's gravity turns NaN in the step that starts here (sim s), mid-phase.
@@ -62,7 +62,7 @@ def test_a_graph_study_stops_at_a_plant_fault_like_the_headless_study(tmp_path, 
     metrics = run_metrics(graph, assembler.phases(DURATION_S))
     metrics["divergence_reason"] = assembler.divergence_reason
     expected = {k: headless[k] for k in metrics}
-    _assert_same_metrics(metrics, expected)
+    assert_same_metrics(metrics, expected)
     assert metrics["plant_fault"] == headless["plant_fault"]
     assert metrics["diverged_at_s"] is None and metrics["divergence_reason"] is None
 

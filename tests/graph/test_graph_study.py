@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import time
 
 import numpy as np
@@ -14,7 +13,9 @@ from dualarm_study import experiment
 from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.graph_study import GraphStudyConfig, run_in_process, run_multi_process
 
-from .scenarios import short_scenario
+from ..sim.sensor_descriptions import NOISY, sensor_description
+from .same_metrics import assert_same_metrics
+from .scenarios import no_reversal_scenario, short_scenario
 
 
 def _headless(law: str, scenario):
@@ -22,24 +23,6 @@ def _headless(law: str, scenario):
     config = load_controller_config(None, 2, 3, law=law)
     log = experiment.run_controller(setup, law, config)
     return experiment.log_samples(log), experiment.phase_spans(setup.timeline)
-
-
-def _assert_same_metrics(a: dict, b: dict, tol: float = 1e-9) -> None:
-    def walk(x, y, path):
-        if isinstance(x, dict):
-            assert set(x) == set(y), path
-            for k in x:
-                walk(x[k], y[k], f"{path}.{k}")
-        elif isinstance(x, list):
-            assert len(x) == len(y), path
-            for i, (u, v) in enumerate(zip(x, y, strict=True)):
-                walk(u, v, f"{path}[{i}]")
-        elif isinstance(x, float) and isinstance(y, float):
-            assert math.isclose(x, y, rel_tol=tol, abs_tol=tol), f"{path}: {x} != {y}"
-        else:
-            assert x == y, f"{path}: {x!r} != {y!r}"
-
-    walk(a, b, "metrics")
 
 
 @pytest.mark.parametrize("law", ["proposed", "ssmc"])
@@ -55,7 +38,7 @@ def test_lockstep_in_process_reproduces_the_headless_run(tmp_path, domain_id, la
     phases = collector.assembler.phases(6.0)
     assert [(p.name, p.t_start_s, p.direction_change) for p in phases] == [
         (p.name, p.t_start_s, p.direction_change) for p in spans]
-    _assert_same_metrics(run_metrics(graph, phases), run_metrics(headless, spans))
+    assert_same_metrics(run_metrics(graph, phases), run_metrics(headless, spans))
 
 
 def test_each_node_in_its_own_process(tmp_path, domain_id):
@@ -67,7 +50,7 @@ def test_each_node_in_its_own_process(tmp_path, domain_id):
                                   domain_id, log_dir=logs)
     graph = collector.assembler.samples()
     headless, spans = _headless("proposed", scenario)
-    _assert_same_metrics(run_metrics(graph, collector.assembler.phases(3.0)),
+    assert_same_metrics(run_metrics(graph, collector.assembler.phases(3.0)),
                          run_metrics(headless, spans))
     assert "lockstep" in (logs / "simulator.log").read_text()
     json.dumps(run_metrics(graph, spans), allow_nan=False)
@@ -117,8 +100,6 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
 def test_lockstep_with_noisy_delayed_sensors_reproduces_the_headless_run(tmp_path, domain_id):
     """The issue's sensor block plus noise (17 bit, difference velocity, a period of
     delay each way): the same seed gives the same run over the graph and headless."""
-    from ..sim.test_sensors import NOISY, no_reversal_scenario, sensor_description
-
     scenario = no_reversal_scenario(tmp_path, duration_s=2.0)
     description = sensor_description(tmp_path, NOISY)
     collector = run_in_process(GraphStudyConfig(law="ctc", scenario_file=str(scenario),
@@ -137,5 +118,5 @@ def test_lockstep_with_noisy_delayed_sensors_reproduces_the_headless_run(tmp_pat
         collector.assembler.states)][:200])
     assert not np.array_equal(measured, graph.q_rad)
     spans = experiment.phase_spans(setup.timeline)
-    _assert_same_metrics(run_metrics(graph, collector.assembler.phases(2.0)),
+    assert_same_metrics(run_metrics(graph, collector.assembler.phases(2.0)),
                          run_metrics(headless, spans), tol=0.0)

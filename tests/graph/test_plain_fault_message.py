@@ -14,7 +14,7 @@ from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.simulator_node import SimulatorNode
 
 from .plain_fault_publisher import PlainFaultPublisher
-from .test_simulator_node import Probe
+from .probe import Probe
 
 WAIT_S = 20.0
 

@@ -25,7 +25,8 @@ from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.graph_study import overrides
 
-from .test_simulator_node import JOINTS, REPO, Probe
+from ..conftest import REPO
+from .probe import JOINTS, Probe
 
 HOLD_TOLERANCE_RAD = np.deg2rad(2.0)
 COUNTS = re.compile(r"\[(\d+) since the last report, (\d+) in total\]$")

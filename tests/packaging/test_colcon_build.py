@@ -24,7 +24,7 @@ import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from sensor_msgs.msg import JointState
 
-from tests.packaging.test_packages import PACKAGES, SHARE_PKG, SRC, console_scripts, share_files
+from .layout import PACKAGES, SHARE_PKG, SRC, console_scripts, share_files
 
 JOINTS = {f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)}
 BUILD_TIMEOUT_S = 180

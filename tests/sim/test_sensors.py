@@ -24,38 +24,13 @@ from dualarm_sim.sensors import (
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_study import experiment
 
-from ..conftest import CONFIG, REPO
+from ..conftest import CONFIG
 from ..graph.scenarios import no_reversal_scenario, short_scenario
+from .sensor_descriptions import ISSUE_BLOCK, NOISY, sensor_description
 
 JOINTS = ["arm1_joint1", "arm1_joint2", "arm1_joint3",
           "arm2_joint1", "arm2_joint2", "arm2_joint3"]
 DT_S = 0.01
-
-#: The issue's example block, verbatim.
-ISSUE_BLOCK = """
-seed: 7
-default:
-  encoder_counts_per_rev: 131072    # 17 bit
-  position_noise_rad: 0.0
-  velocity: difference              # or: plant (true dq + noise)
-  velocity_noise_rad_s: 0.0
-  measurement_delay_periods: 1
-  actuation_delay_periods: 1
-arm1_joint2: {position_noise_rad: 1.0e-4}
-"""
-
-
-def sensor_description(folder: Path, sensors: dict | None, name: str = "dualarm.yaml") -> Path:
-    """config/dualarm.yaml with this `sensors` block (None: none), URDFs by absolute path."""
-    data = yaml.safe_load((CONFIG / "dualarm.yaml").read_text())
-    desc = data["/**"]["ros__parameters"]["description"]
-    for arm in desc["arm_names"]:
-        desc[arm]["urdf"] = str(REPO / desc[arm]["urdf"])
-    if sensors is not None:
-        desc["sensors"] = sensors
-    path = folder / name
-    path.write_text(yaml.safe_dump(data))
-    return path
 
 
 def _model(**spec) -> SensorModel:
@@ -188,11 +163,6 @@ def test_bad_sensor_blocks_name_file_and_field(tmp_path, block, field, words):
         build_model(load_description(path))
     assert info.value.field == field and info.value.source == str(path)
     assert words in info.value.message
-
-
-#: The issue's block with the noise of its middle row.
-NOISY = {**yaml.safe_load(ISSUE_BLOCK)}
-NOISY["default"] = {**NOISY["default"], "position_noise_rad": 1e-4, "velocity_noise_rad_s": 5e-3}
 
 
 def _headless_log(tmp_path: Path, sensors: dict | None, law: str = "proposed",
