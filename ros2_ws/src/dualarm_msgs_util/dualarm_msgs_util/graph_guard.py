@@ -26,10 +26,12 @@ UNNAMED = "a node still being discovered"
 #: its scenario node).
 GRAPH_OUTPUTS = (topics.JOINT_STATES.name, topics.CLOCK.name,
                  topics.EFFORT_COMMANDS.name, topics.FAULTS.name)
-#: How long a supervisor looks for another graph before starting one (wall s). Discovery
-#: on localhost usually takes 0.1-0.2 s (up to 2 s seen); the simulator's own check
-#: keeps watching after start-up.
-DOMAIN_CHECK_S = 1.0
+#: How long a supervisor looks for another graph before starting one (wall s). A new
+#: participant usually finds a running graph in 0.1-0.2 s, but about one start in four
+#: (16 of 60 on localhost) waits for that graph's next periodic participant
+#: announcement, every 3 s in Fast DDS's defaults (the slowest seen: 2.97 s). One period
+#: and a margin; the simulator's own check keeps watching after start-up.
+DOMAIN_CHECK_S = 3.5
 DOMAIN_CHECK_POLL_S = 0.05
 #: How long a verdict waits for the node name of a writer already seen (wall s). rmw
 #: learns an endpoint from DDS discovery and the node owning it from a separate message
