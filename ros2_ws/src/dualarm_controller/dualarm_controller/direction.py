@@ -1,44 +1,15 @@
 """Control-direction (and efficiency) estimation from the controller's own signals.
 
-The literal Nussbaum law integrates zeta' = sigma s tau0; at 100 Hz zeta overshoots
-N's first negative lobe and N grows without bound (shared/spec/paper.md). In the
-`robust` direction mode this module replaces that integrator by an estimate b_j of
-each joint's actuator gain (Pi_j, sign and efficiency, times any mass error the joint
-sees), and the law applies tau = sat(tau0 / b).
-
-Per joint, in torque units (so the arm's inertia coupling drops out), the torque the
-plant actually received over one period is measured as
-
-    r[k] = M(q[k]) (dq[k+1] - dq[k]) / dt + C dq + G      ~  b tau[k] + w[k]
-
-with w the unknown disturbance (friction, external force, mass error). A jump of
-the unexplained torque eps = r - b tau opens an *event* on that joint (the ESO's x3,
-not yet affected, is kept). Over the event's next samples "a disturbance step"
-(e = D) is compared with "a change of gain" (e = beta tau, from 3 samples also
-e = beta tau + D): a force onset fits the first (the plant keeps obeying the torque
-changes that follow), a reversal the second. b changes only when the second fits
-`evidence_ratio` times better plus a noise floor; then x3 returns to the kept value
-and the arm's reaching gain is raised for a while. Between events a slow recursive
-least squares on the differences dr, dtau tracks |b| (its sign only on ample
-excitation, see below), so a constant or slowly varying w carries no weight,
-whatever its size.
-
-When s of a joint keeps its sign (no chattering, e.g. a weak actuator whose command
-only ramps) a small alternating probe keeps the tracking excited; a change of b by
-the tracking moves the torque error x3 had absorbed into the drive model (bumpless);
-the tracking flips the sign only with ample excitation. Under mass errors the
-other joints' torque changes leak into r_j (inertia coupling): the event test fits
-them as a correlated noise term of bounded size, the tracking gives such samples
-less weight, and a sign change of b must be significant under that noise. While an
-undecided event looks like a reversal the applied gain is capped, and a weak
-actuator's joint coasts. A first event sample larger than any tool force up to
-`max_wrench_n` could make at that joint (the nominal tool Jacobian gives the reach)
-is decided at once.
-
-b only ever takes values in [-max_gain, -min_gain] u [min_gain, max_gain] and
-changes only on evidence of a relative change above `update_threshold`: nothing
-integrates without bound. Information used: q, dq, the controller's own saturated
-command and the nominal model - never Pi, the true masses or the true disturbance.
+In `robust` direction mode the sliding-mode laws apply tau = sat(tau0 / b), with b the
+estimate kept here of each joint's actuator gain (sign and efficiency). Once per
+control period `DirectionEstimator.update` takes the new measurement and what the law
+sent, measures the torque the plant received, r = M dq'/dt + C dq + G, and tests its
+unexplained part: a step opens an event that decides between "a disturbance step" and
+"a change of gain"; between events a slow least squares tracks |b|. b stays within
+[min_gain, max_gain] in size and moves only on evidence. Only q, dq, the controller's
+own commands and the nominal model are used: never Pi, the true masses or the true
+disturbance. The theory, each rule's reason and what it bought are in
+docs/direction-faults.md (the sensor-noise part in docs/sensors.md).
 """
 
 from __future__ import annotations
@@ -189,7 +160,8 @@ class MagnitudeTracker:
         self.correlation_nm2 = np.where(
             joints, self.correlation_nm2 - gain_change * self.excitation_nm2, self.correlation_nm2)
 
-    def forget(self, joint: int) -> None:
+    def restart(self, joint: int) -> None:
+        """Empty `joint`'s memory: a decision set its b."""
         self.excitation_nm2[joint] = self.correlation_nm2[joint] = 0.0
 
 
@@ -676,7 +648,7 @@ class DirectionEstimator:
         """Set b_j by a decision: bounded, the slow tracking restarted, the event closed."""
         cfg = self.config
         self.drive_gain[j] = float(np.copysign(np.clip(abs(new), cfg.min_gain, cfg.max_gain), new))
-        self.tracker.forget(j)
+        self.tracker.restart(j)
         self.periods_since_decision[j] = 0
         self._decided_now[j] = True
         self.events.close(j)
