@@ -619,6 +619,15 @@ class DirectionEstimator:
         candidates = np.abs(unexplained_nm) > own
         if not np.count_nonzero(candidates):
             return
+        # Only a joint whose unexplained torque implies a gain of the other sign can
+        # switch: test that (elementwise, the same arithmetic as the switch below) before
+        # the tool's reach costs its Jacobians.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            implied = self.drive_gain + unexplained_nm / np.where(size > 0.0, command_nm, 1.0)
+        candidates &= ((size > 0.0) & (np.sign(implied) != np.sign(self.drive_gain))
+                       & (np.abs(implied) >= cfg.min_gain))
+        if not np.count_nonzero(candidates):
+            return
         force = self._tool_force(reach)
         if force is None:
             return
