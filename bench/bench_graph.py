@@ -48,14 +48,14 @@ from dualarm_msgs_util.node_main import localhost_discovery, spin_until
 from dualarm_msgs_util.stamps import NS_PER_S as NS
 from dualarm_study.graph_study import (
     NODE_PROCESSES,
-    GraphStudyConfig,
     GraphStudyError,
-    config_for,
+    lockstep_parameters,
     run_in_process,
     run_multi_process,
     spawn_nodes,
     stop_processes,
 )
+from dualarm_study.spec import load_spec
 
 RSS_GOAL_MB = 130.0
 #: Tries per lockstep run (a run whose graph stalls or never comes up is run again).
@@ -169,18 +169,18 @@ def _fmt(value: float | None, spec: str) -> str:
 # ------------------------------------------------------------------ lockstep
 
 
-def _study_in_this_process(kind: str, config_fields: dict, domain: int,
+def _study_in_this_process(kind: str, law: str, scenario: str | None, domain: int,
                            bag: str | None) -> dict:
     """One lockstep study (`kind` multi | in), run in a fresh process (see run_study)."""
     localhost_discovery()
     multi = kind == "multi"
-    config = GraphStudyConfig(**config_fields)
+    spec = load_spec(scenario)
     probe = RssProbe() if multi else None
     started = time.perf_counter()
     collector = (run_multi_process if multi else run_in_process)(
-        config, domain, probe, bag_dir=Path(bag) if bag else None)
+        spec, law, domain, probe, bag_dir=Path(bag) if bag else None)
     wall = time.perf_counter() - started
-    sim = len(collector.assembler.complete_stamps()) / config.rate_hz
+    sim = len(collector.assembler.complete_stamps()) / spec.rate_hz
     # The loop as metrics.json's realtime_factor counts it: first state to last sample.
     loop_s = collector.last_progress_wall - collector.first_state_wall
     row = {"sim_s": sim, "wall_s": wall, "factor_total": sim / wall,
@@ -199,7 +199,7 @@ def _study_in_this_process(kind: str, config_fields: dict, domain: int,
     return row
 
 
-def run_study(kind: str, config: GraphStudyConfig, domain: int, bag: Path | None,
+def run_study(kind: str, law: str, scenario: str | None, domain: int, bag: Path | None,
               attempts: int = STUDY_ATTEMPTS) -> dict:
     """A study in a fresh process of its own, as `dualarm study` runs one: the process's
     VmHWM is that run's alone, and no rclpy context of an earlier run lives on in it (a
@@ -213,7 +213,7 @@ def run_study(kind: str, config: GraphStudyConfig, domain: int, bag: Path | None
             shutil.rmtree(bag, ignore_errors=True)
         with ProcessPoolExecutor(1, mp_context=spawn) as pool:
             try:
-                row = pool.submit(_study_in_this_process, kind, dict(config.__dict__), domain,
+                row = pool.submit(_study_in_this_process, kind, law, scenario, domain,
                                   str(bag) if bag is not None else None).result()
             except GraphStudyError as exc:
                 failures.append(str(exc))
@@ -228,11 +228,11 @@ def bench_lockstep(duration_s: float, repeats: int, law: str, domain: int) -> di
     folder = Path(tempfile.mkdtemp(prefix="bench_graph_"))
     try:
         scenario = (short_scenario(duration_s, folder) if duration_s != 40.0 else None)
-        config = config_for(law, scenario, None, None, None)
         runs: dict[str, list[dict]] = {"multi_process": [], "in_process": []}
         for k in range(repeats):  # alternated, so a busy spell of the machine hits both
             for label, kind in (("multi_process", "multi"), ("in_process", "in")):
-                runs[label].append(run_study(kind, config, domain, folder / f"{kind}_{k}"))
+                runs[label].append(run_study(kind, law, scenario, domain,
+                                             folder / f"{kind}_{k}"))
                 print(f"  {kind}-process run {k + 1}/{repeats}: "
                       f"{_fmt(runs[label][-1]['factor_loop'], '.1f')}x in the loop", flush=True)
     finally:
@@ -294,7 +294,7 @@ def bench_realtime(duration_s: float, law: str, domain: int) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    params = config_for(law, None, None, None, None).node_parameters()
+    params = lockstep_parameters(load_spec(), law)
     params["simulator"].update(mode="realtime", wait_for_scenario=False, stop_after_s=0.0)
     # Realtime holds the latest command: the controller answers from the first state (its
     # default), not once lockstep's readers (this probe has no internals reader) matched.

@@ -33,48 +33,54 @@ TREE_PARTS = ("ros2_ws", "config", "urdf")
 
 
 def measure(law: str, scenario: str | None) -> dict:
-    """One untimed run (real-time factor) and one with timers (per-period split)."""
+    """One untimed run (real-time factor) and one with timers (per-period split). Built
+    from the layers every tree has (description, timeline, gains, closed loop), so a
+    baseline from before dualarm_study.spec runs it too."""
     from dualarm_controller.gains import load_controller_config
     from dualarm_controller.laws import make_law
-    from dualarm_sim.model import build_model
+    from dualarm_msgs_util.config import DEFAULT_SCENARIO_FILE
+    from dualarm_sim.model import build_model, load_description
     from dualarm_sim.plant import MultiArmPlant
+    from dualarm_sim.scenario import load_timeline
 
-    closed_loop, experiment = _study_modules()
-    setup = experiment.load_setup(scenario)
-    config = load_controller_config(None, len(setup.description.arms), 3, law=law)
+    closed_loop = _closed_loop()
+    description = load_description()
+    nominal = build_model(description)
+    timeline = load_timeline(scenario or DEFAULT_SCENARIO_FILE, nominal.joint_names,
+                             description.arm_names)
+    config = load_controller_config(None, nominal.n_arms, nominal.n_joints, law=law)
     # A wide divergence band so every law runs the whole timeline and the ratio compares
     # equal work; a lost arm still stops the run early and is flagged.
     limits = closed_loop.DivergenceLimits(max_abs_error_deg=1e9, max_abs_velocity_rad_s=1e9)
-    started = time.perf_counter()
-    log = experiment.run_controller(setup, law, config, limits=limits)
-    wall = time.perf_counter() - started
-    periods = len(log.t_s)
 
-    plant = MultiArmPlant(build_model(setup.description, plant=True))
-    control = make_law(law, build_model(setup.description), config.gains, config.dt_s)
+    def run(timed: bool):
+        plant = MultiArmPlant(build_model(description, plant=True))
+        control = make_law(law, nominal, config.gains, config.dt_s)
+        if timed:
+            _time_calls(plant, "step", spent, "plant")
+            _time_calls(control, "compute", spent, "law")
+        started = time.perf_counter()
+        log = closed_loop.run_study(plant, control, timeline, config.rate_hz, limits)
+        return log, time.perf_counter() - started
+
     spent = {"plant": 0.0, "law": 0.0}
-    _time_calls(plant, "step", spent, "plant")
-    _time_calls(control, "compute", spent, "law")
-    started = time.perf_counter()
-    closed_loop.run_study(plant, control, setup.timeline, config.rate_hz, limits)
-    timed_wall = time.perf_counter() - started
+    log, wall = run(timed=False)
+    periods = len(log.t_s)
+    _, timed_wall = run(timed=True)
     per_period_us = {k: 1e6 * v / periods for k, v in spent.items()}
     per_period_us["rest"] = 1e6 * timed_wall / periods - sum(per_period_us.values())
     return {"realtime": periods / config.rate_hz / wall, "per_period_us": per_period_us,
             "stopped_at_s": log.diverged_at_s}
 
 
-def _study_modules() -> tuple:
-    """(closed loop, experiment) modules of the tree in the working directory: those of
-    dualarm_study, or of a baseline from before that package existed (the closed loop
-    was dualarm_sim.study, the experiment dualarm_controller.experiment)."""
+def _closed_loop():
+    """The closed-loop module of the tree in the working directory: dualarm_study's, or
+    that of a baseline from before that package existed (dualarm_sim.study)."""
     import importlib
 
     if Path("ros2_ws/src/dualarm_study").is_dir():
-        return (importlib.import_module("dualarm_study.closed_loop"),
-                importlib.import_module("dualarm_study.experiment"))
-    return (importlib.import_module("dualarm_sim.study"),
-            importlib.import_module("dualarm_controller.experiment"))
+        return importlib.import_module("dualarm_study.closed_loop")
+    return importlib.import_module("dualarm_sim.study")
 
 
 def _time_calls(obj: object, method: str, spent: dict, key: str) -> None:
@@ -169,13 +175,12 @@ def main() -> None:
             after = summarise(runs[("after", law)])["realtime"]
             print(f"{law:>10} | {'ratio':>6} | {after / before:10.2f}x |")
     if args.profile:
-        from dualarm_controller.gains import load_controller_config
-        from dualarm_study.experiment import load_setup, run_controller
+        from dualarm_study.experiment import HeadlessRunner
+        from dualarm_study.spec import load_spec
 
-        setup = load_setup(args.scenario)
-        config = load_controller_config(None, len(setup.description.arms), 3, law="proposed")
+        spec = load_spec(args.scenario)
         prof = cProfile.Profile()
-        prof.runcall(run_controller, setup, "proposed", config)
+        prof.runcall(HeadlessRunner().run, spec, "proposed")
         pstats.Stats(prof).sort_stats("tottime").print_stats(15)
 
 

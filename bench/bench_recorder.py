@@ -265,15 +265,12 @@ def lockstep_overhead(law: str, repeats: int, folder: Path, duration_s: float,
     """Median loop and whole-call wall s without and with the recorder, messages in the
     last bag, for the graph study as `dualarm study` runs it (each run in a fresh process,
     a failed one tried again: bench_graph.run_study)."""
-    from dualarm_study.graph_study import config_for
-
     bg = _bench_graph()
     scenario = bg.short_scenario(duration_s, folder) if duration_s != 40.0 else None
-    config = config_for(law, scenario, None, None, None)
     runs: dict[str, list[dict]] = {"plain": [], "recorded": []}
     for k in range(repeats):  # alternated, so a busy spell of the machine hits both
         for label, bag in (("plain", None), ("recorded", folder / f"study_{k}")):
-            row = bg.run_study("multi", config, domain, bag)
+            row = bg.run_study("multi", law, scenario, domain, bag)
             runs[label].append(row)
             print(f"  run {k + 1}/{repeats} {label}: loop {row['loop_wall_s']:.2f} s, "
                   f"whole {row['wall_s']:.2f} s", flush=True)

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from dualarm_controller.gains import load_controller_config
-from dualarm_sim.model import build_model, load_description
-from dualarm_study import experiment
 from dualarm_study.analysis.metrics import worst
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import law_metrics
+from dualarm_study.spec import load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
@@ -59,11 +59,9 @@ def description_with_noise(folder: Path, sigma_q_rad: float) -> Path:
 def run_one(job: tuple[str, float, str, str]) -> dict:
     law, sigma_q, folder, controller_file = job
     desc = description_with_noise(Path(folder), sigma_q)
-    setup = experiment.load_setup(CONFIG / "study_paper.yaml", desc)
-    arms = build_model(load_description(desc))
-    config = load_controller_config(controller_file, arms.n_arms, arms.n_joints, law=law)
-    log = experiment.run_controller(setup, law, config)
-    phases = experiment.controller_metrics(log, setup.timeline)["phases"]
+    spec = load_spec(CONFIG / "study_paper.yaml", desc, controller_file)
+    log = HeadlessRunner().run(spec, law)
+    phases = law_metrics(log, spec)["phases"]
     return {
         "law": law, "sigma_q_rad": sigma_q, "lost_at_s": log.diverged_at_s,
         "rms_deg": [worst(p["rms_error_deg"]) for p in phases],

@@ -37,8 +37,12 @@ from bench_graph import _meta, private_domain, status_mb  # noqa: E402
 from dualarm_msgs_util import topics  # noqa: E402
 from dualarm_msgs_util.node_main import localhost_discovery  # noqa: E402
 from dualarm_msgs_util.stamps import NS_PER_S as NS
-from dualarm_sim.model import build_model, load_description  # noqa: E402
-from dualarm_study.graph_study import config_for, spawn_nodes, stop_processes  # noqa: E402
+from dualarm_study.graph_study import (  # noqa: E402
+    lockstep_parameters,
+    spawn_nodes,
+    stop_processes,
+)
+from dualarm_study.spec import load_spec  # noqa: E402
 
 RSS_GROWTH_GOAL_MB = 5.0
 #: RSS is compared from this long after start (allocators and caches settle first).
@@ -96,8 +100,8 @@ def main() -> None:
     localhost_discovery()
     domain = private_domain()
     work = Path(tempfile.mkdtemp(prefix="bench_soak_"))
-    study = config_for(args.law, None, None, None, None)
-    params = study.node_parameters()
+    spec = load_spec()
+    params = lockstep_parameters(spec, args.law)
     params["simulator"].update(mode="realtime", wait_for_scenario=False, stop_after_s=0.0,
                                max_command_writers=2)
     params["controller"]["min_command_subscribers"] = 0
@@ -142,7 +146,7 @@ def main() -> None:
             if time.monotonic() > deadline:
                 raise SystemExit(f"the graph did not come up in {STARTUP_TIMEOUT_S:g} s "
                                  f"(logs in {logs})")
-        joints = list(build_model(load_description(study.description_file)).joint_names)
+        joints = list(spec.model.joint_names)
         first = len(stamps)
         started = time.monotonic()
         next_rss = started

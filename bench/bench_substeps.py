@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from dualarm_controller.gains import load_controller_config
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S
-from dualarm_study.experiment import load_setup, run_controller
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.spec import load_spec
 
 #: The reference integration: RK4 at 0.1 ms, ten times finer than the old default.
 REFERENCE_SUBSTEP_S = 1e-4
@@ -39,8 +39,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenario", default=None)
     args = parser.parse_args()
-    setup = load_setup(args.scenario)
-    n_arms = len(setup.description.arms)
+    spec = load_spec(args.scenario)
     print(f"reference: RK4 at {REFERENCE_SUBSTEP_S * 1e3:g} ms; budget {BUDGET_DEG:g} deg; "
           f"default sub-step {DEFAULT_SUBSTEP_S * 1e3:g} ms")
     print(f"{'law':>9} | {'substep':>8} | {'to s':>5} | {'max |dq| deg':>12} | "
@@ -48,9 +47,8 @@ def main() -> None:
     print(f"{'-' * 9}-|-{'-' * 8}-|-{'-' * 5}-|-{'-' * 12}-|-{'-' * 11}-|-------")
     best: dict[str, float] = {}
     for law in args.laws.split(","):
-        config = load_controller_config(None, n_arms, 3, law=law)
-        reference = run_controller(setup, law, config, substep_s=REFERENCE_SUBSTEP_S)
-        sim_s = len(reference.t_s) / config.rate_hz
+        reference = HeadlessRunner(substep_s=REFERENCE_SUBSTEP_S).run(spec, law)
+        sim_s = len(reference.t_s) / spec.rate_hz
         lost = np.flatnonzero(np.max(np.abs(reference.e_rad), axis=1)
                               > np.deg2rad(LOST_ERROR_DEG))
         span = int(lost[0]) if lost.size else len(reference.t_s)
@@ -58,7 +56,7 @@ def main() -> None:
             walls, log = [], None
             for _ in range(args.repeats):
                 started = time.perf_counter()
-                log = run_controller(setup, law, config, substep_s=ms * 1e-3)
+                log = HeadlessRunner(substep_s=ms * 1e-3).run(spec, law)
                 walls.append(time.perf_counter() - started)
             assert log is not None
             if len(log.q_rad) < span:
@@ -69,7 +67,7 @@ def main() -> None:
             ok = dq_deg <= BUDGET_DEG
             if ok and best.get(law, 0.0) == ms_before(ms):
                 best[law] = ms  # every finer sub-step met the budget too
-            print(f"{law:>9} | {ms:5.1f} ms | {span / config.rate_hz:5.1f} | {dq_deg:12.6f} | "
+            print(f"{law:>9} | {ms:5.1f} ms | {span / spec.rate_hz:5.1f} | {dq_deg:12.6f} | "
                   f"{sim_s / statistics.median(walls):11.1f} | {'ok' if ok else 'over'}")
     laws = args.laws.split(",")
     if all(law in best for law in laws):

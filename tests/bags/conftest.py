@@ -58,22 +58,20 @@ def _study_logs() -> dict:
 @pytest.fixture
 def study_source_bag(_study_logs: dict):
     """make(law, path, steps): a bag of the first `steps` control steps of a headless run."""
-    from dualarm_controller.gains import load_controller_config
     from dualarm_msgs_util.bag import study_log_messages, write_messages
     from dualarm_msgs_util.stamps import period_ns_of
     from dualarm_sim.faults import schedule_messages
-    from dualarm_sim.model import build_model
-    from dualarm_study.experiment import load_setup, run_controller
+    from dualarm_study.experiment import HeadlessRunner
+    from dualarm_study.spec import load_spec
 
     def make(law: str, path, steps: int):
-        setup = load_setup()
-        arms = build_model(setup.description)
-        config = load_controller_config(None, arms.n_arms, arms.n_joints, law=law)
+        spec = load_spec()
         if law not in _study_logs:
-            _study_logs[law] = run_controller(setup, law, config)
-        period_ns = period_ns_of(config.rate_hz)
-        faults = schedule_messages(setup.timeline, arms.joint_names, setup.description.arm_names)
-        msgs = study_log_messages(_study_logs[law], faults, period_ns, setup.timeline.duration_s)
+            _study_logs[law] = HeadlessRunner().run(spec, law)
+        period_ns = period_ns_of(spec.rate_hz)
+        faults = schedule_messages(spec.timeline, spec.model.joint_names,
+                                   spec.description.arm_names)
+        msgs = study_log_messages(_study_logs[law], faults, period_ns, spec.duration_s)
         return write_messages(path, [m for m in msgs if m[1] < steps * period_ns])
 
     return make

@@ -26,9 +26,10 @@ import numpy as np
 import pytest
 import yaml
 
-from dualarm_controller.gains import load_controller_config
-from dualarm_study import experiment, sweep
-from dualarm_study.closed_loop import StudyLog
+from dualarm_study import sweep
+from dualarm_study.analysis.metrics import RunSamples
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG, REPO
 
@@ -133,7 +134,7 @@ def digest(values: np.ndarray) -> str:
     return hashlib.sha256(repr(data.shape).encode() + data.tobytes()).hexdigest()
 
 
-def log_digests(log: StudyLog) -> tuple[str, str]:
+def log_digests(log: RunSamples) -> tuple[str, str]:
     """Digests of the applied direction gain and of the torque command, every sample."""
     return digest(log.internals["nussbaum_gain"]), digest(log.torque_nm)
 
@@ -150,10 +151,9 @@ def sensor_description(folder: Path) -> Path:
     return path
 
 
-def paper_log(law: str, description: Path | None) -> StudyLog:
-    setup = experiment.load_setup(CONFIG / "study_paper.yaml", description)
-    config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law=law)
-    return experiment.run_controller(setup, law, config)
+def paper_log(law: str, description: Path | None) -> RunSamples:
+    spec = load_spec(CONFIG / "study_paper.yaml", description, CONFIG / "controller.yaml")
+    return HeadlessRunner().run(spec, law)
 
 
 def case_result(result: dict) -> tuple[tuple, tuple]:

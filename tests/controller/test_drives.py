@@ -12,13 +12,14 @@ import yaml
 
 from dualarm_controller.direction import sensor_event_covariance
 from dualarm_controller.drives import CommandHistory, DriveSpec, StatePredictor, drive_spec
-from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError
-from dualarm_sim.model import build_model, load_description
+from dualarm_sim.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import healthy_faults
 from dualarm_sim.sensors import JointSensorSpec, SensorConfig, SensorModel
-from dualarm_study import experiment
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import law_metrics
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG, REPO
 
@@ -159,13 +160,11 @@ def issue_model_logs(tmp_path_factory):
     for name, default in (("issue", ISSUE_MODEL),
                           ("noisy", {**ISSUE_MODEL, "position_noise_rad": 1e-3,
                                      "velocity_noise_rad_s": 0.05})):
-        setup = experiment.load_setup(CONFIG / "study_paper.yaml", _description(folder, default))
-        arms = build_model(load_description(_description(folder, default)))
+        spec = load_spec(CONFIG / "study_paper.yaml", _description(folder, default),
+                         CONFIG / "controller.yaml")
         for law in ("proposed", "ssmc", "ssmc_tde"):
-            config = load_controller_config(CONFIG / "controller.yaml", arms.n_arms,
-                                            arms.n_joints, law=law)
-            log = experiment.run_controller(setup, law, config)
-            runs[name, law] = (log, experiment.controller_metrics(log, setup.timeline))
+            log = HeadlessRunner().run(spec, law)
+            runs[name, law] = (log, law_metrics(log, spec))
     return runs
 
 

@@ -10,7 +10,9 @@ import yaml
 from dualarm_controller.gains import DEFAULT_TDE_K_S, load_controller_config
 from dualarm_controller.laws import LAWS, NominalDynamics, make_law
 from dualarm_msgs_util.config import ConfigError
-from dualarm_study.experiment import headless_study
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import run_laws
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG
 
@@ -122,7 +124,7 @@ def test_bad_tde_gains_name_the_field(tmp_path, section, field):
 
 
 def test_paper_study_with_ssmc_tde_runs_to_the_end(tmp_path):
-    metrics = headless_study(["ssmc_tde"], tmp_path, figures=False)
+    metrics = run_laws(load_spec(), ["ssmc_tde"], HeadlessRunner(), tmp_path, figures=False)
     run = metrics["ssmc_tde"]
     assert run["divergence_reason"] is None
     assert metrics["meta"]["controllers"] == ["ssmc_tde"]

@@ -8,14 +8,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util import topics
 from dualarm_sim import simulator_node
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study import experiment
 from dualarm_study.analysis.assemble import RunAssembler
 from dualarm_study.analysis.metrics import run_metrics
-from dualarm_study.graph_study import GraphStudyConfig, run_in_process
+from dualarm_study.graph_study import run_in_process
+from dualarm_study.runner import law_metrics
+from dualarm_study.spec import load_spec
 
 from .same_metrics import assert_same_metrics
 from .scenarios import short_scenario
@@ -44,16 +45,14 @@ def test_a_graph_study_stops_at_a_plant_fault_like_the_headless_study(tmp_path, 
     monkeypatch.setattr(experiment, "MultiArmPlant", BreakingPlant)
     monkeypatch.setattr(simulator_node, "MultiArmPlant", BreakingPlant)
     scenario = short_scenario(tmp_path, duration_s=DURATION_S)
-    setup = experiment.load_setup(scenario)
-    log = experiment.run_controller(setup, "proposed",
-                                    load_controller_config(None, 2, 3, law="proposed"))
-    headless = experiment.controller_metrics(log, setup.timeline)
+    spec = load_spec(scenario)
+    log = experiment.HeadlessRunner().run(spec, "proposed")
+    headless = law_metrics(log, spec)
     assert headless["plant_fault"] is not None and "non-finite" in headless["plant_fault"][
         "reason"]
     assert headless["plant_fault"]["t_s"] == pytest.approx(BREAK_AT_S + 1 / RATE_HZ)
 
-    collector = run_in_process(GraphStudyConfig(law="proposed", scenario_file=str(scenario)),
-                               domain_id)
+    collector = run_in_process(spec, "proposed", domain_id)
     assembler = collector.assembler
     graph = assembler.samples()
     assert len(graph.t_s) == len(log.t_s) == int(round(BREAK_AT_S * RATE_HZ)) + 1

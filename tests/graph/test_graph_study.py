@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from dualarm_controller.gains import load_controller_config
-from dualarm_study import experiment
 from dualarm_study.analysis.metrics import run_metrics
-from dualarm_study.graph_study import GraphStudyConfig, run_in_process, run_multi_process
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.graph_study import run_in_process, run_multi_process
+from dualarm_study.spec import load_spec
 
 from ..sim.sensor_descriptions import NOISY, sensor_description
 from .same_metrics import assert_same_metrics
@@ -19,17 +19,14 @@ from .scenarios import no_reversal_scenario, short_scenario
 
 
 def _headless(law: str, scenario):
-    setup = experiment.load_setup(scenario)
-    config = load_controller_config(None, 2, 3, law=law)
-    log = experiment.run_controller(setup, law, config)
-    return experiment.log_samples(log), experiment.phase_spans(setup.timeline)
+    spec = load_spec(scenario)
+    return HeadlessRunner().run(spec, law), list(spec.phases)
 
 
 @pytest.mark.parametrize("law", ["proposed", "ssmc"])
 def test_lockstep_in_process_reproduces_the_headless_run(tmp_path, domain_id, law):
     scenario = short_scenario(tmp_path)
-    collector = run_in_process(GraphStudyConfig(law=law, scenario_file=str(scenario)),
-                               domain_id)
+    collector = run_in_process(load_spec(scenario), law, domain_id)
     graph = collector.assembler.samples()
     headless, spans = _headless(law, scenario)
     assert len(graph.t_s) == len(headless.t_s) == 600
@@ -46,8 +43,7 @@ def test_each_node_in_its_own_process(tmp_path, domain_id):
     scenario = short_scenario(tmp_path, duration_s=3.0)
     logs = tmp_path / "logs"
     logs.mkdir()
-    collector = run_multi_process(GraphStudyConfig(law="proposed", scenario_file=str(scenario)),
-                                  domain_id, log_dir=logs)
+    collector = run_multi_process(load_spec(scenario), "proposed", domain_id, log_dir=logs)
     graph = collector.assembler.samples()
     headless, spans = _headless("proposed", scenario)
     assert_same_metrics(run_metrics(graph, collector.assembler.phases(3.0)),
@@ -61,9 +57,8 @@ def test_back_to_back_runs_in_one_process_all_complete(tmp_path, domain_id):
     one domain: the first run's observers must not linger into the next."""
     scenario = short_scenario(tmp_path, duration_s=2.0)
     for k in range(3):
-        collector = run_multi_process(
-            GraphStudyConfig(law="ssmc", scenario_file=str(scenario)), domain_id,
-            bag_dir=tmp_path / f"bag{k}")
+        collector = run_multi_process(load_spec(scenario), "ssmc", domain_id,
+                                      bag_dir=tmp_path / f"bag{k}")
         assert collector.complete == 200, collector.received()
 
 
@@ -91,8 +86,8 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
     monkeypatch.setattr(graph_study.StudyCollector, "__init__", remember)
     monkeypatch.setattr(graph_study, "take_all", slow_take)
     scenario = short_scenario(tmp_path, duration_s=6.0)
-    collector = run_multi_process(GraphStudyConfig(law="ssmc", scenario_file=str(scenario)),
-                                  domain_id, bag_dir=tmp_path / "bag")
+    collector = run_multi_process(load_spec(scenario), "ssmc", domain_id,
+                                  bag_dir=tmp_path / "bag")
     assert paused
     assert collector.complete == 600, collector.received()
 
@@ -102,13 +97,10 @@ def test_lockstep_with_noisy_delayed_sensors_reproduces_the_headless_run(tmp_pat
     delay each way): the same seed gives the same run over the graph and headless."""
     scenario = no_reversal_scenario(tmp_path, duration_s=2.0)
     description = sensor_description(tmp_path, NOISY)
-    collector = run_in_process(GraphStudyConfig(law="ctc", scenario_file=str(scenario),
-                                                description_file=str(description)),
-                               domain_id)
+    spec = load_spec(scenario, description)
+    collector = run_in_process(spec, "ctc", domain_id)
     graph = collector.assembler.samples()
-    setup = experiment.load_setup(scenario, description)
-    log = experiment.run_controller(setup, "ctc", load_controller_config(None, 2, 3, law="ctc"))
-    headless = experiment.log_samples(log)
+    headless = HeadlessRunner().run(spec, "ctc")
     assert len(graph.t_s) == len(headless.t_s) == 200
     # Bit for bit: the same readings, hence the same commands and the same true motion.
     np.testing.assert_array_equal(graph.torque_nm, headless.torque_nm)
@@ -117,6 +109,5 @@ def test_lockstep_with_noisy_delayed_sensors_reproduces_the_headless_run(tmp_pat
     measured = np.array([collector.assembler.states[s][0] for s in sorted(
         collector.assembler.states)][:200])
     assert not np.array_equal(measured, graph.q_rad)
-    spans = experiment.phase_spans(setup.timeline)
     assert_same_metrics(run_metrics(graph, collector.assembler.phases(2.0)),
-                         run_metrics(headless, spans), tol=0.0)
+                        run_metrics(headless, spec.phases), tol=0.0)

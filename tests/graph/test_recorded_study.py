@@ -10,7 +10,8 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.bag import read_bag
 from dualarm_study.analysis.from_bag import load_run
 from dualarm_study.analysis.metrics import run_metrics
-from dualarm_study.graph_study import GraphStudyConfig, run_in_process
+from dualarm_study.graph_study import run_in_process
+from dualarm_study.spec import load_spec
 
 from .scenarios import short_scenario
 
@@ -21,8 +22,7 @@ def test_recorded_lockstep_run_is_complete_and_reproduces_the_live_metrics(tmp_p
                                                                            domain_id):
     scenario = short_scenario(tmp_path, duration_s=3.0)
     bag = tmp_path / "bag"
-    collector = run_in_process(GraphStudyConfig(law="proposed", scenario_file=str(scenario)),
-                               domain_id, bag_dir=bag)
+    collector = run_in_process(load_spec(scenario), "proposed", domain_id, bag_dir=bag)
     contents = read_bag(bag)
     counts = {name: len(contents.of(name)) for name in contents.topics}
     periods = 300

@@ -13,7 +13,8 @@ from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import GraphStudyConfig, overrides
+from dualarm_study.graph_study import lockstep_parameters, overrides
+from dualarm_study.spec import load_spec
 
 from .scenarios import short_scenario
 
@@ -21,8 +22,7 @@ from .scenarios import short_scenario
 @pytest.fixture
 def graph(tmp_path, executor):
     """scenario, controller and simulator on one executor, lockstep over a 6 s scenario."""
-    params = GraphStudyConfig(law="proposed", scenario_file=str(short_scenario(tmp_path)),
-                              state_subscribers=1).node_parameters()
+    params = lockstep_parameters(load_spec(short_scenario(tmp_path)), "proposed", readers=1)
     scenario = ScenarioNode(parameter_overrides=overrides(params["scenario"]))
     controller = ControllerNode(parameter_overrides=overrides(params["controller"]))
     simulator = SimulatorNode(parameter_overrides=overrides(params["simulator"]))

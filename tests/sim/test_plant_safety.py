@@ -10,12 +10,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError, Fields, node_parameters
 from dualarm_sim.model import build_model, description_from_parameters, load_description
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import apply_fault_fields, healthy_faults
-from dualarm_study.experiment import controller_metrics, load_setup, run_controller
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import law_metrics
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG, REPO
 from ..graph.scenarios import paper_first_phase
@@ -158,10 +159,10 @@ def test_a_non_finite_step_is_a_plant_fault_that_keeps_the_last_state(plant_arms
 ], ids=["viscous_1000", "coulomb_1e6"])
 def test_hostile_friction_is_not_blamed_on_the_law(tmp_path, friction):
     """Issue 11 item 1: 'proposed diverged at t = 0.01 s' (the plant went to NaN)."""
-    setup = load_setup(paper_first_phase(tmp_path, friction=friction))
-    config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law="proposed")
-    log = run_controller(setup, "proposed", config)
-    metrics = controller_metrics(log, setup.timeline)
+    spec = load_spec(paper_first_phase(tmp_path, friction=friction),
+                     controller=CONFIG / "controller.yaml")
+    log = HeadlessRunner().run(spec, "proposed")
+    metrics = law_metrics(log, spec)
     assert metrics["plant_fault"] is None
     assert log.diverged_at_s is None, log.divergence_reason
     assert np.all(np.isfinite(log.q_rad)) and len(log.t_s) == 50
@@ -169,17 +170,18 @@ def test_hostile_friction_is_not_blamed_on_the_law(tmp_path, friction):
 
 
 def test_a_plant_fault_in_the_headless_study_is_reported_as_such(tmp_path):
-    setup = load_setup(paper_first_phase(
-        tmp_path, friction="{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3}"))
-    config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law="proposed")
+    spec = load_spec(paper_first_phase(
+        tmp_path, friction="{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3}"),
+        controller=CONFIG / "controller.yaml")
+    config = spec.law_config("proposed")
     from dualarm_controller.laws import make_law
     from dualarm_study.closed_loop import run_study
 
-    plant = MultiArmPlant(build_model(setup.description, plant=True))
+    plant = MultiArmPlant(spec.plant_model())
     plant.model.gravity = _nan_gravity()  # broken from outside, after the load checks
-    law = make_law("proposed", build_model(setup.description), config.gains, config.dt_s)
-    log = run_study(plant, law, setup.timeline, config.rate_hz)
-    metrics = controller_metrics(log, setup.timeline)
+    law = make_law("proposed", spec.model, config.gains, config.dt_s)
+    log = run_study(plant, law, spec.timeline, config.rate_hz)
+    metrics = law_metrics(log, spec)
     assert metrics["plant_fault"]["t_s"] == pytest.approx(0.01)
     assert "non-finite" in metrics["plant_fault"]["reason"]
     assert metrics["diverged_at_s"] is None and metrics["divergence_reason"] is None

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import yaml
 
-from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import ComputedTorqueLaw
 from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.model import build_model, load_description
@@ -22,7 +21,9 @@ from dualarm_sim.sensors import (
     make_sensor,
 )
 from dualarm_sim.simulator import SimulatorCore
-from dualarm_study import experiment
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import law_metrics
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG
 from ..graph.scenarios import no_reversal_scenario, short_scenario
@@ -167,11 +168,10 @@ def test_bad_sensor_blocks_name_file_and_field(tmp_path, block, field, words):
 
 def _headless_log(tmp_path: Path, sensors: dict | None, law: str = "proposed",
                   name: str = "dualarm.yaml", scenario: Path | None = None):
-    setup = experiment.load_setup(scenario or short_scenario(tmp_path, duration_s=4.0),
-                                  sensor_description(tmp_path, sensors, name))
-    config = load_controller_config(None, 2, 3, law=law)
-    log = experiment.run_controller(setup, law, config)
-    metrics = experiment.controller_metrics(log, setup.timeline)
+    spec = load_spec(scenario or short_scenario(tmp_path, duration_s=4.0),
+                     sensor_description(tmp_path, sensors, name))
+    log = HeadlessRunner().run(spec, law)
+    metrics = law_metrics(log, spec)
     return log, {k: v for k, v in metrics.items() if k not in ("wall_time_s", "realtime_factor")}
 
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import pytest
 
-from dualarm_controller.gains import load_controller_config
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S
 from dualarm_study.analysis.metrics import worst
-from dualarm_study.experiment import controller_metrics, load_setup, run_controller
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import law_metrics
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG
 
@@ -36,10 +37,9 @@ PINNED_SUBSTEP_S = 2.5e-3
 @pytest.mark.parametrize("law", sorted(PINNED_WORST_RMS_DEG))
 def test_paper_study_worst_joint_rms_is_pinned(law: str) -> None:
     assert DEFAULT_SUBSTEP_S == PINNED_SUBSTEP_S, "a new default sub-step needs new pins"
-    setup = load_setup(CONFIG / "study_paper.yaml")
-    config = load_controller_config(CONFIG / "controller.yaml", 2, 3, law=law)
-    log = run_controller(setup, law, config)
-    phases = controller_metrics(log, setup.timeline)["phases"]
+    spec = load_spec(CONFIG / "study_paper.yaml", controller=CONFIG / "controller.yaml")
+    run = HeadlessRunner().run(spec, law)
+    phases = law_metrics(run, spec)["phases"]
     got = [worst(p["rms_error_deg"]) for p in phases]
     for name, value, pinned in zip([p["name"] for p in phases], got,
                                    PINNED_WORST_RMS_DEG[law], strict=True):
@@ -48,4 +48,4 @@ def test_paper_study_worst_joint_rms_is_pinned(law: str) -> None:
         else:
             assert value == pytest.approx(pinned, abs=TOLERANCE_DEG), f"{law} {name}"
     expected_lost = PINNED_CTC_LOST_AT_S if law == "ctc" else None
-    assert log.diverged_at_s == expected_lost
+    assert run.diverged_at_s == expected_lost

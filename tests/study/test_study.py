@@ -8,16 +8,12 @@ import warnings
 import numpy as np
 import pytest
 
-from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import node_parameters
 from dualarm_sim.scenario import timeline_from_parameters
 from dualarm_study.analysis.metrics import worst
-from dualarm_study.experiment import (
-    controller_metrics,
-    headless_study,
-    load_setup,
-    run_controller,
-)
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.runner import law_metrics, run_laws
+from dualarm_study.spec import StudySpec, load_spec
 
 from ..conftest import CONFIG
 
@@ -31,16 +27,14 @@ def _setup_until(t_end_s: float, scenario: str = "study_paper.yaml"):
     params = node_parameters(CONFIG / scenario, "scenario")
     params["duration_s"] = t_end_s
     params["phases"] = {k: v for k, v in params["phases"].items() if v["t_start_s"] < t_end_s}
-    setup = load_setup(CONFIG / scenario)
-    arms_joints = [f"{a}_joint{j}" for a in setup.description.arm_names for j in (1, 2, 3)]
-    timeline = timeline_from_parameters(params, str(CONFIG / scenario), arms_joints,
-                                        setup.description.arm_names)
-    return type(setup)(setup.description, timeline, setup.scenario_path)
+    spec = load_spec(CONFIG / scenario, controller=CONFIG / "controller.yaml")
+    timeline = timeline_from_parameters(params, str(CONFIG / scenario), spec.model.joint_names,
+                                        spec.description.arm_names)
+    return spec.with_timeline(timeline)
 
 
-def _metrics(law: str, setup, gain_set: str | None = None) -> dict:
-    config = load_controller_config(CONFIG / "controller.yaml", 2, 3, gain_set=gain_set, law=law)
-    return controller_metrics(run_controller(setup, law, config), setup.timeline)
+def _metrics(law: str, spec: StudySpec) -> dict:
+    return law_metrics(HeadlessRunner().run(spec, law), spec)
 
 
 @pytest.fixture(scope="module")
@@ -80,15 +74,15 @@ def test_the_paper_study_stays_inside_the_urdf_limits(first_two_phases):
 def test_a_diverging_run_is_reported_not_raised():
     """CTC has no direction adaptation: a reversed actuator loses the arm. The run must stop
     cleanly, list every phase, and keep metrics up to the divergence time."""
-    setup = load_setup(CONFIG / "study_paper.yaml")
+    spec = load_spec(CONFIG / "study_paper.yaml", controller=CONFIG / "controller.yaml")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no overflow warning flood
-        metrics = _metrics("ctc", setup)
+        metrics = _metrics("ctc", spec)
     t_div = metrics["diverged_at_s"]
     assert t_div is not None and 20.0 < t_div < 30.0
     assert metrics["divergence_reason"]
     phases = metrics["phases"]
-    assert [p["name"] for p in phases] == [p.name for p in setup.timeline.phases]
+    assert [p["name"] for p in phases] == [p.name for p in spec.timeline.phases]
     assert phases[0]["reached"] and phases[2]["reached"] and not phases[3]["reached"]
     assert phases[3]["rms_error_deg"] is None
     assert np.isfinite(worst(phases[2]["max_abs_error_deg"]))
@@ -100,7 +94,8 @@ def test_metrics_json_contract(tmp_path):
     text = (CONFIG / "study_paper.yaml").read_text()
     setup_path.write_text(text[: text.index("      p2_external_force:")].replace(
         "duration_s: 40.0", "duration_s: 3.0").replace("t_end_s: 10.0", "t_end_s: 3.0"))
-    metrics = headless_study(["proposed", "ssmc"], tmp_path / "out", scenario=setup_path)
+    metrics = run_laws(load_spec(setup_path), ["proposed", "ssmc"], HeadlessRunner(),
+                       tmp_path / "out")
     on_disk = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert on_disk == json.loads(json.dumps(metrics))
     assert {"versions", "parameters", "seed", "wall_time_s"} <= set(on_disk["meta"])
@@ -118,11 +113,10 @@ def test_metrics_json_contract(tmp_path):
 
 def test_two_ur5_arms_stay_bounded():
     """Nothing is tied to the paper's arm: 10 s of the proposed law on two UR5 arms."""
-    setup = load_setup(CONFIG / "study_ur5.yaml", CONFIG / "dualarm_ur5.yaml")
-    arms = setup.description
-    config = load_controller_config(CONFIG / "controller_ur5.yaml", len(arms.arms), 6)
-    log = run_controller(setup, "proposed", config)
-    assert log.diverged_at_s is None
-    assert log.q_rad.shape == (1000, 12)
-    assert np.max(np.abs(np.rad2deg(log.e_rad))) < 5.0
-    assert np.max(np.abs(log.torque_nm)) < 150.0
+    spec = load_spec(CONFIG / "study_ur5.yaml", CONFIG / "dualarm_ur5.yaml",
+                     CONFIG / "controller_ur5.yaml")
+    run = HeadlessRunner().run(spec, "proposed")
+    assert run.diverged_at_s is None
+    assert run.q_rad.shape == (1000, 12)
+    assert np.max(np.abs(np.rad2deg(run.e_rad))) < 5.0
+    assert np.max(np.abs(run.torque_nm)) < 150.0

@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualarm_controller.gains import load_controller_config
-from dualarm_study import experiment, sweep
-from dualarm_study.graph_study import GraphStudyConfig, run_in_process
+from dualarm_study import sweep
+from dualarm_study.experiment import HeadlessRunner
+from dualarm_study.graph_study import run_in_process
+from dualarm_study.spec import load_spec
 
 from ..conftest import CONFIG, assert_one_line_error, dualarm
 
@@ -150,17 +151,15 @@ def test_case_file_is_rerun_over_the_graph(tmp_path, short_config, domain_id):
     file and reproduces the sweep's own headless run."""
     case = sweep.draw_cases(2, 6, short_config)[1]
     scenario = sweep.write_case_scenario(case, short_config, tmp_path / "case.yaml")
-    collector = run_in_process(GraphStudyConfig(law="proposed", scenario_file=str(scenario)),
-                               domain_id)
+    spec = load_spec(scenario)
+    collector = run_in_process(spec, "proposed", domain_id)
     graph = collector.assembler.samples()
     log = sweep.run_timeline(sweep.case_timeline(case, short_config), short_config,
                              "proposed", "robust")
     assert len(graph.t_s) == len(log.t_s) == 400
     np.testing.assert_allclose(graph.q_rad, log.q_rad, rtol=0, atol=1e-12)
     # and the headless study of the same file is the same run
-    setup = experiment.load_setup(scenario)
-    study = experiment.run_controller(setup, "proposed",
-                                      load_controller_config(None, 2, 3, law="proposed"))
+    study = HeadlessRunner().run(spec, "proposed")
     np.testing.assert_array_equal(study.q_rad, log.q_rad)
 
 

@@ -620,7 +620,8 @@ def controller_info_json(law: str, joints: Sequence[str], n_arms: int, rate_hz: 
 def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
                        duration_s: float | None = None,
                        gain_set: str = "") -> list[tuple[tp.TopicSpec, int, bytes]]:
-    """The graph's messages for a headless `StudyLog`, as the nodes publish them.
+    """The graph's messages for a headless run (dualarm_study's RunSamples), as the nodes
+    publish them.
 
     Per control step k at stamp t_k = k * period_ns: /clock, /joint_states (q, dq,
     effort = the command held from step k-1, zeros at k = 0, as the simulator reports
@@ -658,7 +659,7 @@ def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
         out.append((tp.CONTROLLER_INTERNALS, t_ns, _joint_state(names, t_ns, values)))
         out.append((tp.EFFORT_COMMANDS, t_ns, _joint_state(joints, t_ns,
                                                            effort=log.torque_nm[k])))
-        truth = {"direction_gain": log.direction_gain_true[k]}
+        truth = {"direction_gain": log.direction_gain[k]}
         if nominal is not None:
             truth["true_accel"] = log.true_disturbance[k] + nominal[k]
         names, values = tp.pack_signals(truth, joints)
@@ -668,10 +669,10 @@ def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
         t_ns = int(round(log.diverged_at_s * NS_PER_S))
         out.append((tp.STUDY_EVENTS, t_ns, _string(tp.study_event_json(
             "diverged", log.diverged_at_s, reason=log.divergence_reason or "diverged"))))
-    if log.plant_fault_at_s is not None:
-        t_ns = int(round(log.plant_fault_at_s * NS_PER_S))
-        out.append((tp.STUDY_EVENTS, t_ns, _string(tp.study_event_json(
-            "plant_fault", log.plant_fault_at_s, reason=log.plant_fault_reason or "plant fault"))))
+    if log.plant_fault is not None:
+        t_s = log.plant_fault["t_s"]
+        out.append((tp.STUDY_EVENTS, int(round(t_s * NS_PER_S)), _string(tp.study_event_json(
+            "plant_fault", t_s, reason=log.plant_fault["reason"] or "plant fault"))))
     # The simulator announces limit hits as they come; here the run's totals, at its end.
     end_ns = (steps - 1) * period_ns if steps else 0
     for kind, joints_hit in (log.joint_limit_hits or {}).items():

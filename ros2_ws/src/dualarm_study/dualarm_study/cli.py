@@ -51,23 +51,23 @@ def _progress_printer(stream=sys.stderr):
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from .experiment import headless_study
-    from .graph_study import graph_study
+    from .experiment import HeadlessRunner
+    from .graph_study import GraphRunner
+    from .runner import run_laws
+    from .spec import check_laws, load_spec
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
         raise ValueError("--controllers: give at least one controller name")
+    check_laws(controllers)
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
     where = "headless" if args.headless else "over the node graph (lockstep)"
     print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
-    common = dict(scenario=args.scenario, description=args.description,
-                  controller_config=args.config, gain_set=args.gain_set,
-                  direction_mode=args.direction_mode,
-                  progress=None if args.quiet else _progress_printer())
-    if args.headless:
-        metrics = headless_study(controllers, out, **common)
-    else:
-        metrics = graph_study(controllers, out, domain_id=args.domain_id, **common)
+    spec = load_spec(args.scenario, args.description, args.config, gain_set=args.gain_set,
+                     direction_mode=args.direction_mode)
+    runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=args.domain_id)
+    metrics = run_laws(spec, controllers, runner, out,
+                       progress=None if args.quiet else _progress_printer())
     print((out / "report.md").read_text())
     for name in controllers:
         rt = metrics[name].get("realtime_factor")

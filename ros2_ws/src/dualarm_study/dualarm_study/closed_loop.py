@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,6 +23,8 @@ from dualarm_msgs_util.stamps import ns_to_s, period_ns_of
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import Timeline
 from dualarm_sim.sensors import make_sensor
+
+from .analysis.metrics import RunSamples
 
 
 @dataclass(frozen=True)
@@ -33,36 +35,6 @@ class DivergenceLimits:
     max_abs_velocity_rad_s: float = 100.0
 
 
-@dataclass
-class StudyLog:
-    """Samples at the control rate; arrays are (samples, K*n) stacked arm1-then-arm2."""
-
-    law: str
-    joint_names: list[str]
-    n_arms: int
-    t_s: np.ndarray
-    q_rad: np.ndarray
-    dq_rad_s: np.ndarray
-    q_d_rad: np.ndarray
-    torque_nm: np.ndarray
-    direction_gain_true: np.ndarray
-    true_disturbance: np.ndarray
-    internals: dict[str, np.ndarray]
-    diverged_at_s: float | None = None
-    divergence_reason: str | None = None
-    wall_time_s: float = 0.0
-    meta: dict = field(default_factory=dict)
-    #: The plant could not integrate (its fault, not the law's): the run stops there.
-    plant_fault_at_s: float | None = None
-    plant_fault_reason: str | None = None
-    #: {"position": {joint: hits}, "velocity": {joint: hits}} over the run (plant truth).
-    joint_limit_hits: dict | None = None
-
-    @property
-    def e_rad(self) -> np.ndarray:
-        return self.q_rad - self.q_d_rad
-
-
 def run_study(
     plant: MultiArmPlant,
     law: ControlLaw,
@@ -70,9 +42,9 @@ def run_study(
     rate_hz: float,
     limits: DivergenceLimits | None = None,
     progress: Callable[[float], None] | None = None,
-) -> StudyLog:
+) -> RunSamples:
     """Run the timeline to its end, to divergence or to a plant fault; never raises on a
-    lost arm."""
+    lost arm. The samples' wall time is the loop's."""
     limits = limits or DivergenceLimits()
     dt = 1.0 / rate_hz
     period_ns = period_ns_of(rate_hz)
@@ -131,28 +103,20 @@ def run_study(
     if progress is not None:
         progress(ns_to_s(done * period_ns))
 
-    def cut(a: np.ndarray) -> np.ndarray:
-        return a[:done]
-
-    return StudyLog(
-        law=law.name,
-        joint_names=list(plant.arms.joint_names),
-        n_arms=plant.arms.n_arms,
-        t_s=t_log[:done],
-        q_rad=cut(arrays["q"]),
-        dq_rad_s=cut(arrays["dq"]),
-        q_d_rad=cut(arrays["qd"]),
-        torque_nm=cut(arrays["tau"]),
-        direction_gain_true=cut(arrays["pi"]),
-        true_disturbance=cut(arrays["dist"]),
-        internals={k: cut(v) for k, v in internals.items()},
-        diverged_at_s=diverged_at,
-        divergence_reason=reason,
-        wall_time_s=time.perf_counter() - started,
-        plant_fault_at_s=fault_at,
-        plant_fault_reason=fault,
-        joint_limit_hits=plant.limit_hit_counts(),
-    )
+    wall_s = time.perf_counter() - started
+    internals = {k: v[:done] for k, v in internals.items()}
+    q, q_d = arrays["q"][:done], arrays["qd"][:done]
+    return RunSamples(
+        t_s=t_log[:done], e_rad=q - q_d, e_s_rad=internals["e_s"],
+        torque_nm=arrays["tau"][:done], n_arms=plant.arms.n_arms,
+        nussbaum_gain=internals.get("nussbaum_gain"),
+        eso_disturbance=internals.get("eso_disturbance"),
+        true_disturbance=arrays["dist"][:done], diverged_at_s=diverged_at, q_rad=q, q_d_rad=q_d,
+        joint_names=tuple(plant.arms.joint_names),
+        plant_fault=None if fault is None else {"t_s": fault_at, "reason": fault},
+        joint_limit_hits=plant.limit_hit_counts(), law=law.name, divergence_reason=reason,
+        dq_rad_s=arrays["dq"][:done], direction_gain=arrays["pi"][:done], internals=internals,
+        wall_time_s=wall_s)
 
 
 def lost_reason(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray,

@@ -106,18 +106,18 @@ def _cmd_up(args: argparse.Namespace) -> int:
     from dualarm_msgs_util.graph_guard import check_domain_free
     from dualarm_msgs_util.node_main import take_all
 
-    from .graph_study import config_for, spawn_nodes, stop_processes
+    from .graph_study import spawn_nodes, stop_processes
+    from .spec import check_laws, load_spec
 
-    study = config_for(args.law or "proposed", args.scenario, args.description, args.config,
-                       args.gain_set)
-    params = study.node_parameters()
-    params["simulator"].update(mode=args.mode, wait_for_scenario=args.mode == "lockstep",
-                               stop_after_s=args.duration)
-    params["controller"]["law"] = args.law
-    params["controller"]["publish_ros2_control"] = True
+    if args.law:
+        check_laws([args.law])
+    spec = load_spec(args.scenario, args.description, args.config,
+                     gain_set=args.gain_set or None)
+    params = spec.node_parameters(args.law)
     # A lockstep graph of its own: the controller is the one reader each side waits for.
-    params["simulator"]["min_state_subscribers"] = 1
-    params["controller"]["min_command_subscribers"] = 1
+    params["simulator"].update(mode=args.mode, wait_for_scenario=args.mode == "lockstep",
+                               stop_after_s=args.duration, min_state_subscribers=1)
+    params["controller"].update(publish_ros2_control=True, min_command_subscribers=1)
     localhost_discovery()
     check_domain_free(args.domain_id)
     procs = spawn_nodes(params, args.domain_id)

@@ -1,22 +1,26 @@
 """The study over the real node graph, in lockstep: scenario, controller and simulator
 nodes (in this process or each in its own), observed by a collector node.
 
-The collector rebuilds the run from the topics (analysis.assemble) and applies the
-headless runner's divergence test to every state, so a graph run and a headless
-run of the same configuration produce the same metrics.
+GraphRunner is the runner.Runner of `dualarm study`: one graph per law on one domain,
+its nodes given the StudySpec's parameters (lockstep_parameters). The collector
+rebuilds the run from the topics (analysis.assemble) and applies the headless
+runner's divergence test to every state, so a graph run and a headless run of the
+same StudySpec produce the same metrics.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -27,22 +31,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import (
-    DEFAULT_CONTROLLER_FILE,
-    DEFAULT_DESCRIPTION_FILE,
-    DEFAULT_SCENARIO_FILE,
-    resolve_path,
-)
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
 from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
-from dualarm_sim.model import build_model, load_description
-from dualarm_sim.scenario import load_timeline
 
 from .analysis.assemble import RunAssembler
+from .analysis.metrics import RunSamples
 from .closed_loop import DivergenceLimits, lost_reason
+from .runner import RunProgress
+from .spec import StudySpec
 
 STARTUP_TIMEOUT_S = 60.0
 #: A lockstep step that takes longer than this (wall) means a node died or hung.
@@ -56,49 +55,27 @@ OBSERVE_IDLE_S = 0.0002
 SAMPLE_PARTS = 4
 
 
+#: Readers of /joint_states each side of a lockstep study waits for: the controller and
+#: the collector (a recorder adds one).
+STUDY_READERS = 2
+
+
 class GraphStudyError(RuntimeError):
     """The graph did not come up or stopped answering; the message says which part."""
 
 
-@dataclass(frozen=True)
-class GraphStudyConfig:
-    law: str
-    scenario_file: str
-    description_file: str = DEFAULT_DESCRIPTION_FILE
-    controller_file: str = DEFAULT_CONTROLLER_FILE
-    gain_set: str = ""
-    direction_mode: str = ""
-    rate_hz: float = 100.0
-    #: Readers of /joint_states the simulator waits for before its first state:
-    #: controller and collector (plus a recorder when there is one).
-    state_subscribers: int = 2
-
-    def node_parameters(self) -> dict[str, dict]:
-        common = {"description_file": self.description_file}
-        return {
-            "scenario": {**common, "scenario_file": self.scenario_file, "use_sim_time": True},
-            "controller": {**common, "scenario_file": self.scenario_file, "law": self.law,
-                           "controller_file": self.controller_file,
-                           "gain_set": self.gain_set,
-                           "direction_mode": self.direction_mode,
-                           # Lockstep runs on the named, stamped commands alone.
-                           "publish_ros2_control": False,
-                           # Answer only once simulator and observers all hear it: a
-                           # command sent before a reader matched is lost for that reader.
-                           "min_command_subscribers": self.state_subscribers},
-            "simulator": {**common, "scenario_file": self.scenario_file, "mode": "lockstep",
-                          "rate_hz": self.rate_hz, "wait_for_scenario": True,
-                          "stop_after_s": self.duration_s(),
-                          "min_state_subscribers": self.state_subscribers},
-        }
-
-    def duration_s(self) -> float:
-        return self._timeline().duration_s
-
-    def _timeline(self):
-        desc = load_description(self.description_file)
-        arms = build_model(desc)
-        return load_timeline(self.scenario_file, arms.joint_names, desc.arm_names)
+def lockstep_parameters(spec: StudySpec, law: str, readers: int = STUDY_READERS
+                        ) -> dict[str, dict[str, Any]]:
+    """The nodes' parameters for one lockstep run of `law`: the spec's, plus the
+    lockstep set-up (the simulator and the controller wait for `readers`)."""
+    params = spec.node_parameters(law)
+    params["simulator"].update(mode="lockstep", wait_for_scenario=True,
+                               stop_after_s=spec.duration_s, min_state_subscribers=readers)
+    # Lockstep runs on the named, stamped commands alone; the controller answers only
+    # once simulator and observers all hear it (a command sent before a reader matched
+    # is lost for that reader).
+    params["controller"].update(publish_ros2_control=False, min_command_subscribers=readers)
+    return params
 
 
 def _stamp_ns(msg: JointState) -> int:
@@ -109,16 +86,13 @@ class StudyCollector:
     """A node that watches the graph, feeds a RunAssembler and declares divergence; the run
     ends at the scenario's end, at a divergence or at the simulator's plant fault."""
 
-    def __init__(self, config: GraphStudyConfig,
-                 limits: DivergenceLimits | None = None) -> None:
-        desc = load_description(config.description_file)
-        arms = build_model(desc)
-        self.timeline = load_timeline(config.scenario_file, arms.joint_names, desc.arm_names)
-        self.joint_names = arms.joint_names
-        self.assembler = RunAssembler(self.joint_names, arms.n_arms)
+    def __init__(self, spec: StudySpec, limits: DivergenceLimits | None = None) -> None:
+        self.timeline = spec.timeline
+        self.joint_names = spec.model.joint_names
+        self.assembler = RunAssembler(self.joint_names, spec.model.n_arms)
         self.limits = limits or DivergenceLimits()
-        self.expected = int(round(self.timeline.duration_s * config.rate_hz))
-        self.period_ns = period_ns_of(config.rate_hz)
+        self.expected = int(round(spec.duration_s * spec.rate_hz))
+        self.period_ns = period_ns_of(spec.rate_hz)
         self.node = Node("study_collector")
         self.last_stamp_ns = -1
         self.last_progress_wall = time.monotonic()
@@ -259,8 +233,8 @@ def _start_recorder(bag_dir: Path | None):
     return Recorder(Node("recorder"), bag_dir)
 
 
-def run_in_process(config: GraphStudyConfig, domain_id: int,
-                   progress: Callable[[float], None] | None = None,
+def run_in_process(spec: StudySpec, law: str, domain_id: int,
+                   progress: RunProgress | None = None,
                    bag_dir: Path | None = None) -> StudyCollector:
     """All nodes and the collector on one executor in this process (the integration path)."""
     from dualarm_controller import controller_node
@@ -271,9 +245,8 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
     executor = EventsExecutor()
     recorder = None
     try:
-        config = _with_subscribers(config, bag_dir)
-        params = config.node_parameters()
-        collector = StudyCollector(config)
+        params = lockstep_parameters(spec, law, _readers(bag_dir))
+        collector = StudyCollector(spec)
         executor.add_node(collector.node)
         recorder = _start_recorder(bag_dir)
         if recorder is not None:
@@ -283,7 +256,7 @@ def run_in_process(config: GraphStudyConfig, domain_id: int,
                                  (simulator_node.SimulatorNode, "simulator")):
             executor.add_node(node_class(parameter_overrides=overrides(params[name])))
         _spin_collector(lambda: executor.spin_once(0.05), collector, progress,
-                        f"in-process study ({config.law})")
+                        f"in-process study ({law})")
         _drain(lambda: executor.spin_once(0.05), recorder, collector)
         return collector
     finally:
@@ -303,9 +276,8 @@ def _destroy_nodes(nodes: list[Node]) -> None:
         node.destroy_node()
 
 
-def _with_subscribers(config: GraphStudyConfig, bag_dir: Path | None) -> GraphStudyConfig:
-    return GraphStudyConfig(**{**config.__dict__,
-                               "state_subscribers": 3 if bag_dir is not None else 2})
+def _readers(bag_dir: Path | None) -> int:
+    return STUDY_READERS + (bag_dir is not None)
 
 
 def _drain(wait: Callable[[], None], recorder, collector: StudyCollector) -> None:
@@ -394,8 +366,8 @@ def stop_processes(procs: list[tuple[str, subprocess.Popen]], timeout_s: float =
             proc.wait()
 
 
-def run_multi_process(config: GraphStudyConfig, domain_id: int,
-                      progress: Callable[[float], None] | None = None,
+def run_multi_process(spec: StudySpec, law: str, domain_id: int,
+                      progress: RunProgress | None = None,
                       log_dir: Path | None = None,
                       bag_dir: Path | None = None) -> StudyCollector:
     """Each node in its own process (through its entry point); collector and recorder here."""
@@ -405,15 +377,15 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
     recorder = None
     observers: list[Node] = []
     try:
-        config = _with_subscribers(config, bag_dir)
-        collector = StudyCollector(config)
+        collector = StudyCollector(spec)
         observers.append(collector.node)
         recorder = _start_recorder(bag_dir)
         if recorder is not None:
             observers.append(recorder.node)
         # Collector and recorder only listen: they take whole batches without an executor.
         wait = _observer(observers)
-        procs = spawn_nodes(config.node_parameters(), domain_id, log_dir)
+        procs = spawn_nodes(lockstep_parameters(spec, law, _readers(bag_dir)), domain_id,
+                            log_dir)
 
         def alive() -> str | None:
             for name, proc in procs:
@@ -423,7 +395,7 @@ def run_multi_process(config: GraphStudyConfig, domain_id: int,
                     return f"the {name} node exited with status {code}{hint}"
             return None
 
-        _spin_collector(wait, collector, progress, f"study ({config.law})", alive)
+        _spin_collector(wait, collector, progress, f"study ({law})", alive)
         _drain(wait, recorder, collector)
         return collector
     finally:
@@ -443,104 +415,59 @@ def default_domain_id() -> int:
     return claim_domain_id(STUDY_DOMAINS)[0]
 
 
-def config_for(law: str, scenario: str | None, description: str | None,
-               controller: str | None, gain_set: str | None) -> GraphStudyConfig:
-    return GraphStudyConfig(
-        law=law,
-        scenario_file=str(resolve_path(scenario or DEFAULT_SCENARIO_FILE)),
-        description_file=str(resolve_path(description or DEFAULT_DESCRIPTION_FILE)),
-        controller_file=str(resolve_path(controller or DEFAULT_CONTROLLER_FILE)),
-        gain_set=gain_set or "",
-    )
+@dataclass
+class GraphRunner:
+    """runner.Runner over the node graph in lockstep: each law's graph on one domain (the
+    given one, else ROS_DOMAIN_ID, else one claimed for this process), its nodes each in
+    its own process (logs in out_dir/logs/<law>) or all in this one, recorded to
+    out_dir/bags/<law> unless `record` is off."""
 
+    out_dir: Path
+    domain_id: int | None = None
+    in_process: bool = False
+    record: bool = True
+    _domain: int | None = field(default=None, init=False, repr=False)
 
-def graph_study(
-    controllers: Sequence[str],
-    out_dir: str | os.PathLike[str],
-    scenario: str | None = None,
-    description: str | None = None,
-    controller_config: str | None = None,
-    gain_set: str | None = None,
-    progress: Callable[[str, float, float], None] | None = None,
-    domain_id: int | None = None,
-    in_process: bool = False,
-    figures: bool = True,
-    record: bool = True,
-    direction_mode: str | None = None,
-) -> dict:
-    """`dualarm study` over the graph: one lockstep run per controller, then the same
-    outputs as the headless study (metrics.json, report.md, figures)."""
-    from dualarm_controller.gains import load_controller_config
-    from dualarm_controller.laws import LAWS
-
-    from .analysis.figures import write_figures
-    from .analysis.metrics import run_metrics
-    from .analysis.output_dir import prepare_output_dir
-    from .experiment import load_setup, study_meta, write_outputs
-
-    for name in controllers:
-        if name not in LAWS:
-            raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
-    out = prepare_output_dir(out_dir)
-    domain = default_domain_id() if domain_id is None else domain_id
-    localhost_discovery()
-    check_domain_free(domain)
-    setup = load_setup(scenario, description)
-    arms = build_model(setup.description)
-    metrics: dict = {}
-    samples: dict = {}
-    phases = None
-    started = time.perf_counter()
-    config = None
-    for name in controllers:
-        config = load_controller_config(controller_config, arms.n_arms, arms.n_joints,
-                                        gain_set=gain_set, law=name,
-                                        direction_mode=direction_mode)
-        study = config_for(name, scenario, description, controller_config, gain_set)
-        study = GraphStudyConfig(**{**study.__dict__, "rate_hz": config.rate_hz,
-                                    "direction_mode": direction_mode or ""})
-        tick = None
-        if progress is not None:
-            def tick(t: float, _name: str = name) -> None:
-                progress(_name, t, setup.timeline.duration_s)
-        bag_dir = out / "bags" / name if record else None
-        if bag_dir is not None:
-            bag_dir.parent.mkdir(parents=True, exist_ok=True)
-            if bag_dir.exists():
-                raise FileExistsError(f"{bag_dir}: a bag is already there; choose another --out")
-        t0 = time.perf_counter()
-        if in_process:
-            collector = run_in_process(study, domain, tick, bag_dir)
+    def run(self, spec: StudySpec, law: str, progress: RunProgress | None = None) -> RunSamples:
+        domain = self._claim_domain()
+        bag_dir = self._bag_dir(law)
+        started = time.perf_counter()
+        if self.in_process:
+            collector = run_in_process(spec, law, domain, progress, bag_dir)
         else:
-            log_dir = out / "logs" / name
+            log_dir = Path(self.out_dir) / "logs" / law
             log_dir.mkdir(parents=True, exist_ok=True)
-            collector = run_multi_process(study, domain, tick, log_dir, bag_dir)
-        wall = time.perf_counter() - t0
+            collector = run_multi_process(spec, law, domain, progress, log_dir, bag_dir)
+        wall_s = time.perf_counter() - started
         # In the loop: from the first state to the last sample (start-up excluded).
         loop_s = (collector.last_progress_wall - collector.first_state_wall
-                  if collector.first_state_wall is not None else wall)
-        run = collector.assembler.samples()
-        phases = collector.assembler.phases(setup.timeline.duration_s)
-        result = run_metrics(run, phases)
-        result["divergence_reason"] = collector.assembler.divergence_reason
-        result["wall_time_s"] = wall
-        simulated = len(run.t_s) / config.rate_hz
-        result["realtime_factor"] = simulated / loop_s if loop_s > 0 else None
-        result["loop_wall_time_s"] = loop_s
-        if bag_dir is not None:
-            result["bag"] = str(bag_dir)
-        metrics[name] = result
-        samples[name] = run
-    assert config is not None and phases is not None
-    metrics["meta"] = study_meta(setup, config, time.perf_counter() - started, controllers)
-    metrics["meta"]["graph"] = {"rclpy": _rclpy_version(),
-                                "rmw": rclpy.get_rmw_implementation_identifier(),
-                                "domain_id": domain,
-                                "processes": "in-process" if in_process else "one per node"}
-    write_outputs(metrics, out)
-    if figures:
-        write_figures(samples, phases, out)
-    return metrics
+                  if collector.first_state_wall is not None else wall_s)
+        return dataclasses.replace(collector.assembler.samples(), law=law, wall_time_s=wall_s,
+                                   loop_wall_time_s=loop_s, bag=bag_dir)
+
+    def meta(self) -> dict:
+        return {"graph": {"rclpy": _rclpy_version(),
+                          "rmw": rclpy.get_rmw_implementation_identifier(),
+                          "domain_id": self._domain,
+                          "processes": "in-process" if self.in_process else "one per node"}}
+
+    def _claim_domain(self) -> int:
+        """The domain, checked free of another graph once, before the first run."""
+        if self._domain is None:
+            domain = default_domain_id() if self.domain_id is None else self.domain_id
+            localhost_discovery()
+            check_domain_free(domain)
+            self._domain = domain
+        return self._domain
+
+    def _bag_dir(self, law: str) -> Path | None:
+        if not self.record:
+            return None
+        bag_dir = Path(self.out_dir) / "bags" / law
+        bag_dir.parent.mkdir(parents=True, exist_ok=True)
+        if bag_dir.exists():
+            raise FileExistsError(f"{bag_dir}: a bag is already there; choose another --out")
+        return bag_dir
 
 
 def _rclpy_version() -> str:

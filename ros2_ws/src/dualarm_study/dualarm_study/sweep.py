@@ -27,15 +27,15 @@ import os
 import platform
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from dualarm_controller.gains import ControllerConfig, load_controller_config
-from dualarm_controller.laws import LAWS, make_law
+from dualarm_controller.gains import ControllerConfig
+from dualarm_controller.laws import LAWS
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
@@ -44,8 +44,7 @@ from dualarm_msgs_util.config import (
     node_parameters,
     resolve_path,
 )
-from dualarm_sim.model import Description, build_model, load_description
-from dualarm_sim.plant import MultiArmPlant
+from dualarm_sim.model import Description
 from dualarm_sim.scenario import (
     MAX_MASS_SCALE,
     MAX_TOOL_FORCE_N,
@@ -57,11 +56,13 @@ from dualarm_sim.scenario import (
 from .analysis.metrics import (
     RECOVERY_BAND_DEG,
     RECOVERY_HOLD_S,
+    RunSamples,
     direction_switches,
     longest_saturation_s,
 )
 from .analysis.output_dir import prepare_output_dir
-from .closed_loop import StudyLog, run_study
+from .experiment import HeadlessRunner
+from .spec import StudySpec, load_spec
 
 DEFAULT_CONFIG = "config/sweep.yaml"
 #: The parameter file's node name.
@@ -210,32 +211,46 @@ def _range(f: Fields, key: str, low: float, high: float | None = None) -> tuple[
 
 @dataclass
 class _Robot:
-    """What every run of one worker process shares: the description, parsed once, and
-    the controller configuration per (law, direction mode)."""
+    """What every run of one worker process shares: the StudySpec of the sweep's
+    description and controller files (read, checked and built once), and one more per
+    other direction mode asked for."""
 
-    description: Description
-    joint_names: list[str]
-    arm_names: list[str]
-    effort_limit_nm: np.ndarray
-    n_joints: int
-    controller_file: str
-    configs: dict[tuple[str, str], ControllerConfig]
+    spec: StudySpec
+    others: dict[str, StudySpec] = field(default_factory=dict)
+
+    @property
+    def description(self) -> Description:
+        return self.spec.description
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.spec.model.joint_names)
+
+    @property
+    def arm_names(self) -> list[str]:
+        return list(self.spec.description.arm_names)
+
+    @property
+    def effort_limit_nm(self) -> np.ndarray:
+        return self.spec.model.effort_limit_nm
+
+    def spec_for(self, mode: str) -> StudySpec:
+        """The spec with direction mode `mode`."""
+        if mode == self.spec.controller.gains.direction.mode:
+            return self.spec
+        if mode not in self.others:
+            self.others[mode] = load_spec(description=self.spec.description_file,
+                                          controller=self.spec.controller_file,
+                                          direction_mode=mode)
+        return self.others[mode]
 
     def controller(self, law: str, mode: str) -> ControllerConfig:
-        key = (law, mode)
-        if key not in self.configs:
-            self.configs[key] = load_controller_config(
-                self.controller_file, len(self.arm_names), self.n_joints, law=law,
-                direction_mode=mode)
-        return self.configs[key]
+        return self.spec_for(mode).law_config(law)
 
 
 @functools.lru_cache(maxsize=4)
 def _robot(description_file: str, controller_file: str) -> _Robot:
-    desc = load_description(description_file)
-    arms = build_model(desc)
-    return _Robot(desc, list(arms.joint_names), list(desc.arm_names),
-                  arms.effort_limit_nm.copy(), arms.n_joints, controller_file, {})
+    return _Robot(load_spec(description=description_file, controller=controller_file))
 
 
 def robot_of(config: SweepConfig) -> _Robot:
@@ -339,14 +354,10 @@ def write_case_scenario(case: dict, config: SweepConfig, path: str | os.PathLike
 # ----------------------------------------------------------------- running and scoring
 
 
-def run_timeline(timeline: Timeline, config: SweepConfig, law: str, mode: str) -> StudyLog:
-    """One headless run with the sweep's controller file, direction mode overridden."""
-    robot = robot_of(config)
-    cfg = robot.controller(law, mode)
-    # Fresh models per run: a plant's mass faults change its model's inertias.
-    plant = MultiArmPlant(build_model(robot.description, plant=True))
-    controller = make_law(law, build_model(robot.description), cfg.gains, cfg.dt_s)
-    return run_study(plant, controller, timeline, cfg.rate_hz)
+def run_timeline(timeline: Timeline, config: SweepConfig, law: str, mode: str) -> RunSamples:
+    """One headless run with the sweep's files, direction mode overridden (each run's
+    plant gets a model of its own: its mass faults change the inertias)."""
+    return HeadlessRunner().run(robot_of(config).spec_for(mode).with_timeline(timeline), law)
 
 
 def recovery_in_band(t_s: np.ndarray, e_deg: np.ndarray, onset_s: float, end_s: float,
@@ -374,17 +385,17 @@ def evaluate(case: dict, law: str = "proposed", mode: str = "robust",
     saturation and false switches."""
     config = config or load_sweep_config()
     started = time.perf_counter()
-    log = run_timeline(case_timeline(case, config), config, law, mode)
+    run = run_timeline(case_timeline(case, config), config, law, mode)
     ref = None
     if case["wrench"] or case["mass"]:
         # A case without direction faults is its own fault-free run.
-        ref = log if not (case["s1"] or case["s2"]) else run_timeline(
+        ref = run if not (case["s1"] or case["s2"]) else run_timeline(
             case_timeline(case, config, with_direction=False), config, law, mode)
-    t, e = log.t_s, np.rad2deg(log.e_rad)
+    t, e = run.t_s, np.rad2deg(run.e_rad)
     events = []
     for onset, end in ((case["t1"], case["t2"]), (case["t2"], config.duration_s)):
         changed = case["kind"] != "none"
-        if log.diverged_at_s is not None and log.diverged_at_s < end:
+        if run.diverged_at_s is not None and run.diverged_at_s < end:
             events.append({"recovery_s": None, "peak_deg": None, "changed": changed})
             continue
         window = (t >= onset) & (t < end)
@@ -396,12 +407,12 @@ def evaluate(case: dict, law: str = "proposed", mode: str = "robust",
         events.append({"recovery_s": recovery_in_band(t, e, onset, end, band),
                        "peak_deg": float(np.max(np.abs(e[window]))), "band_deg": band,
                        "changed": changed})
-    gain = log.internals.get("nussbaum_gain")
-    never_reversed = np.all(log.direction_gain_true > 0.0, axis=0)
+    gain = run.nussbaum_gain
+    never_reversed = np.all(run.direction_gain > 0.0, axis=0)
     result = {
         "case": case, "mode": mode, "law": law, "events": events,
-        "diverged_at_s": log.diverged_at_s,
-        "saturation_max_s": longest_saturation_s(t, log.torque_nm, robot_of(config)
+        "diverged_at_s": run.diverged_at_s,
+        "saturation_max_s": longest_saturation_s(t, run.torque_nm, robot_of(config)
                                                  .effort_limit_nm),
         "false_switches": 0 if gain is None else direction_switches(gain[:, never_reversed]),
         "wall_time_s": time.perf_counter() - started,

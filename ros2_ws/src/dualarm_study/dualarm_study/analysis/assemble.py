@@ -139,25 +139,29 @@ class RunAssembler:
                 return None
             return stack([source[s][name] for s in stamps])
 
-        # The metrics use the truth: the simulator's true q where its ground truth for the
-        # stamp carries it (/joint_states has what the sensors read, sensors.py).
+        # The metrics use the truth: the simulator's true q (and dq) where its ground truth
+        # for the stamp carries it (/joint_states has what the sensors read, sensors.py).
         q = stack([self.truth.get(s, {}).get("q", self.states[s][0]) for s in stamps])
+        dq = stack([self.truth.get(s, {}).get("dq", self.states[s][1]) for s in stamps])
+        # Every signal the controller published for each stamp (q_d is the reference).
+        names = [n for n in (self.internals[stamps[0]] if stamps else {}) if n != "q_d"]
+        internals = {n: v for n in names if (v := signal(n, self.internals)) is not None}
         q_d = signal("q_d", self.internals)
         if q_d is None:
             q_d = np.full_like(q, np.nan)
-        nominal = signal("nominal_accel", self.internals)
+        nominal = internals.get("nominal_accel")
         true_accel = signal("true_accel", self.truth)
         true_dist = (true_accel - nominal
                      if true_accel is not None and nominal is not None else None)
-        e_s = signal("e_s", self.internals)
+        e_s = internals.get("e_s")
         return RunSamples(
             t_s=np.array([ns_to_s(s) for s in stamps]),
             e_rad=q - q_d,
             e_s_rad=e_s if e_s is not None else np.full_like(q, np.nan),
             torque_nm=stack([self.commands[s] for s in stamps]),
             n_arms=self.n_arms,
-            nussbaum_gain=signal("nussbaum_gain", self.internals),
-            eso_disturbance=signal("eso_disturbance", self.internals),
+            nussbaum_gain=internals.get("nussbaum_gain"),
+            eso_disturbance=internals.get("eso_disturbance"),
             true_disturbance=true_dist,
             diverged_at_s=self.diverged_at_s,
             q_rad=q,
@@ -165,6 +169,10 @@ class RunAssembler:
             joint_names=tuple(self.joint_names),
             plant_fault=self.plant_fault,
             joint_limit_hits=self.joint_limit_hits,
+            divergence_reason=self.divergence_reason,
+            dq_rad_s=dq,
+            direction_gain=signal("direction_gain", self.truth),
+            internals=internals,
         )
 
     def phases(self, end_s: float) -> list[PhaseSpan]:

@@ -7,8 +7,9 @@ read them.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -55,7 +56,8 @@ def phase_spans(schedule: Sequence[SchedulePhase], joint_names: Sequence[str],
 
 @dataclass(frozen=True)
 class RunSamples:
-    """One run, (samples, K*n) arrays stacked arm1-then-arm2, angles in rad."""
+    """One run, as every path gives it (the headless closed loop, the graph's collector, a
+    bag): (samples, K*n) arrays stacked arm1-then-arm2 at the control rate, angles in rad."""
 
     t_s: np.ndarray
     e_rad: np.ndarray
@@ -74,6 +76,19 @@ class RunSamples:
     plant_fault: dict | None = None
     #: {"position": {joint: hits}, "velocity": {joint: hits}}: joints reaching a URDF limit.
     joint_limit_hits: dict | None = None
+    law: str = ""
+    #: Why the run was declared lost at diverged_at_s (the law's failure or the limits).
+    divergence_reason: str | None = None
+    dq_rad_s: np.ndarray | None = None
+    #: The plant's true control-direction gain Pi (the simulator's truth, not the law's).
+    direction_gain: np.ndarray | None = None
+    #: Every internal signal the law published, by name (e_s, nussbaum_gain, ...).
+    internals: Mapping[str, np.ndarray] = field(default_factory=dict)
+    #: Wall time of the run (s); the loop's alone when start-up is part of it (a graph).
+    wall_time_s: float | None = None
+    loop_wall_time_s: float | None = None
+    #: The bag the run was recorded to, if it was.
+    bag: Path | None = None
 
 
 def longest_saturation_s(t_s: np.ndarray, torque_nm: np.ndarray,
