@@ -1,7 +1,8 @@
 # The graph's control rate, named once for every node (`/**`): the simulator steps at it,
 # the controller's law integrates over 1 / rate_hz and it warns when the joint states it
-# answers are not one period apart. The launch file hands this file to every node;
-# `dualarm up`, `dualarm study` and `dualarm sweep` read it here and pass it on.
+# answers are not one period apart. The launch file hands this file to both as a
+# parameter file; `dualarm up`, `dualarm study` and `dualarm sweep` read it here
+# (dualarm_study.spec) and pass it on.
 /**:
   ros__parameters:
     rate_hz: 100.0
