@@ -84,7 +84,9 @@ def test_the_controller_warns_when_the_simulator_runs_at_another_rate(executor):
         assert spin_until(executor, lambda: probe.logged(
             "controller", "joint states 20.000 ms apart, not one period of 10.000 ms"), 20.0), \
             probe.lines
-        assert simulator.core.t_ns > period_ns_of(SIMULATOR_RATE_HZ)  # it kept answering
+        # The warning comes with the answer to the second state; the run goes on.
+        assert spin_until(executor, lambda: simulator.core.t_ns
+                          > 2 * period_ns_of(SIMULATOR_RATE_HZ), 20.0), simulator.core.t_ns
     finally:
         for node in nodes:
             executor.remove_node(node)
