@@ -124,3 +124,17 @@ def test_nodes_given_the_controller_file_take_its_one_rate(tmp_path, domain_id):
                                         "simulating 6 joints")
     assert " at 50 Hz" in _started_line("dualarm_controller.controller_node", params_file, env,
                                         "law 'proposed'")
+
+
+def test_a_law_failure_is_reported_once(nominal_arms):
+    """The node logs and publishes a law's failure when new_failure() hands it over: once,
+    however many states follow."""
+    core = _core(nominal_arms)
+    q, dq = np.array([np.pi / 2, 0.0, 0.0] * 2), np.zeros(6)
+    core.on_state(q, dq, 0)
+    assert core.new_failure() is None
+    core.law.failure = "Nussbaum gain overflow (|zeta| reached its limit)"
+    assert core.new_failure() == core.law.failure
+    core.on_state(q, dq, core.period_ns)
+    assert core.new_failure() is None
+    assert core.failure == core.law.failure  # still readable as the state of the law

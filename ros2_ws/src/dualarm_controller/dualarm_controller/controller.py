@@ -48,7 +48,7 @@ class ControllerCore:
         self.period_ns = int(period_ns)
         self.started = False
         self.last: ControlOutput | None = None
-        self.failure_reported = False
+        self._failure_reported = False
 
     def on_state(self, q: np.ndarray, dq: np.ndarray, stamp_ns: int) -> ControlOutput:
         if self.last is not None and stamp_ns == self.last.stamp_ns:
@@ -70,4 +70,12 @@ class ControllerCore:
 
     @property
     def failure(self) -> str | None:
+        return self.law.failure
+
+    def new_failure(self) -> str | None:
+        """The law's failure the first time it is asked for after it happened, else None:
+        a failure is reported once, however many states follow."""
+        if self.law.failure is None or self._failure_reported:
+            return None
+        self._failure_reported = True
         return self.law.failure

@@ -162,13 +162,12 @@ class ControllerNode(Node):
         names, values = topics.pack_signal_array(out.signals, self.joint_names)
         self.pub_internals.publish(arrays_to_joint_state(JointState, names, values,
                                                          stamp_ns=stamp_ns))
-        if self.core.failure and not self.core.failure_reported:
-            self.core.failure_reported = True
+        failure = self.core.new_failure()
+        if failure is not None:
             t_s = stamp_ns / NS_PER_S
-            self.get_logger().error(f"control law failed at t = {t_s:.3f} s: "
-                                         f"{self.core.failure}")
+            self.get_logger().error(f"control law failed at t = {t_s:.3f} s: {failure}")
             self.pub_events.publish(String(data=topics.study_event_json(
-                "controller_failure", t_s, reason=self.core.failure)))
+                "controller_failure", t_s, reason=failure)))
 
     def _warn_off_period(self, gap_ns: int) -> None:
         period_ns = self.core.period_ns
