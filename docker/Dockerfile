@@ -43,7 +43,7 @@ RUN apt-get update \
     && . install/setup.sh \
     && python3 -c 'import dualarm_controller.controller_node, dualarm_msgs_util.bag, dualarm_study.cli'
 
-# The tests (some load bench/ modules) and their configuration.
+# The tests and their configuration, and the benchmarks (bench/, run by hand).
 COPY tests/ tests/
 COPY bench/ bench/
 COPY pyproject.toml ./
