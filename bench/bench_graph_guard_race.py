@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from dualarm_msgs_util.domains import TEST_DOMAINS, claim_domain_id, release_domain_id
+from dualarm_msgs_util.domains import BENCH_DOMAINS, claim_domain_id, release_domain_id
 from dualarm_msgs_util.graph_guard import UNNAMED
 from dualarm_msgs_util.node_main import localhost_discovery
 
@@ -59,7 +59,7 @@ def main() -> None:
     parser.add_argument("--nice", type=int, default=19, help="the other writer's niceness")
     args = parser.parse_args()
     localhost_discovery()
-    domain, lock = claim_domain_id(TEST_DOMAINS)
+    domain, lock = claim_domain_id(BENCH_DOMAINS)
     log_dir = tempfile.mkdtemp(prefix="graph_guard_race_")
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_LOG_DIR": log_dir}
     intruder = subprocess.Popen(["nice", "-n", str(args.nice), sys.executable, "-c", INTRUDER],

@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from dualarm_study import sweep
 from dualarm_study.analysis.metrics import RunSamples
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.spec import load_spec
 
-from ..conftest import CONFIG, REPO
+from ..conftest import CONFIG
+from ..sim.sensor_descriptions import sensor_description
 
 #: The issue-14 sensor model with small noise on both readings.
 NOISY_SENSORS = {"encoder_counts_per_rev": 131072, "velocity": "difference",
@@ -139,16 +139,10 @@ def log_digests(log: RunSamples) -> tuple[str, str]:
     return digest(log.internals["nussbaum_gain"]), digest(log.torque_nm)
 
 
-def sensor_description(folder: Path) -> Path:
-    """config/dualarm.yaml with a `sensors` block of NOISY_SENSORS, URDFs by absolute path."""
-    data = yaml.safe_load((CONFIG / "dualarm.yaml").read_text())
-    desc = data["/**"]["ros__parameters"]["description"]
-    for arm in desc["arm_names"]:
-        desc[arm]["urdf"] = str(REPO / desc[arm]["urdf"])
-    desc["sensors"] = {"seed": SENSOR_SEED, "default": NOISY_SENSORS}
-    path = folder / "dualarm_noisy_sensors.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+def noisy_sensor_description(folder: Path) -> Path:
+    """config/dualarm.yaml with a `sensors` block of NOISY_SENSORS."""
+    return sensor_description(folder, {"seed": SENSOR_SEED, "default": NOISY_SENSORS},
+                              "dualarm_noisy_sensors.yaml")
 
 
 def paper_log(law: str, description: Path | None) -> RunSamples:
@@ -175,7 +169,7 @@ def sweep_case(index: int) -> tuple[tuple, tuple, str, str]:
 
 @pytest.fixture(scope="module")
 def noisy_description(tmp_path_factory) -> Path:
-    return sensor_description(tmp_path_factory.mktemp("pinned"))
+    return noisy_sensor_description(tmp_path_factory.mktemp("pinned"))
 
 
 @pytest.mark.parametrize("law", LAWS)
@@ -201,7 +195,7 @@ def main() -> None:
 
     print("PINNED_PAPER = {")
     with tempfile.TemporaryDirectory() as folder:
-        noisy = sensor_description(Path(folder))
+        noisy = noisy_sensor_description(Path(folder))
         for name, description in (("exact", None), ("noisy", noisy)):
             for law in LAWS:
                 gain, torque = log_digests(paper_log(law, description))

@@ -3,12 +3,9 @@ delayed, quantised, differenced and noisy sensors (issue 14: "laws that hold")."
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
 
 from dualarm_controller.direction import sensor_event_covariance
 from dualarm_controller.drives import CommandHistory, DriveSpec, StatePredictor, drive_spec
@@ -21,7 +18,8 @@ from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.runner import law_metrics
 from dualarm_study.spec import load_spec
 
-from ..conftest import CONFIG, REPO
+from ..conftest import CONFIG
+from ..sim.sensor_descriptions import sensor_description
 
 JOINTS = ["arm1_joint1", "arm1_joint2", "arm1_joint3",
           "arm2_joint1", "arm2_joint2", "arm2_joint3"]
@@ -33,18 +31,6 @@ ISSUE_MODEL = {"encoder_counts_per_rev": 131072, "velocity": "difference",
 
 def _sensors(**default) -> SensorConfig:
     return SensorConfig(seed=3, default=JointSensorSpec(**default))
-
-
-def _description(folder: Path, default: dict) -> Path:
-    """config/dualarm.yaml with a `sensors` block of this default, URDFs by absolute path."""
-    data = yaml.safe_load((CONFIG / "dualarm.yaml").read_text())
-    desc = data["/**"]["ros__parameters"]["description"]
-    for arm in desc["arm_names"]:
-        desc[arm]["urdf"] = str(REPO / desc[arm]["urdf"])
-    desc["sensors"] = {"seed": 7, "default": default}
-    path = folder / "dualarm_sensors.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
 
 
 def test_no_sensors_block_is_ideal():
@@ -160,8 +146,8 @@ def issue_model_logs(tmp_path_factory):
     for name, default in (("issue", ISSUE_MODEL),
                           ("noisy", {**ISSUE_MODEL, "position_noise_rad": 1e-3,
                                      "velocity_noise_rad_s": 0.05})):
-        spec = load_spec(CONFIG / "study_paper.yaml", _description(folder, default),
-                         CONFIG / "controller.yaml")
+        description = sensor_description(folder, {"seed": 7, "default": default})
+        spec = load_spec(CONFIG / "study_paper.yaml", description, CONFIG / "controller.yaml")
         for law in ("proposed", "ssmc", "ssmc_tde"):
             log = HeadlessRunner().run(spec, law)
             runs[name, law] = (log, law_metrics(log, spec))

@@ -110,8 +110,7 @@ def drive_spec(sensors: SensorConfig | None, joint_names: list[str]) -> DriveSpe
 
 class CommandHistory:
     """The commands sent, newest first (zeros before the first: a drive that has
-    received nothing applies nothing). `ago(i)` is the command sent i periods before
-    the latest `push`."""
+    received nothing applies nothing)."""
 
     def __init__(self, drives: DriveSpec, nv: int) -> None:
         self.drives = drives
@@ -126,9 +125,6 @@ class CommandHistory:
     def push(self, torque_nm: np.ndarray) -> None:
         self._sent[1:] = self._sent[:-1]  # in place: numpy copies overlapping rows safely
         self._sent[0] = torque_nm
-
-    def ago(self, periods: int) -> np.ndarray:
-        return self._sent[periods].copy()
 
     def in_flight(self) -> np.ndarray:
         """Before this period's push: the L commands that act between the measured state

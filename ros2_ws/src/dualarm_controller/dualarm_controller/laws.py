@@ -204,7 +204,9 @@ class SlidingModeLaw(ControlLaw):
         g = self.gains
         m, nle = self.dynamics.evaluate(q, dq)
         self.observe(q, dq, m, nle)
-        unexplained = nle - m @ self.eso.disturbance if self.use_eso else nle
+        # What the prediction subtracts (unused for ideal drives, so not computed there).
+        unexplained = (nle - m @ self.eso.disturbance if self.use_eso and not self.drives.ideal
+                       else nle)
         q_c, dq_c, m_c, nle_c, (q_d, dq_d, ddq_d) = self.landing_state(
             q, dq, m, nle, unexplained, self.drive_gain(), (q_d, dq_d, ddq_d))
         sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
