@@ -94,6 +94,8 @@ class MultiArmPlant:
         #: A lower bound of M(q)'s eigenvalues for every q: M = M_links + diag(rotor inertia).
         self._min_inertia = float(armature.min()) if armature.size else 0.0
         self._setup_limits(arms)
+        self._work = _Rk4Work(nv)
+        self._below_diagonal = np.tri(nv, k=-1, dtype=bool)
         self.fault: str | None = None
 
     def _setup_limits(self, arms: MultiArmModel) -> None:
@@ -120,6 +122,8 @@ class MultiArmPlant:
         self._at_limit = {k: np.zeros(nv, dtype=bool) for k in LIMIT_KINDS}
         self.new_limit_hits: list[tuple[int, str]] = []
         self._touching = False  # some joint was at a limit in the last sub-step
+        self._limit_centre = np.concatenate((self._centre, np.zeros(nv)))
+        self._limit_bound = np.concatenate((self._half_range, self.velocity_limit_rad_s))
 
     # -- state and faults -------------------------------------------------------------------
     def reset(self, q_rad: np.ndarray, dq_rad_s: np.ndarray | None = None,
@@ -226,43 +230,69 @@ class MultiArmPlant:
     def _rk4_steps(self, q: np.ndarray, v: np.ndarray, drive: np.ndarray, h: float,
                    n: int) -> tuple[np.ndarray, np.ndarray]:
         """n RK4 sub-steps on the stacked state x = (q, v), so that every stage combination
-        is one numpy call for both halves (elementwise, the same arithmetic as on q and v
-        apart). The loop inlines `acceleration`: numpy call overhead, not ABA, dominates."""
-        model, data, aba = self.model, self.data, pin.aba
+        is one numpy call for both halves. numpy's per-call cost, not ABA, dominates a
+        sub-step here, so the loop inlines `acceleration` and works in place on
+        preallocated arrays (_Rk4Work): the same elementwise operations in the same order
+        as `x + half * k1` and friends, so the same bits, with fewer calls and no
+        allocations."""
+        model, data, aba, jacobian = self.model, self.data, pin.aba, pin.computeFrameJacobian
         fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
         friction = self._has_friction
         wrenches = self._wrenches
-        tanh, absolute, count_nonzero = np.tanh, np.abs, np.count_nonzero
+        multiply, add, subtract, tanh = np.multiply, np.add, np.subtract, np.tanh
+        absolute, greater = np.abs, np.greater
         limited = self._limited
         nv = q.size
-        # |x - centre| > bound is the position test on q and the speed test on v at once.
-        centre = np.concatenate((self._centre, np.zeros(nv)))
-        bound = np.concatenate((self._half_range, self.velocity_limit_rad_s))
-        stages = np.empty((4, 2 * nv))  # the stages' derivatives (q', v'), one per row
+        w = self._work
+        w.set_substep(h)
+        tau_nm, coulomb_nm = w.tau_nm, w.coulomb_nm
 
-        def derivative(x: np.ndarray, row: np.ndarray) -> np.ndarray:
-            q, v = x[:nv], x[nv:]
-            tau = drive - fv * v - fc * tanh(v * inv_eps) if friction else drive
+        def derivative(i: int) -> None:
+            """Stage i's acceleration into w.a[i], from its state (w.q[i], w.v[i])."""
+            qi, vi = w.q[i], w.v[i]
+            tau = drive
+            if friction:  # drive - fv * v - fc * tanh(v * inv_eps), left to right
+                multiply(fv, vi, out=tau_nm)
+                subtract(drive, tau_nm, out=tau_nm)
+                multiply(vi, inv_eps, out=coulomb_nm)
+                tanh(coulomb_nm, out=coulomb_nm)
+                multiply(fc, coulomb_nm, out=coulomb_nm)
+                subtract(tau_nm, coulomb_nm, out=tau_nm)
+                tau = tau_nm
             for frame_id, wrench in wrenches:
-                tau = tau + wrench @ pin.computeFrameJacobian(model, data, q, frame_id,
-                                                              LOCAL_WORLD_ALIGNED)
-            row[:nv] = v
-            row[nv:] = aba(model, data, q, v, tau)
-            return row
+                add(tau, wrench @ jacobian(model, data, qi, frame_id, LOCAL_WORLD_ALIGNED),
+                    out=tau_nm)
+                tau = tau_nm
+            w.a[i][:] = aba(model, data, qi, vi, tau)
 
-        half = 0.5 * h
-        sixth = h / 6.0
-        x = np.concatenate((q, v))
+        x, slopes, total, scaled = w.x[0], w.slopes, w.total, w.scaled
+        x[:nv] = q
+        x[nv:] = v
         for _ in range(n):
-            k1 = derivative(x, stages[0])
-            k2 = derivative(x + half * k1, stages[1])
-            k3 = derivative(x + half * k2, stages[2])
-            k4 = derivative(x + h * k3, stages[3])
-            x = x + sixth * (k1 + 2.0 * (k2 + k3) + k4)
-            # count_nonzero: the cheapest numpy test of "any" on a few numbers.
-            if limited and (count_nonzero(absolute(x - centre) > bound) or self._one_sided):
-                x = np.concatenate(self._enforce_limits(x[:nv], x[nv:]))
-            elif self._touching:
+            derivative(0)
+            for i, coefficient in enumerate(w.stage_coefficients):  # x + c_i * k_i
+                multiply(coefficient, slopes[i], out=scaled)
+                add(x, scaled, out=w.x[i + 1])
+                derivative(i + 1)
+            # x + sixth * (k1 + 2.0 * (k2 + k3) + k4), in place
+            add(slopes[1], slopes[2], out=total)
+            multiply(w.two, total, out=total)
+            add(slopes[0], total, out=total)
+            add(total, slopes[3], out=total)
+            multiply(w.sixth, total, out=total)
+            add(x, total, out=x)
+            if limited:
+                # |x - centre| > bound is the position test on q and the speed test on v
+                # at once.
+                subtract(x, self._limit_centre, out=w.gap)
+                absolute(w.gap, out=w.gap)
+                greater(w.gap, self._limit_bound, out=w.outside)
+                if _any(w.outside) or self._one_sided:
+                    q_new, v_new = self._enforce_limits(x[:nv], x[nv:])
+                    x[:nv] = q_new
+                    x[nv:] = v_new
+                    continue
+            if self._touching:
                 self._clear_at_limit()
         return x[:nv].copy(), x[nv:].copy()
 
@@ -273,8 +303,7 @@ class MultiArmPlant:
         for _ in range(n):
             tau = drive + self.external_torque_nm(q) if self._wrenches else drive
             v_free = v + h * pin.aba(model, data, q, v, tau)
-            m = pin.crba(model, data, q)
-            m = np.triu(m) + np.triu(m, 1).T
+            m = self._symmetric(pin.crba(model, data, q))
             v = self.friction_velocity(m, v_free, h)
             q = q + h * v
             if self._limited:
@@ -353,6 +382,12 @@ class MultiArmPlant:
             u[idx] = np.linalg.solve(base[np.ix_(idx, idx)], rhs)
         return u
 
+    def _symmetric(self, upper: np.ndarray) -> np.ndarray:
+        """The symmetric matrix whose upper triangle crba / computeMinverse filled: one masked
+        copy instead of np.triu twice; `+ 0.0` turns a -0.0 into +0.0 as the sum of the two
+        triangles did, so the values are the same bits."""
+        return np.add(np.where(self._below_diagonal, upper.T, upper), 0.0)
+
     # -- joint limits -----------------------------------------------------------------------
     def _enforce_limits(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inelastic stops and velocity clamps after a sub-step; counts new hits."""
@@ -360,15 +395,16 @@ class MultiArmPlant:
         vmax = self.velocity_limit_rad_s
         below, above = q < lower, q > upper
         stopped = below | above
-        if stopped.any():
+        any_stopped = _any(stopped)
+        if any_stopped:
             q = np.minimum(np.maximum(q, lower), upper)
         into = (below & (v < 0.0)) | (above & (v > 0.0))
         fast = ~into & (np.abs(v) > vmax)
-        if into.any() or fast.any():
+        if _any(into) or _any(fast):
             v, fast = self._joint_impulse(q, v, into, fast, stopped)
         self._count("position", stopped)
         self._count("velocity", fast)
-        self._touching = bool(stopped.any() or fast.any())
+        self._touching = any_stopped or _any(fast)
         return q, v
 
     def _joint_impulse(self, q: np.ndarray, v: np.ndarray, into: np.ndarray, fast: np.ndarray,
@@ -380,20 +416,19 @@ class MultiArmPlant:
         stop or another joint past its speed: it joins the set, which is solved again.
         Returns the new velocity and the joints held at their speed limit."""
         vmax = self.velocity_limit_rad_s
-        minv = pin.computeMinverse(self.model, self.data, q)
-        minv = np.triu(minv) + np.triu(minv, 1).T
+        minv = self._symmetric(pin.computeMinverse(self.model, self.data, q))
+        at_lower, at_upper = q <= self.position_lower_rad, q >= self.position_upper_rad
         v_new = v
         for _ in range(self.model.nv):
             active = into | fast
             target = np.where(fast, np.sign(v_new) * vmax, 0.0)
             idx = np.flatnonzero(active)
-            lam = np.linalg.solve(minv[np.ix_(idx, idx)], target[idx] - v[idx])
+            lam = np.linalg.solve(minv[idx][:, idx], target[idx] - v[idx])
             v_new = v + minv[:, idx] @ lam
             v_new[idx] = target[idx]
-            pushed = stopped & ~active & (((q <= self.position_lower_rad) & (v_new < 0.0))
-                                          | ((q >= self.position_upper_rad) & (v_new > 0.0)))
+            pushed = stopped & ~active & ((at_lower & (v_new < 0.0)) | (at_upper & (v_new > 0.0)))
             over = ~active & (np.abs(v_new) > vmax)
-            if not (pushed.any() or over.any()):
+            if not (_any(pushed) or _any(over)):
                 break
             into, fast = into | pushed, fast | over
         return v_new, fast
@@ -401,7 +436,7 @@ class MultiArmPlant:
     def _count(self, kind: str, now: np.ndarray) -> None:
         """A hit is a joint that reaches its limit (it was not at it the sub-step before)."""
         new = now & ~self._at_limit[kind]
-        if new.any():
+        if _any(new):
             self.limit_hits[kind] += new
             self.new_limit_hits += [(int(i), kind) for i in np.flatnonzero(new)]
         self._at_limit[kind] = now
@@ -424,7 +459,50 @@ class MultiArmPlant:
 
     def energy_j(self) -> float:
         """Kinetic plus potential energy (rotor inertia included in the kinetic part)."""
-        m = pin.crba(self.model, self.data, self.q_rad)
-        m = np.triu(m) + np.triu(m, 1).T
+        m = self._symmetric(pin.crba(self.model, self.data, self.q_rad))
         kinetic = 0.5 * self.dq_rad_s @ m @ self.dq_rad_s
         return float(kinetic + pin.computePotentialEnergy(self.model, self.data, self.q_rad))
+
+
+def _any(mask: np.ndarray) -> bool:
+    """mask.any() for a few booleans, at a seventh of its cost (no reduction machinery)."""
+    return True in mask.tolist()
+
+
+class _Rk4Work:
+    """The RK4 loop's preallocated arrays (MultiArmPlant._rk4_steps).
+
+    Stage i lives in one row (q_i, v_i, a_i): its state x_i = (q_i, v_i) is the row's
+    first two thirds and its derivative k_i = (v_i, a_i) the last two, so k_i needs no
+    copy of v_i. The step's coefficients are arrays, not floats: an array-array ufunc
+    call skips the scalar conversion, and the products are the same bits.
+    """
+
+    def __init__(self, nv: int) -> None:
+        self.nv = nv
+        self.stages = np.zeros((4, 3 * nv))
+        self.x = [row[:2 * nv] for row in self.stages]
+        self.slopes = [row[nv:] for row in self.stages]
+        self.q = [row[:nv] for row in self.stages]
+        self.v = [row[nv:2 * nv] for row in self.stages]
+        self.a = [row[2 * nv:] for row in self.stages]
+        self.tau_nm = np.zeros(nv)
+        self.coulomb_nm = np.zeros(nv)
+        self.total = np.zeros(2 * nv)
+        self.scaled = np.zeros(2 * nv)
+        self.gap = np.zeros(2 * nv)
+        self.outside = np.zeros(2 * nv, dtype=bool)
+        self.two = np.full(2 * nv, 2.0)
+        self.h = math.nan
+        self.stage_coefficients: tuple[np.ndarray, ...] = ()
+        self.sixth = self.two
+
+    def set_substep(self, h: float) -> None:
+        """The coefficients of a sub-step of h seconds: h/2, h/2, h for the stages, h/6."""
+        if h == self.h:
+            return
+        size = 2 * self.nv
+        half = np.full(size, 0.5 * h)
+        self.stage_coefficients = (half, half, np.full(size, h))
+        self.sixth = np.full(size, h / 6.0)
+        self.h = h

@@ -12,6 +12,7 @@ logged and used by the metrics; the law never sees it.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -127,11 +128,15 @@ def lost_reason(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray,
 
 def _lost(q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, max_err_rad: float,
           max_vel: float) -> str | None:
+    # The usual sample, in two reductions: a NaN or inf anywhere fails one of the
+    # comparisons, so a non-finite state (or reference) goes on to the full test below.
+    worst, speed = float(np.max(np.abs(q - q_d))), float(np.max(np.abs(dq)))
+    if worst <= max_err_rad and speed <= max_vel and worst + speed < math.inf:
+        return None
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
         return "non-finite joint state"
-    worst = float(np.max(np.abs(q - q_d)))
     if worst > max_err_rad:
         return f"tracking error {np.rad2deg(worst):.0f} deg exceeds the divergence limit"
-    if float(np.max(np.abs(dq))) > max_vel:
+    if speed > max_vel:
         return f"joint speed exceeds {max_vel:g} rad/s"
     return None
