@@ -190,7 +190,8 @@ class MultiArmPlant:
         """Sub-steps for a step of `duration_s`: of about `substep_s`, finer while a joint is
         fast (MAX_SUBSTEP_ROTATION_RAD)."""
         n = max(1, int(round(duration_s / self.substep_s)))
-        speed = float(np.abs(self.dq_rad_s).max()) if self.dq_rad_s.size else 0.0
+        # max of a list: a fifth of numpy's reduction on a few numbers, the same value
+        speed = max(map(abs, self.dq_rad_s.tolist()), default=0.0)
         turn = duration_s * speed
         if turn > n * MAX_SUBSTEP_ROTATION_RAD:
             n = min(MAX_SUBSTEPS_PER_STEP, max(n, math.ceil(turn / MAX_SUBSTEP_ROTATION_RAD)))

@@ -163,6 +163,12 @@ class SensorModel:
         self.measurement_delay = np.array([s.measurement_delay_periods for s in specs])
         self.actuation_delay = np.array([s.actuation_delay_periods for s in specs])
         self._joint = np.arange(self.nv)
+        #: The common delay of every joint, or None when they differ: one stored reading or
+        #: command is then the answer, without stacking the line (the same values).
+        self._common_measurement_delay = _common(self.measurement_delay)
+        self._common_actuation_delay = _common(self.actuation_delay)
+        self._all_quantised = bool(self.quantised.all())
+        self._all_difference = bool(self.difference.all())
         self.reset()
 
     def reset(self) -> None:
@@ -180,12 +186,14 @@ class SensorModel:
         noise_q = self.rng.standard_normal(self.nv) * self.position_noise_rad
         noise_dq = self.rng.standard_normal(self.nv) * self.velocity_noise_rad_s
         q = np.asarray(q_rad, dtype=float) + noise_q
-        q = np.where(self.quantised, np.round(q / self.resolution_rad) * self.resolution_rad, q)
+        counted = np.round(q / self.resolution_rad) * self.resolution_rad
+        q = counted if self._all_quantised else np.where(self.quantised, counted, q)
         previous = q if self._q_prev is None else self._q_prev
         self._q_prev = q
-        dq = np.where(self.difference, (q - previous) / self.period_s,
-                      np.asarray(dq_rad_s, dtype=float)) + noise_dq
-        return q, dq
+        differenced = (q - previous) / self.period_s
+        dq = (differenced if self._all_difference
+              else np.where(self.difference, differenced, np.asarray(dq_rad_s, dtype=float)))
+        return q, dq + noise_dq
 
     def measure(self, q_rad: np.ndarray, dq_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Take this period's reading; return the one `measurement_delay_periods` old.
@@ -194,6 +202,9 @@ class SensorModel:
         if not self._readings:
             self._readings.extend([reading] * self._readings.maxlen)
         self._readings.appendleft(reading)
+        if self._common_measurement_delay is not None:
+            q, dq = self._readings[self._common_measurement_delay]
+            return q.copy(), dq.copy()
         q = np.array([r[0] for r in self._readings])[self.measurement_delay, self._joint]
         dq = np.array([r[1] for r in self._readings])[self.measurement_delay, self._joint]
         return q, dq
@@ -203,8 +214,15 @@ class SensorModel:
         command `actuation_delay_periods` old (zeros before that many arrived). Call
         exactly once per control period."""
         self._commands.appendleft(np.array(command_nm, dtype=float))
+        if self._common_actuation_delay is not None:
+            return self._commands[self._common_actuation_delay].copy()
         stacked = np.array(self._commands)
         return stacked[self.actuation_delay, self._joint]
+
+
+def _common(delays: np.ndarray) -> int | None:
+    """The delay every joint shares, or None."""
+    return int(delays[0]) if delays.size and bool(np.all(delays == delays[0])) else None
 
 
 def make_sensor(config: SensorConfig | None, joint_names: list[str],

@@ -54,6 +54,10 @@ def run_study(
     arrays = {k: np.full((steps, nv), np.nan) for k in
               ("q", "dq", "qd", "tau", "pi", "dist")}
     internals = {k: np.full((steps, nv), np.nan) for k in law.internal_names}
+    q_log, dq_log, qd_log, tau_log, pi_log, dist_log = (
+        arrays[k] for k in ("q", "dq", "qd", "tau", "pi", "dist"))
+    internal_logs = [(name, internals[name]) for name in law.internal_names]
+    max_vel = limits.max_abs_velocity_rad_s
     t_log = np.array([ns_to_s(k * period_ns) for k in range(steps)])
 
     q_d, _, _ = timeline.reference.evaluate(0.0)
@@ -78,7 +82,7 @@ def run_study(
         if k > 0:  # the reading at k = 0 was taken for the law's reset
             q_m, dq_m = sensor.measure(q, dq)
         q_d, dq_d, ddq_d = timeline.reference.evaluate(t)
-        reason = _lost(q, dq, q_d, max_err, limits.max_abs_velocity_rad_s)
+        reason = _lost(q, dq, q_d, max_err, max_vel)
         if reason is None:
             tau = law.compute(q_m, dq_m, q_d, dq_d, ddq_d)
             reason = law.failure
@@ -86,15 +90,15 @@ def run_study(
             diverged_at, done = t, k
             break
         applied = sensor.actuate(tau)
-        drive = plant.drive_torque_nm(applied)
-        arrays["q"][k], arrays["dq"][k], arrays["qd"][k] = q, dq, q_d
-        arrays["tau"][k], arrays["pi"][k] = tau, plant.direction_gain
-        for name in law.internal_names:
-            internals[name][k] = law.internals[name]
-        nominal = law.internals.get("nominal_accel")
+        q_log[k], dq_log[k], qd_log[k] = q, dq, q_d
+        tau_log[k], pi_log[k] = tau, plant.direction_gain
+        values = law.internals
+        for name, log in internal_logs:
+            log[k] = values[name]
+        nominal = values.get("nominal_accel")
         if nominal is not None:
-            true_accel = plant.acceleration(q, dq, drive)
-            arrays["dist"][k] = true_accel - nominal
+            true_accel = plant.acceleration(q, dq, plant.drive_torque_nm(applied))
+            np.subtract(true_accel, nominal, out=dist_log[k])
         fault = plant.step(applied, dt)
         if fault is not None:
             fault_at, done = ns_to_s((k + 1) * period_ns), k + 1
