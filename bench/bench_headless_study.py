@@ -105,15 +105,21 @@ def export_tree(rev: str, folder: Path) -> Path:
     return folder
 
 
-def run_worker(tree: Path, law: str, scenario: str | None) -> dict:
-    """`measure` in a fresh process that imports the packages of `tree`."""
+def worker_env(tree: Path) -> dict[str, str]:
+    """The environment of a process that imports the packages of `tree` first."""
     env = dict(os.environ)
     paths = [str(tree / "ros2_ws" / "src" / p) for p in PACKAGES]
     env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
+    return env
+
+
+def run_worker(tree: Path, law: str, scenario: str | None) -> dict:
+    """`measure` in a fresh process that imports the packages of `tree`."""
     cmd = [sys.executable, __file__, "--worker", law]
     if scenario:
         cmd += ["--scenario", str(Path(scenario).resolve())]
-    out = subprocess.run(cmd, cwd=tree, env=env, check=True, capture_output=True, text=True)
+    out = subprocess.run(cmd, cwd=tree, env=worker_env(tree), check=True, capture_output=True,
+                         text=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     if not result["imported_from"].startswith(str(tree)):
         raise RuntimeError(f"worker imported {result['imported_from']}, not {tree}")

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import linalg
+
 DIRECTION_MODES = ("robust", "paper")
 
 
@@ -90,8 +92,9 @@ class SensorNoise:
         cfg = self.config
         #: The noise of the sample-to-sample change of the measured torque relative to
         #: `noise_nm`: the step test's thresholds, the slow tracking's noise and its
-        #: ridge scale by it.
+        #: ridge scale by it (`_scale_levels`).
         self.ratio = np.ones(self.nv)
+        self._scale_levels()
         #: Per joint (rows), the autocovariance at lags 0, 1, 2 of the measured torque's
         #: sensor noise (N*m^2); None: exact readings.
         self.torque_autocovariance_nm2: np.ndarray | None = None
@@ -114,12 +117,24 @@ class SensorNoise:
         self.torque_autocovariance_nm2 = acov
         change_var = 2.0 * (acov[:, 0] - acov[:, 1])
         self.ratio = np.sqrt(1.0 + change_var / cfg.noise_nm**2)
+        self._scale_levels()
         share = 1.0 - 1.0 / self.ratio**2  # the sensors' share of the variance
         self.flip_z = cfg.flip_z + (cfg.sensor_flip_z - cfg.flip_z) * share
         self.change_z = cfg.sensor_flip_z * share
         self.event_samples = np.round(
             self.fewest_event_samples
             + (self.most_event_samples - self.fewest_event_samples) * share).astype(int)
+
+    def _scale_levels(self) -> None:
+        """The levels that scale by `ratio`, per joint, set once when it changes (for
+        exact readings once for all) rather than at every use."""
+        cfg = self.config
+        #: A step of the unexplained torque (N*m): step_nm x ratio.
+        self.step_nm = cfg.step_nm * self.ratio
+        #: The slow tracking's noise variance (N*m^2): (noise_nm x ratio)^2.
+        self.tracking_var_nm2 = (cfg.noise_nm * self.ratio) ** 2
+        #: The slow tracking's ridge (N*m^2): ridge_nm2 x ratio^2.
+        self.ridge_nm2 = cfg.ridge_nm2 * self.ratio**2
 
     def event_covariance(self, joint: int, n: int) -> np.ndarray | None:
         """The sensors' covariance of an event's n samples on `joint` (None: exact)."""
@@ -243,28 +258,34 @@ def fit_event(command_nm: np.ndarray, excess_nm: np.ndarray, neighbours_nm: np.n
     cov = config.noise_nm**2 * np.eye(n) + config.coupling_gate**2 * (u @ u.T)
     if sensor_covariance is not None:
         cov = cov + sensor_covariance
-    weight = np.linalg.inv(cov)
+    weight = linalg.inv(cov)
     first = np.zeros(n)
     first[0] = 1.0
 
     def fit(columns: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        """(coefficients, weighted residual, normal matrix: its inverse is the
+        coefficients' covariance, taken only where a standard error is read)."""
         if free_first:
             columns = np.column_stack([columns, first])
-        normal = columns.T @ weight @ columns
-        coef = np.linalg.solve(normal, columns.T @ weight @ e)
+        weighted = columns.T @ weight
+        normal = weighted @ columns
+        coef = linalg.solve(normal, weighted @ e)
         res = e - columns @ coef
-        return coef, float(res @ weight @ res), np.linalg.inv(normal)
+        return coef, float(res @ weight @ res), normal
+
+    def standard_error(normal: np.ndarray) -> float:
+        return float(np.sqrt(linalg.inv(normal)[0, 0]))
 
     ones = np.ones(n)
     _, step_misfit, _ = fit(ones[:, None])
-    coef, misfit, coef_cov = fit(x[:, None])
-    beta, error = float(coef[0]), float(np.sqrt(coef_cov[0, 0]))
+    coef, misfit, normal = fit(x[:, None])
+    beta, error = float(coef[0]), standard_error(normal)
     skip = int(free_first)
     if n >= 3 + skip and float(np.ptp(x[skip:])) > 0.0:
-        coef, with_step, coef_cov = fit(np.column_stack([x, ones]))
+        coef, with_step, normal = fit(np.column_stack([x, ones]))
         # The free constant must explain more than the noise floor, too.
         if with_step * config.evidence_ratio + n < misfit:
-            beta, misfit, error = float(coef[0]), with_step, float(np.sqrt(coef_cov[0, 0]))
+            beta, misfit, error = float(coef[0]), with_step, standard_error(normal)
     return EventFit(beta, misfit, error, step_misfit)
 
 
@@ -305,6 +326,8 @@ class DirectionEstimate:
     reaching_rate_s: np.ndarray
     #: The ESO's x3 to use from now on (None when no x3 was handed in).
     disturbance: np.ndarray | None = None
+    #: Some joint has a reaching rate (else reaching_rate_s is all zero).
+    boosted: bool = False
 
 
 def applied_gain(drive_gain: np.ndarray, cautious: np.ndarray,
@@ -393,6 +416,9 @@ class DirectionEstimator:
         #: Joints looking reversed in an undecided event: their gain is held.
         self.cautious = np.zeros(nv, dtype=bool)
         self.probe = ProbeState.initial(nv)
+        #: The state `probe_nm` computed from `probe` for an s (its bytes): the next
+        #: update, handed that s, moves on to it instead of computing it again.
+        self._probe_next: tuple[ProbeState, bytes, ProbeState] | None = None
         # What this period changed, for the repair of the ESO's x3.
         self._opened_now = np.zeros(nv, dtype=bool)
         self._decided_now = np.zeros(nv, dtype=bool)
@@ -430,7 +456,7 @@ class DirectionEstimator:
         self._tool_force_nm = None
         self.periods_since_decision += 1
         if sent is not None and sent.s_rad_s is not None:
-            self.probe = self.probe.after(sent.s_rad_s, self.probe_hold)
+            self.probe = self._probe_after(sent.s_rad_s)
         last = self._last_reading
         if last is not None and sent is not None:
             command_nm = np.array(sent.command_nm, dtype=float)
@@ -453,19 +479,33 @@ class DirectionEstimator:
         At the Nyquist rate it moves the joint by ~probe_nm dt^2 / M_jj (0.02 deg). Each
         sign is held `probe_hold` periods (2 where velocity is differenced, whose change
         averages two commands and would cancel a Nyquist probe)."""
-        state = self.probe.after(s_rad_s, self.probe_hold)
+        state = self._probe_after(s_rad_s)
         return np.where(state.same_sign_periods >= self.config.probe_after,
                         state.probe_sign * self.config.probe_nm, 0.0)
 
+    def _probe_after(self, s_rad_s: np.ndarray) -> ProbeState:
+        """`probe` once s_rad_s is the latest s; computed once per period (the law asks
+        for the probe of its s, and the next update moves the state on with that s)."""
+        key = np.asarray(s_rad_s, dtype=float).tobytes()
+        cached = self._probe_next
+        if cached is not None and cached[0] is self.probe and cached[1] == key:
+            return cached[2]
+        state = self.probe.after(s_rad_s, self.probe_hold)
+        self._probe_next = (self.probe, key, state)
+        return state
+
     def _estimate(self, disturbance: np.ndarray | None) -> DirectionEstimate:
+        rate = self._reaching_rate()
         return DirectionEstimate(self.drive_gain.copy(),
                                  applied_gain(self.drive_gain, self.cautious, self.config),
-                                 self._reaching_rate(), disturbance)
+                                 self._no_rate.copy() if rate is None else rate, disturbance,
+                                 boosted=rate is not None)
 
-    def _reaching_rate(self) -> np.ndarray:
+    def _reaching_rate(self) -> np.ndarray | None:
+        """Per joint, reaching_rate_s on an arm shortly after a decision; None: none."""
         recent = self.periods_since_decision < self.boost_periods
         if not np.count_nonzero(recent):
-            return self._no_rate.copy()
+            return None
         arm_recent = np.logical_or.reduce(recent.reshape(self.n_arms, self.n), axis=1)
         return np.where(arm_recent[self._arm_of], self.config.reaching_rate_s, 0.0)
 
@@ -473,27 +513,27 @@ class DirectionEstimator:
                      reach: Callable[[], np.ndarray] | None) -> None:
         """One measured torque, against the command it answers: the steps of the
         estimate in their order (each may use what the ones before it decided)."""
-        cfg = self.config
-        step_nm = cfg.step_nm * self.noise.ratio
+        step_nm = self.noise.step_nm
         unexplained_nm = torque_nm - self.drive_gain * command_nm
         if self._last_sample is not None:
             last_torque, last_command, last_unexplained = self._last_sample
             change_nm = unexplained_nm - last_unexplained
             command_change_nm = command_nm - last_command
+            command_jump_nm = np.abs(command_change_nm)
             idle = self.events.samples == 0
-            step = self._steps(idle, change_nm, command_change_nm, step_nm)
-            if np.count_nonzero(step):
+            step = self._steps(idle, change_nm, command_jump_nm, step_nm)
+            stepped = np.count_nonzero(step) > 0
+            if stepped:
                 self.events.open(step, last_unexplained, last_torque)
             self._opened_now = step
-            self._track_magnitude(np.where(step, 0.0, change_nm),
-                                  np.where(step, 0.0, command_change_nm),
-                                  self._tracking_weight(np.abs(command_change_nm)))
-            active = ~idle | step
-            if np.count_nonzero(active):
+            tracked = ((np.where(step, 0.0, change_nm), np.where(step, 0.0, command_change_nm))
+                       if stepped else (change_nm, command_change_nm))
+            self._track_magnitude(*tracked, self._tracking_weight(command_jump_nm), idle)
+            if stepped or np.count_nonzero(idle) < self.nv:
                 force_bound = (self._step_force_bound(change_nm, command_change_nm, step_nm,
                                                       reach)
-                               if np.count_nonzero(step) else None)
-                self._extend_events(np.flatnonzero(active), command_nm, unexplained_nm,
+                               if stepped else None)
+                self._extend_events(np.flatnonzero(~idle | step), command_nm, unexplained_nm,
                                     torque_nm, force_bound)
             self._update_caution(step_nm)
             self._decide_by_level(unexplained_nm, command_nm, step_nm, reach)
@@ -501,7 +541,7 @@ class DirectionEstimator:
         self._last_sample = (torque_nm.copy(), command_nm,
                              torque_nm - self.drive_gain * command_nm)
 
-    def _steps(self, idle: np.ndarray, change_nm: np.ndarray, command_change_nm: np.ndarray,
+    def _steps(self, idle: np.ndarray, change_nm: np.ndarray, command_jump_nm: np.ndarray,
                step_nm: np.ndarray) -> np.ndarray:
         """Joints without an open event whose unexplained torque jumped (beyond the noise
         and what the command's own change explains through a mass error), or that run
@@ -509,7 +549,7 @@ class DirectionEstimator:
         step above the noise)."""
         cfg = self.config
         jump = np.abs(change_nm)
-        step = idle & (jump > step_nm) & (jump > cfg.step_gate * np.abs(command_change_nm))
+        step = idle & (jump > step_nm) & (jump > cfg.step_gate * command_jump_nm)
         runaway = self.probe.growing & (self.probe.magnitude_rad_s > cfg.runaway_s_rad_s)
         return step | (idle & runaway)
 
@@ -518,19 +558,19 @@ class DirectionEstimator:
         M_nom M_true^-1 is not diagonal, so the other joints' torque changes leak into
         r_j; samples where they moved much count less (the event test models the leak
         itself, see `fit_event`)."""
-        noise_nm = self.config.noise_nm * self.noise.ratio
+        noise_var_nm2 = self.noise.tracking_var_nm2
         leak = (self._arm_sum(command_change_nm) - command_change_nm) * self.config.coupling_gate
-        return noise_nm**2 / (noise_nm**2 + leak**2)
+        return noise_var_nm2 / (noise_var_nm2 + leak**2)
 
     def _track_magnitude(self, change_nm: np.ndarray, command_change_nm: np.ndarray,
-                         weight: np.ndarray) -> None:
+                         weight: np.ndarray, idle: np.ndarray) -> None:
         """Slow magnitude tracking, sign kept (steps are left out): b moves on joints
-        without an open event when the fitted change exceeds update_threshold |b|."""
+        without an open event (`idle`) when the fitted change exceeds update_threshold |b|."""
         cfg = self.config
         self.tracker.add(change_nm, command_change_nm, weight)
-        beta = self.tracker.slope(cfg.ridge_nm2 * self.noise.ratio**2)
+        beta = self.tracker.slope(self.noise.ridge_nm2)
         b = self.drive_gain
-        act = (np.abs(beta) > cfg.update_threshold * np.abs(b)) & (self.events.samples == 0)
+        act = (np.abs(beta) > cfg.update_threshold * np.abs(b)) & idle
         if not np.count_nonzero(act):  # the usual period: nothing to change
             return
         # The fit says the sign changed (no event saw it, e.g. a joint with small
@@ -598,6 +638,8 @@ class DirectionEstimator:
         the wrong way. A healthy joint is not made to coast: at a force step (the
         paper's p3 removal) the lost compensation costs more than a reversal's sample."""
         self.cautious[:] = False
+        if not np.count_nonzero(self.events.samples):  # the usual period: no open event
+            return
         for j in np.flatnonzero(self.events.samples > 0):
             x, e = self.events.latest(j)
             if abs(e) > step_nm[j] and x != 0.0:

@@ -32,6 +32,8 @@ import numpy as np
 from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.sensors import SensorConfig
 
+from . import linalg
+
 
 @dataclass(frozen=True)
 class DriveSpec:
@@ -179,7 +181,7 @@ class StatePredictor:
         dt = self.dt_s
         flight = history.in_flight()
         torques = np.vstack([history.before_flight(), flight]) * drive_gain
-        accel = np.linalg.solve(m, (torques - unexplained_nm).T).T
+        accel = linalg.solve(m, (torques - unexplained_nm).T).T
         q = np.array(q_rad, dtype=float)
         dq = np.where(self._half, dq_rad_s + 0.5 * dt * accel[0], dq_rad_s)
         for a in accel[1:]:

@@ -24,6 +24,7 @@ import pinocchio as pin
 
 from dualarm_sim.model import MultiArmModel
 
+from . import linalg
 from .direction import DirectionEstimator, Reading, SentCommand
 from .drives import CommandHistory, StatePredictor, drive_spec
 from .eso import ExtendedStateObserver
@@ -162,8 +163,8 @@ class SlidingModeLaw(ControlLaw):
     def reaching_gain(self, m: np.ndarray) -> np.ndarray:
         """K; for a short while after a direction change at least M_jj times the
         estimator's reaching rate, so that s decays in ~1/rate instead of ~M_jj/K_j."""
-        if self.direction is None:
-            return self.gains.k
+        if self.direction is None or not self.direction.estimate.boosted:
+            return self.gains.k  # K > 0 is the maximum with a zero rate, to the bit
         return np.maximum(self.gains.k, self.direction.estimate.reaching_rate_s * m.diagonal())
 
     def direction_gain(self) -> np.ndarray:
@@ -225,9 +226,9 @@ class SlidingModeLaw(ControlLaw):
         # The ESO is fed the torque the drive was commanded after saturation (paper.md),
         # times the estimated direction in `robust` mode: the command that moves the
         # plant from this measurement to the next (this one, for undelayed drives).
-        nominal_accel = np.linalg.solve(m, self.modelled_drive(self.history.acting_now()) - nle)
+        nominal_accel = linalg.solve(m, self.modelled_drive(self.history.acting_now()) - nle)
         eso_input = (nominal_accel if self.drives.lag_periods == self.drives.actuation_delay_periods
-                     else np.linalg.solve(
+                     else linalg.solve(
                          m, self.modelled_drive(self.history.moving_measurement()) - nle))
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
@@ -311,7 +312,7 @@ class SsmcTdeLaw(SlidingModeLaw):
         q_c, dq_c, m_c, _, (q_d, dq_d, ddq_d) = self.landing_state(
             q, dq, m, nle, self.h_hat, self.drive_gain(), (q_d, dq_d, ddq_d))
         sv = self.surface.evaluate(q_c, dq_c, q_d, dq_d)
-        k = (t.k_s if self.direction is None
+        k = (t.k_s if self.direction is None or not self.direction.estimate.boosted
              else np.maximum(t.k_s, self.direction.estimate.reaching_rate_s))
         tau0 = (m_c @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
                 - t.eta_nm * np.clip(sv.s / t.phi_rad_s, -1.0, 1.0))
@@ -324,8 +325,8 @@ class SsmcTdeLaw(SlidingModeLaw):
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
             "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,
-            "eso_disturbance": np.linalg.solve(m, nle - self.h_hat),
-            "nominal_accel": np.linalg.solve(
+            "eso_disturbance": linalg.solve(m, nle - self.h_hat),
+            "nominal_accel": linalg.solve(
                 m, self.modelled_drive(self.history.acting_now()) - nle),
         }
         self.adapt(sv.s, tau0)
@@ -349,7 +350,7 @@ class ComputedTorqueLaw(ControlLaw):
         tau = self.saturate(m_c @ (ddq_d - g.ctc_kd * sv.de - g.ctc_kp * sv.e) + nle_c)
         self.history.push(tau)
         self.internals = {"e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s,
-                          "nominal_accel": np.linalg.solve(m, self.history.acting_now() - nle)}
+                          "nominal_accel": linalg.solve(m, self.history.acting_now() - nle)}
         return tau
 
 
