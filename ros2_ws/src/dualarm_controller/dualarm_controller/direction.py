@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -289,8 +290,7 @@ def fit_event(command_nm: np.ndarray, excess_nm: np.ndarray, neighbours_nm: np.n
     return EventFit(beta, misfit, error, step_misfit)
 
 
-@dataclass(frozen=True)
-class Reading:
+class Reading(NamedTuple):
     """One period's measurement, with the nominal model evaluated at it."""
 
     dq_rad_s: np.ndarray
@@ -302,8 +302,7 @@ class Reading:
     force_reach_m: Callable[[], np.ndarray] | None = None
 
 
-@dataclass(frozen=True)
-class SentCommand:
+class SentCommand(NamedTuple):
     """What the law sent in the period before a reading."""
 
     #: The saturated command the change of the measured velocity since answers.
@@ -313,8 +312,7 @@ class SentCommand:
     s_rad_s: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
-class DirectionEstimate:
+class DirectionEstimate(NamedTuple):
     """What one period's update gives the law to apply in that period."""
 
     #: b: the estimated drive torque per N*m commanded (sign and efficiency).
@@ -342,8 +340,7 @@ def applied_gain(drive_gain: np.ndarray, cautious: np.ndarray,
     return np.where(cautious, held, g)
 
 
-@dataclass(frozen=True)
-class ProbeState:
+class ProbeState(NamedTuple):
     """What the excitation probe and the runaway test remember of s, per joint, and the
     probe's phase."""
 

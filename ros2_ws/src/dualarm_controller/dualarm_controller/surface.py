@@ -10,7 +10,7 @@ For two arms L = [[1, -1], [-1, 1]], so e1s = e1 - e2 and e2s = e2 - e1 (paper e
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,8 +33,7 @@ def coupling_laplacian(n_arms: int, graph: str = "complete") -> np.ndarray:
     return np.diag(adj.sum(axis=1)) - adj
 
 
-@dataclass(frozen=True)
-class SurfaceValues:
+class SurfaceValues(NamedTuple):
     e: np.ndarray
     de: np.ndarray
     e_s: np.ndarray
