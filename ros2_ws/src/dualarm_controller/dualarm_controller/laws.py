@@ -114,6 +114,15 @@ class ControlLaw(ABC):
         """tau clipped to the effort limits (np.clip's values, at a third of its cost)."""
         return np.minimum(np.maximum(tau, self._effort_floor_nm), self.effort_limit_nm)
 
+    @staticmethod
+    def finite(tau: np.ndarray) -> np.ndarray:
+        """A saturated tau with its non-finite entries zeroed; checked with one dot
+        product, since |tau| <= the effort limits makes tau @ tau finite iff every
+        entry is."""
+        if math.isfinite(float(tau @ tau)):
+            return tau
+        return np.where(np.isfinite(tau), tau, 0.0)
+
 
 class SlidingModeLaw(ControlLaw):
     """Shared machinery of `proposed` and `ssmc`; `use_eso` tells them apart."""
@@ -219,9 +228,7 @@ class SlidingModeLaw(ControlLaw):
         gain = self.direction_gain()
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
-        # |tau| <= the effort limits, so tau @ tau is finite iff every entry is.
-        if not math.isfinite(float(tau @ tau)):
-            tau = np.where(np.isfinite(tau), tau, 0.0)
+        tau = self.finite(tau)
         self.history.push(tau)
         # The ESO is fed the torque the drive was commanded after saturation (paper.md),
         # times the estimated direction in `robust` mode: the command that moves the
@@ -315,12 +322,12 @@ class SsmcTdeLaw(SlidingModeLaw):
         k = (t.k_s if self.direction is None or not self.direction.estimate.boosted
              else np.maximum(t.k_s, self.direction.estimate.reaching_rate_s))
         tau0 = (m_c @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
-                - t.eta_nm * np.clip(sv.s / t.phi_rad_s, -1.0, 1.0))
+                - t.eta_nm * np.minimum(np.maximum(sv.s / t.phi_rad_s, -1.0), 1.0))
         tau0 = tau0 + self.excitation(sv.s)
         gain = self.direction_gain()
         with np.errstate(over="ignore", invalid="ignore"):
             tau = self.saturate(gain * tau0)
-        tau = np.where(np.isfinite(tau), tau, 0.0)
+        tau = self.finite(tau)
         self.history.push(tau)
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
