@@ -18,7 +18,9 @@ from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arr
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError
 from dualarm_sim.faults import encode
+from dualarm_study.graph_study import params_file_args
 
+from ..conftest import STUDY_FILES
 from .conftest import cdr, clock, joint_state
 
 JOINTS = ["j1", "j2", "j3"]
@@ -115,7 +117,8 @@ def test_lockstep_without_an_answer_times_out_clearly(executor: Executor,
 def _replay_into_fresh_controller(executor: Executor, source: Path, out: Path,
                                   law: str) -> dict[str, list[tuple[int, bytes]]]:
     """Lockstep /joint_states into a new controller node; record what it answers."""
-    controller = ControllerNode(parameter_overrides=[Parameter("law", value=law)])
+    controller = ControllerNode(cli_args=params_file_args(*STUDY_FILES),
+                                parameter_overrides=[Parameter("law", value=law)])
     rec_node, rep_node = Node("recorder"), Node("replayer")
     answers = [tp.EFFORT_COMMANDS, tp.CONTROLLER_INTERNALS]
     recorder = Recorder(rec_node, out, answers)

@@ -22,8 +22,9 @@ from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import period_ns_of
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import params_file_args
 
-from ..conftest import CONFIG
+from ..conftest import CONFIG, ROBOT_FILES, STUDY_FILES
 
 CONTROLLER_RATE_HZ = 100.0
 #: A simulator at half the controller's rate: its states come two periods apart.
@@ -70,10 +71,10 @@ class RosoutProbe(Node):
 def test_the_controller_warns_when_the_simulator_runs_at_another_rate(executor):
     """Each node told its own rate (as `dualarm up` did before rate_hz was passed down to
     both): the controller answers, and says the states are two of its periods apart."""
-    simulator = SimulatorNode(parameter_overrides=[
+    simulator = SimulatorNode(cli_args=params_file_args(*ROBOT_FILES), parameter_overrides=[
         Parameter("mode", value="lockstep"), Parameter("rate_hz", value=SIMULATOR_RATE_HZ),
         Parameter("graph_check_s", value=0.0)])
-    controller = ControllerNode(parameter_overrides=[
+    controller = ControllerNode(cli_args=params_file_args(*STUDY_FILES), parameter_overrides=[
         Parameter("rate_hz", value=CONTROLLER_RATE_HZ),
         Parameter("publish_ros2_control", value=False)])
     probe = RosoutProbe()
@@ -94,10 +95,12 @@ def test_the_controller_warns_when_the_simulator_runs_at_another_rate(executor):
 
 
 def _started_line(module: str, params_file, env: dict, needle: str) -> str:
-    """Start a node process with `--params-file params_file`; its start-up line holding
-    `needle` (the node is stopped once it is seen, or when it never comes)."""
-    proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", "--params-file",
-                             str(params_file)], env=env, stderr=subprocess.PIPE, text=True)
+    """Start a node process with the shipped description and scenario and the controller
+    file `params_file` as parameter files; its start-up line holding `needle` (the node
+    is stopped once it is seen, or when it never comes)."""
+    files = params_file_args(CONFIG / "dualarm.yaml", params_file, CONFIG / "study_paper.yaml")
+    proc = subprocess.Popen([sys.executable, "-m", module, *files], env=env,
+                            stderr=subprocess.PIPE, text=True)
     try:
         for line in proc.stderr:
             if needle in line:
@@ -114,7 +117,7 @@ def _started_line(module: str, params_file, env: dict, needle: str) -> str:
 
 def test_nodes_given_the_controller_file_take_its_one_rate(tmp_path, domain_id):
     """What the launch file does: ROS loads the controller file's `/**` rate_hz into the
-    simulator and the controller (the simulator has no controller_file of its own)."""
+    simulator and the controller (neither opens a file)."""
     text = (CONFIG / "controller.yaml").read_text()
     assert text.count("    rate_hz: 100.0\n") == 1
     params_file = tmp_path / "controller.yaml"

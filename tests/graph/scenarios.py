@@ -8,32 +8,33 @@ from ..conftest import CONFIG
 
 #: The shipped study's reference and friction; each scenario below adds its phases.
 HEAD = """
-scenario:
+/**:
   ros__parameters:
-    duration_s: {duration}
-    reference:
-      offset_deg: [90.0, 0.0, 0.0]
-      amplitude_deg: [30.0, 30.0, 30.0]
-      frequency_hz: [0.1, 0.1, 0.1]
-    defaults:
-      friction:
-        default: {{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}}
-    phases:
+    scenario:
+      duration_s: {duration}
+      reference:
+        offset_deg: [90.0, 0.0, 0.0]
+        amplitude_deg: [30.0, 30.0, 30.0]
+        frequency_hz: [0.1, 0.1, 0.1]
+      defaults:
+        friction:
+          default: {{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}}
+      phases:
 """
 
-SHORT = HEAD + """      nominal:
-        t_start_s: 0.0
-        t_end_s: {t1}
-      external_force:
-        t_start_s: {t1}
-        t_end_s: {t2}
-        wrench:
-          arm2: {{force_n: [0.0, 0.0, 10.0]}}
-      arm1_joint1_reversed:
-        t_start_s: {t2}
-        t_end_s: {duration}
-        direction:
-          arm1_joint1: -1.0
+SHORT = HEAD + """        nominal:
+          t_start_s: 0.0
+          t_end_s: {t1}
+        external_force:
+          t_start_s: {t1}
+          t_end_s: {t2}
+          wrench:
+            arm2: {{force_n: [0.0, 0.0, 10.0]}}
+        arm1_joint1_reversed:
+          t_start_s: {t2}
+          t_end_s: {duration}
+          direction:
+            arm1_joint1: -1.0
 """
 
 
@@ -45,12 +46,12 @@ def short_scenario(folder: Path, duration_s: float = 6.0) -> Path:
     return path
 
 
-NO_REVERSAL = HEAD + """      nominal: {{t_start_s: 0.0, t_end_s: {t1}}}
-      external_force:
-        t_start_s: {t1}
-        t_end_s: {duration}
-        wrench:
-          arm2: {{force_n: [0.0, 0.0, 10.0]}}
+NO_REVERSAL = HEAD + """        nominal: {{t_start_s: 0.0, t_end_s: {t1}}}
+        external_force:
+          t_start_s: {t1}
+          t_end_s: {duration}
+          wrench:
+            arm2: {{force_n: [0.0, 0.0, 10.0]}}
 """
 
 
@@ -66,7 +67,7 @@ def paper_first_phase(folder: Path, duration_s: float = 0.5, friction: str | Non
     """The shipped study cut to its nominal phase, ``duration_s`` long; ``friction``
     (a YAML mapping) replaces its default friction."""
     text = (CONFIG / "study_paper.yaml").read_text()
-    text = text[: text.index("      p2_external_force:")]
+    text = text[: text.index("        p2_external_force:")]
     text = text.replace("duration_s: 40.0", f"duration_s: {duration_s}").replace(
         "t_end_s: 10.0", f"t_end_s: {duration_s}")
     if friction is not None:

@@ -18,7 +18,9 @@ from dualarm_msgs_util import graph_guard, topics
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim import simulator_node
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides
+from dualarm_study.graph_study import overrides, params_file_args
+
+from ..conftest import ROBOT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
@@ -75,7 +77,7 @@ def test_a_second_simulator_refuses_to_start_and_names_the_other(tmp_path, execu
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_LOG_DIR": str(tmp_path)}
     try:
         done = subprocess.run([sys.executable, "-m", "dualarm_sim.simulator_node",
-                               "--ros-args", "-p", "mode:=realtime"],
+                               *params_file_args(*ROBOT_FILES), "-p", "mode:=realtime"],
                               cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     finally:
         executor.remove_node(other)
@@ -91,8 +93,8 @@ def test_a_running_simulator_ignores_commands_while_another_graph_writes(
     """Mid-run (past the refusal window) the simulator keeps serving but applies the safe
     action; it takes commands again once the other writer has gone."""
     monkeypatch.setattr(simulator_node, "GRAPH_REFUSAL_WINDOW_S", 0.0)
-    sim = SimulatorNode(parameter_overrides=overrides({"mode": "lockstep",
-                                                       "graph_check_s": 0.0}))
+    sim = SimulatorNode(cli_args=params_file_args(*ROBOT_FILES),
+                        parameter_overrides=overrides({"mode": "lockstep", "graph_check_s": 0.0}))
     events: list[dict] = []
     listener = Node("listener")
     listener.create_subscription(String, topics.STUDY_EVENTS.name,

@@ -11,15 +11,17 @@ from rclpy.parameter import Parameter
 
 from dualarm_msgs_util.node_main import NodeConfigError
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides
+from dualarm_study.graph_study import overrides, params_file_args
+
+from ..conftest import ROBOT_FILES
 
 
 @pytest.mark.parametrize("extra", [["-p", "mode:=realtime"], []], ids=["realtime", "lockstep"])
 def test_a_rate_too_low_for_the_hold_stops_the_node_with_one_line(tmp_path, domain_id, extra):
     env = {"ROS_DOMAIN_ID": str(domain_id), "PATH": "/usr/bin:/bin",
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(tmp_path)}
-    result = subprocess.run([sys.executable, "-m", "dualarm_sim.simulator_node", "--ros-args",
-                             "-p", "rate_hz:=10.0", *extra],
+    result = subprocess.run([sys.executable, "-m", "dualarm_sim.simulator_node",
+                             *params_file_args(*ROBOT_FILES), "-p", "rate_hz:=10.0", *extra],
                             capture_output=True, text=True, timeout=120, env=env)
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
@@ -31,18 +33,19 @@ def test_a_rate_too_low_for_the_hold_stops_the_node_with_one_line(tmp_path, doma
 
 def test_a_stable_hold_or_another_policy_starts_at_a_low_rate(ros_domain):
     # 10 Hz with gains scaled for it (Kp T = 0.4 < 2 Kd = 2, Kd T = 0.1 < 2 m = 0.22) ...
-    node = SimulatorNode(parameter_overrides=overrides(
+    files = params_file_args(*ROBOT_FILES)
+    node = SimulatorNode(cli_args=files, parameter_overrides=overrides(
         {"rate_hz": 10.0, "hold_kp_nm_rad": 4.0, "hold_kd_nm_s_rad": 1.0}))
     node.destroy_node()
     # ... and brake ignores the hold gains.
-    SimulatorNode(parameter_overrides=overrides({"rate_hz": 10.0,
-                                                 "safe_action": "brake"})).destroy_node()
+    SimulatorNode(cli_args=files, parameter_overrides=overrides(
+        {"rate_hz": 10.0, "safe_action": "brake"})).destroy_node()
     with pytest.raises(NodeConfigError, match="rate_hz = 10"):
-        SimulatorNode(parameter_overrides=overrides({"rate_hz": 10.0}))
+        SimulatorNode(cli_args=files, parameter_overrides=overrides({"rate_hz": 10.0}))
 
 
 def test_a_change_that_would_make_the_hold_unstable_is_refused(ros_domain):
-    sim = SimulatorNode()  # 100 Hz, defaults: stable
+    sim = SimulatorNode(cli_args=params_file_args(*ROBOT_FILES))  # 100 Hz, defaults: stable
     try:
         def refused(*params: Parameter) -> str:
             result = sim.set_parameters_atomically(list(params))

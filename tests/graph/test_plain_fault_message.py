@@ -12,7 +12,9 @@ from sensor_msgs.msg import JointState
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.simulator_node import SimulatorNode
+from dualarm_study.graph_study import params_file_args
 
+from ..conftest import ROBOT_FILES
 from .plain_fault_publisher import PlainFaultPublisher
 from .probe import Probe
 
@@ -21,7 +23,8 @@ WAIT_S = 20.0
 
 def test_a_plain_rclpy_fault_message_reaches_the_plant_and_a_bad_one_is_refused(
         executor, spin_nodes):
-    sim = SimulatorNode(parameter_overrides=[Parameter("mode", value="realtime")])
+    sim = SimulatorNode(cli_args=params_file_args(*ROBOT_FILES),
+                        parameter_overrides=[Parameter("mode", value="realtime")])
     probe, plain = Probe(), PlainFaultPublisher()
     gains: list[float] = []
 

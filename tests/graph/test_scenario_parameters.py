@@ -10,10 +10,11 @@ import pytest
 from rclpy.parameter import Parameter
 
 from dualarm_controller.controller_node import ControllerNode
+from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import lockstep_parameters, overrides
+from dualarm_study.graph_study import lockstep_parameters, params_file_args
 from dualarm_study.spec import load_spec
 
 from .scenarios import short_scenario
@@ -23,9 +24,10 @@ from .scenarios import short_scenario
 def graph(tmp_path, executor):
     """scenario, controller and simulator on one executor, lockstep over a 6 s scenario."""
     params = lockstep_parameters(load_spec(short_scenario(tmp_path)), "proposed", readers=1)
-    scenario = ScenarioNode(parameter_overrides=overrides(params["scenario"]))
-    controller = ControllerNode(parameter_overrides=overrides(params["controller"]))
-    simulator = SimulatorNode(parameter_overrides=overrides(params["simulator"]))
+    args = params_file_args(write_parameter_file(params, tmp_path / "parameters.yaml"))
+    scenario = ScenarioNode(cli_args=args)
+    controller = ControllerNode(cli_args=args)
+    simulator = SimulatorNode(cli_args=args)
     for node in (scenario, controller, simulator):
         executor.add_node(node)
     yield scenario, simulator

@@ -23,9 +23,9 @@ from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import NodeConfigError, spin_until
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides
+from dualarm_study.graph_study import overrides, params_file_args
 
-from ..conftest import REPO
+from ..conftest import REPO, ROBOT_FILES, STUDY_FILES
 from .probe import JOINTS, Probe
 
 HOLD_TOLERANCE_RAD = np.deg2rad(2.0)
@@ -85,8 +85,8 @@ def gate(spin_nodes) -> Callable[..., tuple[SimulatorNode, GateProbe]]:
     """Start a realtime simulator at the study's start pose and a GateProbe."""
 
     def start(**params) -> tuple[SimulatorNode, GateProbe]:
-        sim = SimulatorNode(parameter_overrides=overrides({
-            "mode": "realtime", "scenario_file": "config/study_paper.yaml", **params}))
+        sim = SimulatorNode(cli_args=params_file_args(*STUDY_FILES),
+                            parameter_overrides=overrides({"mode": "realtime", **params}))
         probe = GateProbe()
         spin_nodes(sim, probe)
         return sim, probe
@@ -225,4 +225,5 @@ def test_gate_parameters_are_tunable_checked_and_match_config(executor, gate):
 
 def test_an_unknown_safe_action_stops_the_node_at_start(ros_domain):
     with pytest.raises(NodeConfigError, match="safe_action must be one of hold, brake, zero"):
-        SimulatorNode(parameter_overrides=overrides({"safe_action": "float"}))
+        SimulatorNode(cli_args=params_file_args(*ROBOT_FILES),
+                      parameter_overrides=overrides({"safe_action": "float"}))

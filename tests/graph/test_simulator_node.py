@@ -25,9 +25,9 @@ from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.graph_cli import SimulatorStopWatch
-from dualarm_study.graph_study import overrides
+from dualarm_study.graph_study import overrides, params_file_args
 
-from ..conftest import REPO
+from ..conftest import REPO, ROBOT_FILES, STUDY_FILES
 from .probe import JOINTS, Probe
 
 
@@ -35,8 +35,9 @@ from .probe import JOINTS, Probe
 def graph(spin_nodes) -> Callable[..., tuple[SimulatorNode, Probe]]:
     """Start a simulator (with the given parameters) and a probe on the executor."""
 
-    def start(params: dict, *extra: Node) -> tuple[SimulatorNode, Probe]:
-        sim = SimulatorNode(parameter_overrides=overrides(params))
+    def start(params: dict, *extra: Node, files=STUDY_FILES) -> tuple[SimulatorNode, Probe]:
+        sim = SimulatorNode(cli_args=params_file_args(*files),
+                            parameter_overrides=overrides(params))
         probe = Probe()
         spin_nodes(sim, probe, *extra)
         return sim, probe
@@ -45,7 +46,7 @@ def graph(spin_nodes) -> Callable[..., tuple[SimulatorNode, Probe]]:
 
 
 def test_bad_commands_are_rejected_counted_and_do_not_advance_lockstep(executor, graph):
-    sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml"})
+    sim, probe = graph({"mode": "lockstep"})
     assert spin_until(executor, lambda: probe.states, 10.0)
     stamp = probe.states[0][0]
     probe.send(JOINTS[:5] + ["arm3_joint1"], [0.0] * 6, stamp)      # unknown joint
@@ -63,7 +64,7 @@ def test_bad_commands_are_rejected_counted_and_do_not_advance_lockstep(executor,
 def test_a_tool_joining_after_the_run_ended_learns_that_it_stopped(executor, graph):
     """`dualarm up --duration` hung when a lockstep run ended before its watch was
     discovered (CI, 1.5 s in 0.2 s of wall time): the end is a latched event."""
-    sim, probe = graph({"mode": "lockstep", "stop_after_s": 0.05})
+    sim, probe = graph({"mode": "lockstep", "stop_after_s": 0.05}, files=ROBOT_FILES)
     answered: set[int] = set()
 
     def answer() -> bool:
@@ -89,8 +90,7 @@ def test_a_silent_controller_gets_the_safe_torque_in_realtime(executor, graph):
     # A probe on a busy machine answers late: the stamp gate is not what is tested here.
     sim, probe = graph({"mode": "realtime", "command_timeout_s": 0.1,
                         "safe_action": "brake", "safe_damping_nm_s_rad": 5.0,
-                        "max_command_age_s": 2.0,
-                        "scenario_file": "config/study_paper.yaml"})
+                        "max_command_age_s": 2.0})
     assert spin_until(executor, lambda: probe.states, 10.0)
     deadline = time.monotonic() + 0.5
     while time.monotonic() < deadline:  # a controller that answers for a while...
@@ -111,7 +111,7 @@ def test_commands_coming_back_after_the_safe_action_do_not_crash_the_node(execut
     changed between calls"): the warning on entering the safe action and the info on
     leaving it came from one line, and the simulator died when commands came back."""
     sim, probe = graph({"mode": "realtime", "command_timeout_s": 0.1,
-                        "max_command_age_s": 2.0})
+                        "max_command_age_s": 2.0}, files=ROBOT_FILES)
     assert spin_until(executor, lambda: probe.states, 10.0)
 
     def answer_for(seconds: float) -> None:
@@ -130,9 +130,9 @@ def test_hand_set_faults_of_one_request_all_reach_the_plant(executor, graph):
     """A SetParameters request sets its values one by one, so the scenario node forwards
     one partial fault message per value; arriving within one period, each must build on
     the one before (none may undo another)."""
-    scenario = ScenarioNode(parameter_overrides=overrides({
-        "scenario_file": "config/study_paper.yaml", "use_sim_time": True}))
-    sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml",
+    scenario = ScenarioNode(cli_args=params_file_args(*STUDY_FILES),
+                            parameter_overrides=overrides({"use_sim_time": True}))
+    sim, probe = graph({"mode": "lockstep",
                         "wait_for_scenario": True}, scenario)
     assert spin_until(executor, lambda: probe.states, 10.0)
     client = AsyncParameterClient(probe, "/scenario")
@@ -161,11 +161,12 @@ def test_the_controller_answers_once_every_command_reader_is_matched(executor, g
     """A reader of /effort_commands matched late (another process, discovered late) would
     miss the first commands for good: the controller holds its answers until it has
     ``min_command_subscribers`` readers, and the simulator re-sends the unanswered state."""
-    controller = ControllerNode(parameter_overrides=overrides({
-        "scenario_file": "config/study_paper.yaml", "publish_ros2_control": False,
-        "min_command_subscribers": 2}))
+    controller = ControllerNode(cli_args=params_file_args(*STUDY_FILES),
+                                parameter_overrides=overrides({
+                                    "publish_ros2_control": False,
+                                    "min_command_subscribers": 2}))
     # The probe is a second writer of commands (it never sends here): expected.
-    sim, probe = graph({"mode": "lockstep", "scenario_file": "config/study_paper.yaml",
+    sim, probe = graph({"mode": "lockstep",
                         "min_state_subscribers": 2, "republish_period_s": 0.05,
                         "max_command_writers": 2}, controller)
     assert spin_until(executor, lambda: len(probe.states) >= 3, 10.0)  # re-sent, unanswered
@@ -184,15 +185,18 @@ def test_the_controller_answers_once_every_command_reader_is_matched(executor, g
 @pytest.mark.parametrize("module, override, needle", [
     ("dualarm_sim.simulator_node", "mode:=fast", "'mode'"),
     ("dualarm_sim.simulator_node", "rate_hz:=-5.0", "rate_hz out of range"),
-    ("dualarm_controller.controller_node", "law:=pid", "'law'"),
-    ("dualarm_sim.scenario_node", "scenario_file:=/nonexistent.yaml", "/nonexistent.yaml"),
+    # A rule for the controller alone: the controller file's `controller:` law outranks
+    # a plain `-p law:=...` (a `/**` rule, for every node).
+    ("dualarm_controller.controller_node", "controller:law:=pid", "'law'"),
+    ("dualarm_sim.scenario_node", "scenario.duration_s:=-1.0", "scenario"),
 ])
 def test_invalid_parameters_stop_the_node_with_a_named_error(tmp_path, domain_id, module,
                                                              override, needle):
     # A bare environment; rcl's logging needs a directory (else HOME, which is unset here).
     env = {"ROS_DOMAIN_ID": str(domain_id), "PATH": "/usr/bin:/bin",
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(tmp_path)}
-    result = subprocess.run([sys.executable, "-m", module, "--ros-args", "-p", override],
+    result = subprocess.run([sys.executable, "-m", module, *params_file_args(*STUDY_FILES),
+                             "-p", override],
                             capture_output=True, text=True, timeout=120, env=env)
     assert result.returncode == 2, result.stderr
     assert needle in result.stderr
@@ -205,8 +209,9 @@ def test_a_node_stops_cleanly_on_a_signal(tmp_path, domain_id, script, sig) -> N
     """Ctrl-C and SIGTERM shut the context down: the node exits 0, no traceback."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_LOG_DIR": str(tmp_path)}
     exe = Path(sys.executable).with_name(script)
-    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "mode:=realtime"]
-                            if script == "simulator" else [str(exe)], cwd=REPO, env=env,
+    args = params_file_args(*STUDY_FILES) + (["-p", "mode:=realtime"]
+                                             if script == "simulator" else [])
+    proc = subprocess.Popen([str(exe), *args], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 30
     out = ""

@@ -22,7 +22,9 @@ from dualarm_sim.faults import encode
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides
+from dualarm_study.graph_study import overrides, params_file_args
+
+from ..conftest import STUDY_FILES
 
 JOINTS = [f"arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
 #: The RRR URDF's limits (urdf/rrr_arm.urdf).
@@ -105,8 +107,8 @@ def lockstep(spin_nodes) -> Callable[[np.ndarray], tuple[SimulatorNode, Probe]]:
     """Start a lockstep simulator and a probe answering each state with ``command_nm``."""
 
     def start(command_nm: np.ndarray) -> tuple[SimulatorNode, Probe]:
-        sim = SimulatorNode(parameter_overrides=overrides({
-            "mode": "lockstep", "scenario_file": "config/study_paper.yaml"}))
+        sim = SimulatorNode(cli_args=params_file_args(*STUDY_FILES),
+                            parameter_overrides=overrides({"mode": "lockstep"}))
         probe = Probe(command_nm)
         spin_nodes(sim, probe)
         return sim, probe

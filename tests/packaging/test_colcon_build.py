@@ -147,6 +147,7 @@ def test_ros2_run_simulator_publishes_joint_states(colcon_install, domain_id, ex
     install, env = colcon_install
     monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
     exe = Path(get_package_prefix("dualarm_sim")) / "lib" / "dualarm_sim" / "simulator"
+    share = Path(get_package_share_directory("dualarm_sim")) / "config"
     env = {k: v for k, v in env.items() if k != "DUALARM_SHARE"}
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.pop("ROS_STATIC_PEERS", None)
@@ -160,9 +161,12 @@ def test_ros2_run_simulator_publishes_joint_states(colcon_install, domain_id, ex
 
     out, err = tmp_path / "simulator.out", tmp_path / "simulator.err"
     with out.open("w") as fout, err.open("w") as ferr:
-        # cwd outside the checkout: config/dualarm.yaml must come from the install's share.
+        # cwd outside the checkout: the parameter files and the URDFs they name must come
+        # from the install's share.
         proc = subprocess.Popen(
-            [str(exe), "--ros-args", "-p", "mode:=realtime", "-p", "min_state_subscribers:=0"],
+            [str(exe), "--ros-args", "--params-file", str(share / "dualarm.yaml"),
+             "--params-file", str(share / "controller.yaml"), "-p", "mode:=realtime",
+             "-p", "min_state_subscribers:=0"],
             cwd=tmp_path, env=env, stdout=fout, stderr=ferr)
 
     def logs() -> str:

@@ -56,11 +56,12 @@ DATA_REQUIRES = {"dualarm_sim": {"example-robot-data"}}  # the UR5 URDFs, via im
 DYNAMIC_MSG_IMPORTS = {"dualarm_msgs_util": ["dualarm_msgs_util/topics.py"]}
 MSG_TYPE = re.compile(r"^([a-z][a-z0-9_]*)/msg/[A-Z][A-Za-z0-9]*$")
 PIP_ONLY = {"pin", "example-robot-data", "rosbags", "distributed"}
-#: Parameters each node takes from a launch file (the node modules declare them).
+#: Parameters each node takes one by one from a launch file (the node modules declare
+#: them); their trees and rate_hz come in parameter files.
 NODE_PARAMS = {
-    "simulator": {"description_file", "scenario_file", "mode", "rate_hz", "substep_s"},
-    "controller": {"law", "description_file", "controller_file", "scenario_file", "use_sim_time"},
-    "scenario": {"scenario_file", "description_file", "use_sim_time"},
+    "simulator": {"mode", "substep_s"},
+    "controller": {"law", "use_sim_time"},
+    "scenario": {"use_sim_time"},
     "recorder": set(),  # takes options (--out, --storage, ...), checked against argparse
 }
 

@@ -21,7 +21,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
-from dualarm_study.graph_study import overrides
+from dualarm_study.graph_study import overrides, params_file_args
 
 from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm
 
@@ -110,9 +110,9 @@ class FaultGraph:
 
     def __init__(self, executor, domain_id: int) -> None:
         self.executor, self.domain_id = executor, domain_id
-        self.scenario = ScenarioNode(parameter_overrides=overrides({
-            "scenario_file": str(CONFIG / "study_paper.yaml"),
-            "description_file": str(CONFIG / "dualarm.yaml"), "use_sim_time": True}))
+        self.scenario = ScenarioNode(
+            cli_args=params_file_args(CONFIG / "dualarm.yaml", CONFIG / "study_paper.yaml"),
+            parameter_overrides=overrides({"use_sim_time": True}))
         self.probe = Node("fault_probe")
         self.messages: list[ParameterEvent] = []
         self.probe.create_subscription(ParameterEvent, topics.FAULTS.name, self.messages.append,

@@ -8,8 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from dualarm_msgs_util.config import node_parameters
-from dualarm_sim.scenario import timeline_from_parameters
+from dualarm_sim.scenario import scenario_tree, timeline_from_parameters
 from dualarm_study.analysis.metrics import worst
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.runner import law_metrics, run_laws
@@ -24,13 +23,13 @@ PHASE_FIELDS = {"name", "t_start", "t_end", "rms_error_deg", "max_abs_error_deg"
 
 def _setup_until(t_end_s: float, scenario: str = "study_paper.yaml"):
     """The shipped scenario cut to its phases that start before t_end_s."""
-    params = node_parameters(CONFIG / scenario, "scenario")
+    params = scenario_tree(CONFIG / scenario)
     params["duration_s"] = t_end_s
     params["phases"] = {k: v for k, v in params["phases"].items() if v["t_start_s"] < t_end_s}
     spec = load_spec(CONFIG / scenario, controller=CONFIG / "controller.yaml")
     timeline = timeline_from_parameters(params, str(CONFIG / scenario), spec.model.joint_names,
                                         spec.description.arm_names)
-    return spec.with_timeline(timeline)
+    return spec.with_timeline(timeline, params)
 
 
 def _metrics(law: str, spec: StudySpec) -> dict:

@@ -14,6 +14,7 @@
   <exec_depend>dualarm_msgs_util</exec_depend>
   <exec_depend>dualarm_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

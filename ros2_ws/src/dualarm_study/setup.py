@@ -16,7 +16,7 @@ setup(
     # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
     install_requires=[
         "dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "rclpy", "sensor_msgs",
-        "std_msgs", "numpy", "pin", "PyYAML", "matplotlib",
+        "std_msgs", "numpy", "pin", "matplotlib",
         # `dualarm sweep --cluster` only (imported there): Dask's scheduler client.
         "distributed",
     ],

@@ -8,6 +8,11 @@ controller has: measured q and dq, its own commands and the nominal model.
 
 Its rate is `rate_hz` (the `/**` key of the controller file, passed down to every node);
 states whose stamps are not one period apart are answered, with a throttled warning.
+The description, the reference and the gains come from ROS as parameter trees
+(`description.*`, `scenario.*`, `gains.*`, `direction.*`), loaded by rcl from
+parameter files (``--ros-args --params-file config/dualarm.yaml --params-file
+config/controller.yaml --params-file config/study_paper.yaml``) and read once at
+start-up; a later change of one is refused.
 """
 
 from __future__ import annotations
@@ -16,9 +21,11 @@ import dataclasses
 import json
 from collections.abc import Sequence
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RosClock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
@@ -29,7 +36,8 @@ from dualarm_msgs_util.config import (
     DEFAULT_SCENARIO_FILE,
     MAX_RATE_HZ,
     MIN_RATE_HZ,
-    control_rate_hz,
+    RATE_PARAMETER,
+    given_by,
 )
 from dualarm_msgs_util.joint_io import (
     JointNameError,
@@ -38,41 +46,44 @@ from dualarm_msgs_util.joint_io import (
 )
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
 from dualarm_msgs_util.node_main import NodeConfigError, run_node
-from dualarm_msgs_util.parameters import declare
+from dualarm_msgs_util.parameters import (
+    NODE_OPTIONS,
+    config_source,
+    declare,
+    declare_given,
+    read_tree,
+    refuse_tree_changes,
+)
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
-from dualarm_sim.model import build_model, load_description
-from dualarm_sim.scenario import load_timeline
+from dualarm_sim.model import DESCRIPTION_TREE, build_model, description_from_parameters
+from dualarm_sim.scenario import SCENARIO_TREE, timeline_from_parameters
 
 from .controller import ControllerCore
-from .gains import load_controller_config
+from .gains import CONFIG_TREES, GAINS_TREE, controller_config_from_parameters
 from .laws import LAWS, make_law
 
 #: How often held-back counts of throttled warnings are looked at (wall s).
 LOG_FLUSH_PERIOD_S = 0.25
 #: The reason key of the off-period warning (one line per second at most).
 OFF_PERIOD = "off-period states"
+#: The parameter trees read once at start-up.
+_TREES = (DESCRIPTION_TREE, SCENARIO_TREE, *CONFIG_TREES)
+#: The flat choices of the controller configuration ('' : its default).
+_CHOICES = ("law", "gain_set", "direction_mode")
 
 
 class ControllerNode(Node):
     """Parameters -> law and ControllerCore; one command per joint state."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("controller", **kwargs)
+        super().__init__("controller", **NODE_OPTIONS, **kwargs)
         p = {
             "law": declare(self, "law", "", f"control law ({', '.join(LAWS)}; '' : the "
-                           "controller file's)", read_only=True),
-            "gain_set": declare(self, "gain_set", "", "gain set of the controller file "
-                                "('' : its default)", read_only=True),
-            "direction_mode": declare(self, "direction_mode", "", "robust | paper "
-                                      "('' : the controller file's)", read_only=True),
-            "controller_file": declare(self, "controller_file", DEFAULT_CONTROLLER_FILE,
-                                       "controller parameters: law, gain sets, the /** rate_hz",
-                                       read_only=True),
-            "description_file": declare(self, "description_file", DEFAULT_DESCRIPTION_FILE,
-                                        "dual-arm description (the nominal model)",
-                                        read_only=True),
-            "scenario_file": declare(self, "scenario_file", DEFAULT_SCENARIO_FILE,
-                                     "scenario file: the reference trajectory", read_only=True),
+                           "configuration's default)", read_only=True),
+            "gain_set": declare(self, "gain_set", "", "gain set, one of gains.<set> ('' : "
+                                "the configuration's default)", read_only=True),
+            "direction_mode": declare(self, "direction_mode", "", "robust | paper ('' : the "
+                                      "configuration's default)", read_only=True),
             "publish_ros2_control": declare(self, "publish_ros2_control", True,
                                             "also publish /<arm>_effort_controller/commands",
                                             read_only=True),
@@ -82,24 +93,28 @@ class ControllerNode(Node):
                                                "simulator re-sends a state nobody answered)",
                                                read_only=True, low=0),
         }
-        p["rate_hz"] = declare(self, "rate_hz", control_rate_hz(p["controller_file"]),
-                               "control rate (Hz): the law's period, and the spacing the "
-                               "stamps of the joint states should have (default: the "
-                               "controller file's /** rate_hz)", read_only=True,
-                               low=MIN_RATE_HZ, high=MAX_RATE_HZ)
+        p["rate_hz"] = declare_given(self, RATE_PARAMETER, float,
+                                     "control rate (Hz): the law's period, and the spacing "
+                                     "the stamps of the joint states should have (the "
+                                     "controller file's /** rate_hz)",
+                                     missing=given_by(DEFAULT_CONTROLLER_FILE),
+                                     read_only=True, low=MIN_RATE_HZ, high=MAX_RATE_HZ)
         if p["law"] and p["law"] not in LAWS:
             raise NodeConfigError(f"controller: parameter 'law' must be one of "
                                   f"{', '.join(LAWS)}, got {p['law']!r}")
-        description = load_description(p["description_file"])
+        source = config_source(self)
+        description = description_from_parameters(
+            read_tree(self, DESCRIPTION_TREE, given_by(DEFAULT_DESCRIPTION_FILE)), source)
         arms = build_model(description)
-        config = load_controller_config(p["controller_file"], arms.n_arms, arms.n_joints,
-                                        gain_set=p["gain_set"] or None, law=p["law"] or None,
-                                        direction_mode=p["direction_mode"] or None)
+        required = {GAINS_TREE: given_by(DEFAULT_CONTROLLER_FILE)}  # the rest has defaults
+        given = {root: read_tree(self, root, required.get(root)) for root in CONFIG_TREES}
+        chosen = {k: v for k, v in given.items() if v is not None}
+        chosen.update((k, p[k]) for k in _CHOICES if p[k])
+        config = controller_config_from_parameters(chosen, source, arms.n_arms, arms.n_joints)
         config = dataclasses.replace(config, rate_hz=p["rate_hz"])
-        if config.law not in LAWS:
-            raise NodeConfigError(f"controller: law {config.law!r} from "
-                                  f"{config.source} is not one of {', '.join(LAWS)}")
-        timeline = load_timeline(p["scenario_file"], arms.joint_names, description.arm_names)
+        timeline = timeline_from_parameters(
+            read_tree(self, SCENARIO_TREE, given_by(DEFAULT_SCENARIO_FILE)), source,
+            arms.joint_names, description.arm_names)
         self.law = make_law(config.law, arms, config.gains, config.dt_s)
         self.core = ControllerCore(self.law, timeline.reference, period_ns_of(config.rate_hz))
         self.reasons = ThrottledReasons()
@@ -110,6 +125,7 @@ class ControllerNode(Node):
             arm: list(declare(self, f"joints.{arm}", names,
                               f"ros2_control joint order of {arm}'s commands", read_only=True))
             for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.rejected = 0
         self.min_command_subscribers = p["min_command_subscribers"]
         self._readers_ready = self.min_command_subscribers == 0
@@ -138,6 +154,10 @@ class ControllerNode(Node):
                                  topics.JOINT_STATES.qos)
         self.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "
                                f"{len(self.joint_names)} joints at {config.rate_hz:g} Hz")
+
+    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a change of a tree read at start-up (the rest are read-only anyway)."""
+        return refuse_tree_changes(params, _TREES) or SetParametersResult(successful=True)
 
     def _on_state(self, msg: JointState) -> None:
         if not self._readers_ready and not self._readers_matched():

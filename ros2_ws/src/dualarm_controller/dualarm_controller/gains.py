@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -24,6 +25,13 @@ DEFAULT_TDE_K_S = 10.0
 DEFAULT_TDE_ETA_NM = 0.5
 DEFAULT_TDE_PHI_RAD_S = 0.05
 TDE_FIELDS = ("k", "eta", "phi")
+#: The node whose parameters a controller file holds.
+CONTROLLER_NODE = "controller"
+#: The controller configuration besides its flat law, gain_set and direction_mode: the
+#: gain sets (`gains.<set>.*`, required), the direction estimator's settings and the
+#: Nussbaum limit, which the controller node reads once at start-up.
+GAINS_TREE = "gains"
+CONFIG_TREES = (GAINS_TREE, "direction", "nussbaum_zeta_limit")
 
 
 @dataclass(frozen=True)
@@ -84,10 +92,15 @@ def load_controller_config(
 ) -> ControllerConfig:
     """Read the `controller` node's parameters; the keyword arguments override the file."""
     path = resolve_path(path or DEFAULT_CONTROLLER_FILE)
-    params = node_parameters(path, "controller")
+    params = controller_tree(path)
     if direction_mode:
         params["direction_mode"] = direction_mode
     return controller_config_from_parameters(params, str(path), n_arms, n_joints, gain_set, law)
+
+
+def controller_tree(path: Path) -> dict:
+    """The `controller` node's parameters in a controller file (its `/**` merged in)."""
+    return node_parameters(path, CONTROLLER_NODE)
 
 
 def controller_config_from_parameters(

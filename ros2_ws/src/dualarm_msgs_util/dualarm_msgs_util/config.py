@@ -77,6 +77,11 @@ DEFAULT_SCENARIO_FILE = "config/study_paper.yaml"
 DEFAULT_CONTROLLER_FILE = "config/controller.yaml"
 
 
+def given_by(path: str | os.PathLike[str]) -> str:
+    """How a node is given the parameters of a file: the end of a 'missing' error."""
+    return f"start with --ros-args --params-file {path}"
+
+
 def resolve_path(path: str | os.PathLike[str], base: Path | None = None) -> Path:
     """An absolute path as given; a relative one against `base`, else the working
     directory when it exists there, else the share root."""
@@ -191,6 +196,50 @@ def control_rate_hz(path: str | os.PathLike[str] | None = None) -> float:
                           "missing: the graph's control rate (Hz), for every node")
     return Fields(shared, resolved, WILDCARD_NODE).number(RATE_PARAMETER, low=MIN_RATE_HZ,
                                                           high=MAX_RATE_HZ)
+
+
+def parameter_file_text(nodes: Mapping[str, Mapping[str, Any]],
+                        source: str | os.PathLike[str] = "parameters") -> str:
+    """``nodes`` (node name or `/**` -> its parameters, nested) as the text of a ROS 2
+    parameter file that rcl loads (`--ros-args --params-file`).
+
+    rcl's parser takes no empty mapping, no empty list and no list that mixes integers and
+    doubles: an empty mapping names no parameter and is left out, a mixed list becomes
+    doubles (the validators read both as numbers), an empty list is refused.
+
+    Raises:
+        ConfigError: a value rcl cannot take (an empty list), naming ``source`` and field.
+    """
+    body = {node: {"ros__parameters": _rcl_values(params, source, node)}
+            for node, params in nodes.items()}
+    return yaml.safe_dump(body, sort_keys=False, default_flow_style=None)
+
+
+def write_parameter_file(nodes: Mapping[str, Mapping[str, Any]],
+                         path: str | os.PathLike[str]) -> Path:
+    """Write ``nodes`` to ``path`` as a ROS 2 parameter file (parameter_file_text)."""
+    out = Path(path)
+    out.write_text(parameter_file_text(nodes, out))
+    return out
+
+
+def _rcl_values(data: Mapping[str, Any], source: str | os.PathLike[str],
+                field: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        where = f"{field}.{key}"
+        if isinstance(value, Mapping):
+            if value:
+                out[str(key)] = _rcl_values(value, source, where)
+        elif isinstance(value, list | tuple):
+            if not value:
+                raise ConfigError(source, where, "an empty list cannot be a ROS parameter")
+            numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            mixed = numbers and any(isinstance(v, float) for v in value)
+            out[str(key)] = [float(v) for v in value] if mixed else list(value)
+        else:
+            out[str(key)] = value
+    return out
 
 
 def _deep_update(dst: dict[str, Any], src: Mapping[str, Any]) -> None:

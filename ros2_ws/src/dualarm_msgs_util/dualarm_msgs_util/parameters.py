@@ -1,14 +1,21 @@
-"""Declaring node parameters with full descriptors, the way rclpy documents them.
+"""Declaring node parameters with full descriptors, and reading parameter trees.
 
-Every parameter a dualarm node has carries a type, a description, a range where one
-makes sense and ``read_only`` where a change after start-up could not take effect
-(a file the node has already loaded, the control rate). rclpy then refuses an
-out-of-range or read-only change through ``ros2 param set`` itself, with a reason.
+Every flat parameter a dualarm node has carries a type, a description, a range where
+one makes sense and ``read_only`` where a change after start-up could not take effect
+(the control rate, the mode). rclpy then refuses an out-of-range or read-only change
+through ``ros2 param set`` itself, with a reason.
+
+The description, the scenario and the controller's gains come as parameter trees
+(``description.arm1.urdf``, ...) that rcl loads from parameter files, as ros2_control
+nodes take theirs: the node declares them from its overrides, reads each tree once at
+start-up into a nested dict for the validator of its package, and refuses a later
+change of one of them (READ_AT_START).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -16,8 +23,19 @@ from rcl_interfaces.msg import (
     IntegerRange,
     ParameterDescriptor,
     ParameterType,
+    SetParametersResult,
 )
 from rclpy.node import Node
+from rclpy.parameter import PARAMETER_SEPARATOR_STRING, Parameter
+
+from .config import unflatten
+from .node_main import NodeConfigError
+
+#: Why a change of a parameter tree at run time is refused.
+READ_AT_START = "read at start-up; restart the node"
+#: What every dualarm node passes to rclpy's Node: its overrides are declared as they
+#: come, so that trees of names it cannot know in advance (the arms, the phases) arrive.
+NODE_OPTIONS = {"automatically_declare_parameters_from_overrides": True}
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
@@ -57,10 +75,70 @@ def declare(node: Node, name: str, default: Any, description: str, *,
             high: float | None = None) -> Any:
     """Declare one parameter with its descriptor and return its (possibly overridden) value.
 
+    A node built with ``automatically_declare_parameters_from_overrides`` (so that it can
+    read parameter trees of names it does not know in advance) already holds every
+    override, declared without a descriptor: that declaration is replaced by this one,
+    and rclpy gives the new one the override's value, checked against the descriptor.
+
     Raises rclpy's InvalidParameterValueException / InvalidParameterTypeException when
     an override from the command line or a parameter file breaks the descriptor.
     """
     value = default if not isinstance(default, tuple) else list(default)
+    if node.has_parameter(name):
+        node.undeclare_parameter(name)
     param = node.declare_parameter(
         name, value, descriptor(default, description, read_only=read_only, low=low, high=high))
     return param.value
+
+
+def declare_given(node: Node, name: str, kind: type, description: str, *, missing: str,
+                  read_only: bool = False, low: float | None = None,
+                  high: float | None = None) -> Any:
+    """Declare a parameter that has no default: it must come from the node's overrides
+    (a parameter file). Its descriptor takes the type ``kind``; rclpy checks the value
+    given against it.
+
+    Raises:
+        NodeConfigError: it was not given; the message says so, then ``missing`` (how to).
+    """
+    if not node.has_parameter(name):
+        raise NodeConfigError(f"{node.get_name()}: no {name} parameter: {missing}")
+    return declare(node, name, kind(), description, read_only=read_only, low=low, high=high)
+
+
+def _in_tree(name: str, root: str) -> bool:
+    return name == root or name.startswith(root + PARAMETER_SEPARATOR_STRING)
+
+
+def read_tree(node: Node, root: str, missing: str | None = None) -> Any:
+    """What the node was given under ``root``: the parameter of that name, else every
+    ``root.*`` parameter as a nested dict.
+
+    Raises:
+        NodeConfigError: none was given and ``missing`` (how to give them) is set;
+            without ``missing`` the tree is optional and None is returned.
+    """
+    if node.has_parameter(root):
+        return node.get_parameter(root).value
+    flat = {name: param.value for name, param in node.get_parameters_by_prefix(root).items()}
+    if not flat:
+        if missing is None:
+            return None
+        raise NodeConfigError(f"{node.get_name()}: no {root}.* parameters: {missing}")
+    return unflatten(flat)
+
+
+def refuse_tree_changes(params: Sequence[Parameter], roots: Sequence[str]
+                        ) -> SetParametersResult | None:
+    """An on-set-parameters verdict: a change under any of ``roots`` is refused (the node
+    built itself from those trees at start-up); None when no such name is in ``params``."""
+    for param in params:
+        if any(_in_tree(param.name, root) for root in roots):
+            return SetParametersResult(successful=False,
+                                       reason=f"{param.name}: {READ_AT_START}")
+    return None
+
+
+def config_source(node: Node) -> str:
+    """What errors about a node's parameter trees name as their source."""
+    return f"{node.get_fully_qualified_name()} parameters"

@@ -26,6 +26,8 @@ from dualarm_msgs_util.config import (
 
 from .sensors import SensorConfig, sensors_from_fields
 
+#: The parameter tree every node reads the description from (`description.*`).
+DESCRIPTION_TREE = "description"
 COUPLINGS = ("complete", "chain", "ring")
 EXAMPLE_ROBOT_DATA = "example-robot-data:"
 #: description.joint_limits policies: URDF position limits act as inelastic stops, or not;
@@ -95,12 +97,16 @@ class Description:
 def load_description(path: str | os.PathLike[str] | None = None) -> Description:
     """Read the `description` parameters of a ROS 2 parameter file (default config/dualarm.yaml)."""
     path = resolve_path(path or DEFAULT_DESCRIPTION_FILE)
-    params = node_parameters(path, "simulator")
-    return description_from_parameters(params.get("description"), str(path))
+    return description_from_parameters(description_tree(path), str(path))
+
+
+def description_tree(path: Path) -> object:
+    """The `description.*` tree of a parameter file (under `/**`: every node reads it)."""
+    return node_parameters(path, "simulator").get(DESCRIPTION_TREE)
 
 
 def description_from_parameters(data: object, source: str) -> Description:
-    f = Fields(data, source, "description")
+    f = Fields(data, source, DESCRIPTION_TREE)
     names = f.strings("arm_names")
     if len(set(names)) != len(names):
         raise f.error("arm_names", "arm names must be unique")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,10 @@ from dualarm_msgs_util.config import (
     resolve_path,
 )
 
+#: The parameter tree of the timeline (`scenario.*`, under `/**` of a scenario file).
+SCENARIO_TREE = "scenario"
+#: The node whose own parameters older scenario files hold the timeline in.
+SCENARIO_NODE = "scenario"
 FRICTION_DEFAULT_KEY = "default"
 #: A tool force beyond this (N) is no disturbance a 100 N*m arm could meet: refused.
 MAX_TOOL_FORCE_N = 1000.0
@@ -104,10 +109,17 @@ class Timeline:
 def load_timeline(
     path: str | os.PathLike[str], joint_names: list[str], arm_names: list[str]
 ) -> Timeline:
-    """Read the `scenario` node's parameters from a ROS 2 parameter file."""
+    """Read the `scenario.*` tree of a ROS 2 parameter file."""
     path = resolve_path(path)
-    return timeline_from_parameters(node_parameters(path, "scenario"), str(path),
-                                    joint_names, arm_names)
+    return timeline_from_parameters(scenario_tree(path), str(path), joint_names, arm_names)
+
+
+def scenario_tree(path: Path) -> dict[str, Any]:
+    """The `scenario.*` tree of a parameter file: under `/**` (every node that needs the
+    timeline gets it from ROS), or, in older files, the `scenario` node's parameters."""
+    params = node_parameters(path, SCENARIO_NODE)
+    tree = params.get(SCENARIO_TREE)
+    return tree if isinstance(tree, dict) else params
 
 
 def timeline_from_parameters(

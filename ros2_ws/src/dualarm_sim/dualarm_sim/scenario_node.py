@@ -14,6 +14,10 @@ begins (so ``ros2 param get /scenario direction.arm1_joint1`` shows the fault in
     wrench.<arm>.torque_nm                 [tx, ty, tz] (N*m)
     mass_scale.<arm>                       plant mass/inertia factor
 
+The timeline and the description come from ROS as parameter trees (`scenario.*`,
+`description.*`: ``--ros-args --params-file config/dualarm.yaml --params-file
+config/study_paper.yaml``), read once at start-up; a later change of one is refused.
+
 A value set by hand (``ros2 param set``, any SetParameters client, `dualarm
 fault`) is validated with the scenario file's own rules, refused with a reason if
 bad, and otherwise sent to the simulator as a partial fault message stamped with the
@@ -35,20 +39,29 @@ from dualarm_msgs_util.config import (
     DEFAULT_DESCRIPTION_FILE,
     DEFAULT_SCENARIO_FILE,
     ConfigError,
+    given_by,
 )
 from dualarm_msgs_util.node_main import run_node
-from dualarm_msgs_util.parameters import declare
+from dualarm_msgs_util.parameters import (
+    NODE_OPTIONS,
+    config_source,
+    declare,
+    read_tree,
+    refuse_tree_changes,
+)
 from dualarm_msgs_util.stamps import NS_PER_S
 
 from .faults import apply_parameters, encode, schedule_events, schedule_messages, state_parameters
-from .model import build_model, load_description
-from .scenario import FaultState, load_timeline
+from .model import DESCRIPTION_TREE, build_model, description_from_parameters
+from .scenario import SCENARIO_TREE, FaultState, timeline_from_parameters
 
 #: How often (sim s) the node checks whether a scheduled phase has begun.
 ANNOUNCE_PERIOD_S = 0.01
 #: Where a refused parameter value is said to come from.
 PARAMETER_SOURCE = "/scenario parameters"
 _WRENCH_FIELDS = ("force_n", "torque_nm")
+#: The parameter trees read once at start-up.
+_TREES = (DESCRIPTION_TREE, SCENARIO_TREE)
 
 
 def fault_parameters(state: FaultState, joints: Sequence[str], arms: Sequence[str],
@@ -99,15 +112,14 @@ class ScenarioNode(Node):
     """Publishes the schedule, keeps the fault parameters, forwards hand-set faults."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("scenario", **kwargs)
-        scenario_file = declare(self, "scenario_file", DEFAULT_SCENARIO_FILE,
-                                "scenario file: reference and fault phases", read_only=True)
-        description_file = declare(self, "description_file", DEFAULT_DESCRIPTION_FILE,
-                                   "dual-arm description (joint and arm names)",
-                                   read_only=True)
-        description = load_description(description_file)
+        super().__init__("scenario", **NODE_OPTIONS, **kwargs)
+        source = config_source(self)
+        description = description_from_parameters(
+            read_tree(self, DESCRIPTION_TREE, given_by(DEFAULT_DESCRIPTION_FILE)), source)
         arms = build_model(description)
-        self.timeline = load_timeline(scenario_file, arms.joint_names, description.arm_names)
+        self.timeline = timeline_from_parameters(
+            read_tree(self, SCENARIO_TREE, given_by(DEFAULT_SCENARIO_FILE)), source,
+            arms.joint_names, description.arm_names)
         self.joints = list(arms.joint_names)
         self.arms = list(description.arm_names)
         self._default_mass_scale = [a.plant_mass_scale for a in description.arms]
@@ -153,7 +165,11 @@ class ScenarioNode(Node):
             self.get_logger().info(f"{what} from t = {onset:g} s")
 
     def _check_faults(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate fault parameters with the scenario file's rules; refuse with a reason."""
+        """Refuse a change of a tree read at start-up; validate fault parameters with the
+        scenario file's rules, refusing a bad one with a reason."""
+        refused = refuse_tree_changes(params, _TREES)
+        if refused is not None:
+            return refused
         changed = [p for p in params if p.name in self._fault_values]
         if not changed:
             return SetParametersResult(successful=True)

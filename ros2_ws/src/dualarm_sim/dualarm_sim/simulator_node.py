@@ -16,6 +16,12 @@ by default, see dualarm_sim.safe_action) when no valid command came for
 state: a stamp older than `max_command_age_s` or after the current sim time is
 refused (stamp 0 is the state at t = 0; the ros2_control commands carry no stamp).
 
+Its configuration comes from ROS as parameter trees (`description.*`, and
+`scenario.*` for the start pose q_d(0); zeros without it) and `rate_hz`, loaded by rcl
+from parameter files (`--ros-args --params-file config/dualarm.yaml --params-file
+config/controller.yaml [--params-file config/study_paper.yaml]`); the trees are read
+once at start-up and a later change of one is refused.
+
 Every repeated warning (rejected commands by reason, bad fault messages, realtime
 overruns, entering and leaving the safe action) goes through ThrottledReasons: at
 most one line per reason per second, each with its counts.
@@ -40,21 +46,30 @@ from std_msgs.msg import Float64MultiArray, String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import (
+    DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
     MAX_RATE_HZ,
     MIN_RATE_HZ,
+    RATE_PARAMETER,
     ConfigError,
-    control_rate_hz,
+    given_by,
 )
 from dualarm_msgs_util.graph_guard import NameWait, conflicts
 from dualarm_msgs_util.joint_io import arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
 from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
-from dualarm_msgs_util.parameters import declare
+from dualarm_msgs_util.parameters import (
+    NODE_OPTIONS,
+    config_source,
+    declare,
+    declare_given,
+    read_tree,
+    refuse_tree_changes,
+)
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
 from .faults import decode as decode_fault
-from .model import build_model, load_description
+from .model import DESCRIPTION_TREE, build_model, description_from_parameters
 from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from .safe_action import (
     BRAKE_DAMPING_NM_S_RAD,
@@ -67,7 +82,7 @@ from .safe_action import (
     check_hold_stability,
     smallest_joint_inertia_kgm2,
 )
-from .scenario import load_timeline
+from .scenario import SCENARIO_TREE, timeline_from_parameters
 from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, FaultRejected, SimulatorCore
 
 MODES = ("lockstep", "realtime")
@@ -86,6 +101,8 @@ LIMIT_EVENT_PERIOD_S = 1.0
 _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
             "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
             "hold_decel_rad_s2")
+#: The parameter trees read once at start-up (the scenario's for the start pose only).
+_TREES = (DESCRIPTION_TREE, SCENARIO_TREE)
 #: Tunable too, but a string (one of SAFE_ACTIONS).
 _SAFE_ACTION = "safe_action"
 #: How often pending counts of throttled warnings are looked at (wall s): a burst that
@@ -97,19 +114,14 @@ class SimulatorNode(Node):
     """Parameters -> SimulatorCore, topics wired; the plant itself lives in the core."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("simulator", **kwargs)
+        super().__init__("simulator", **NODE_OPTIONS, **kwargs)
         p = {
-            "description_file": declare(self, "description_file", DEFAULT_DESCRIPTION_FILE,
-                                        "dual-arm description (arms, URDF, plant errors)",
-                                        read_only=True),
-            "scenario_file": declare(self, "scenario_file", "",
-                                     "scenario file: the start pose q_d(0) ('' : zeros)",
-                                     read_only=True),
             "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
-            "rate_hz": declare(self, "rate_hz", control_rate_hz(),
-                               "control rate (Hz): the period of each step (default: the "
-                               "/** rate_hz of config/controller.yaml, the graph's one)",
-                               read_only=True, low=MIN_RATE_HZ, high=MAX_RATE_HZ),
+            "rate_hz": declare_given(self, RATE_PARAMETER, float,
+                                     "control rate (Hz): the period of each step (the /** "
+                                     "rate_hz of the controller file, the graph's one)",
+                                     missing=given_by(DEFAULT_CONTROLLER_FILE),
+                                     read_only=True, low=MIN_RATE_HZ, high=MAX_RATE_HZ),
             "substep_s": declare(self, "substep_s", DEFAULT_SUBSTEP_S, "physics sub-step (s)",
                                  read_only=True, low=1e-6, high=1.0),
             "command_timeout_s": declare(self, "command_timeout_s", 0.1,
@@ -161,12 +173,15 @@ class SimulatorNode(Node):
             safe = self._safe_settings()
         except ValueError as exc:
             raise NodeConfigError(f"simulator: parameter {exc}") from None
-        description = load_description(p["description_file"])
+        source = config_source(self)
+        description = description_from_parameters(
+            read_tree(self, DESCRIPTION_TREE, given_by(DEFAULT_DESCRIPTION_FILE)), source)
         arms = build_model(description, plant=True)
         q0 = np.zeros(arms.nv)
-        if p["scenario_file"]:
-            timeline = load_timeline(p["scenario_file"], arms.joint_names,
-                                     description.arm_names)
+        scenario = read_tree(self, SCENARIO_TREE)
+        if scenario is not None:
+            timeline = timeline_from_parameters(scenario, source, arms.joint_names,
+                                                description.arm_names)
             q0 = timeline.reference.evaluate(0.0)[0]
         # The hold gains act once per period: refuse a rate they cannot hold the plant at.
         self._hold_inertia_kgm2 = smallest_joint_inertia_kgm2(arms, q0)
@@ -279,9 +294,12 @@ class SimulatorNode(Node):
         return None if self.lockstep else int(round(self.params["max_command_age_s"] * NS_PER_S))
 
     def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Refuse a non-finite tunable value, an unknown safe action, or a change that
-        would leave a `hold` unstable at rate_hz (rclpy already checked type, range,
-        read-only)."""
+        """Refuse a change of a tree read at start-up, a non-finite tunable value, an
+        unknown safe action, or a change that would leave a `hold` unstable at rate_hz
+        (rclpy already checked type, range, read-only)."""
+        refused = refuse_tree_changes(params, _TREES)
+        if refused is not None:
+            return refused
         for param in params:
             if param.name in _TUNABLE and not math.isfinite(param.value):
                 return SetParametersResult(successful=False,

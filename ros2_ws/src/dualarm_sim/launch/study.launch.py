@@ -3,14 +3,17 @@
     ros2 launch dualarm_sim study.launch.py law:=ssmc mode:=lockstep record:=true \
         bag:=runs/ssmc_bag scenario_file:=config/study_cumulative.yaml
 
-Relative file paths are resolved by the nodes against the working directory, then
-against dualarm_sim's share folder (where colcon installs `config/` and `urdf/`), so
-the defaults below work from any directory. Only executables declared in the
-packages' setup.py entry points are started (tests/packaging checks this).
-
-The control rate is named once, as `rate_hz` under `/**` of the controller file: ROS
-loads that file into the simulator and the controller (a parameter file, the way
-ros2_control_demos hand `update_rate` to their nodes), so the two cannot disagree.
+The three files are parameter files that ROS loads into the nodes, the way
+ros2_control_demos hand their controllers' configuration over; no node opens a file.
+The description (`description.*` under `/**`) goes to every node, the scenario
+(`scenario.*` under `/**`) to the scenario node, the controller (its reference) and the
+simulator (its start pose), the controller file to the controller (its `controller:`
+gains) and the simulator: the control rate is named once, as `rate_hz` under `/**`
+of the controller file, so the two cannot disagree. The URDF paths of the description
+are resolved against the working directory, then against dualarm_sim's share folder
+(where colcon installs `config/` and `urdf/`), so the defaults below work from any
+directory. Only executables declared in the packages' setup.py entry points are
+started (tests/packaging checks this).
 """
 
 from launch import LaunchDescription
@@ -29,11 +32,11 @@ ARGUMENTS = [
     ("law", "proposed", "control law: proposed, ssmc or ctc"),
     ("mode", "lockstep", "simulator timing: realtime (wall clock) or lockstep (deterministic)"),
     ("scenario_file", PathJoinSubstitution([SHARE, "config", "study_paper.yaml"]),
-     "scenario timeline (reference, friction, fault phases)"),
+     "scenario parameter file (reference, friction, fault phases)"),
     ("description_file", PathJoinSubstitution([SHARE, "config", "dualarm.yaml"]),
-     "dual-arm description (arms, bases, plant scaling)"),
+     "dual-arm description parameter file (arms, bases, plant scaling)"),
     ("controller_file", PathJoinSubstitution([SHARE, "config", "controller.yaml"]),
-     "controller gains, and the graph's control rate (its /** rate_hz)"),
+     "controller parameter file: gains, and the graph's control rate (its /** rate_hz)"),
     ("substep_s", str(DEFAULT_SUBSTEP_S), "physics sub-step inside a control period (s)"),
     ("use_sim_time", "true", "controller and scenario follow the simulator's /clock"),
     ("with_controller", "true", "start our controller (false: drive the plant yourself)"),
@@ -52,31 +55,26 @@ def generate_launch_description() -> LaunchDescription:
     """Declare the arguments, then the four nodes."""
     declared = [DeclareLaunchArgument(name, default_value=default, description=doc)
                 for name, default, doc in ARGUMENTS]
-    # The controller file as a parameter file: its /** rate_hz goes to every node given it.
-    rate = LaunchConfiguration("controller_file")
+    # Parameter files: ROS loads each into the nodes it is listed for.
+    description = LaunchConfiguration("description_file")
+    timeline = LaunchConfiguration("scenario_file")
+    control = LaunchConfiguration("controller_file")
     simulator = Node(
         package="dualarm_sim", executable="simulator", name="simulator", output="screen",
-        parameters=[rate, {
-            "description_file": arg("description_file"),
-            "scenario_file": arg("scenario_file"),
+        parameters=[description, control, timeline, {
             "mode": arg("mode"),
             "substep_s": arg("substep_s", float),
         }])
     controller = Node(
         package="dualarm_controller", executable="controller", name="controller",
         output="screen", condition=IfCondition(LaunchConfiguration("with_controller")),
-        parameters=[rate, {
+        parameters=[description, control, timeline, {
             "law": arg("law"),
-            "description_file": arg("description_file"),
-            "controller_file": arg("controller_file"),
-            "scenario_file": arg("scenario_file"),
             "use_sim_time": arg("use_sim_time", bool),
         }])
     scenario = Node(
         package="dualarm_sim", executable="scenario", name="scenario", output="screen",
-        parameters=[{
-            "scenario_file": arg("scenario_file"),
-            "description_file": arg("description_file"),
+        parameters=[description, timeline, {
             "use_sim_time": arg("use_sim_time", bool),
         }])
     # The recorder takes command-line options (it is also `dualarm record`), not parameters.

@@ -8,7 +8,9 @@ import math
 import os
 import signal
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.node_main import localhost_discovery
@@ -101,12 +103,9 @@ def _watch_node(domain_id: int | None):
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
-    import rclpy
-
     from dualarm_msgs_util.graph_guard import check_domain_free
-    from dualarm_msgs_util.node_main import take_all
 
-    from .graph_study import spawn_nodes, stop_processes
+    from .graph_study import spawn_nodes
     from .spec import check_laws, load_spec
 
     if args.law:
@@ -120,7 +119,19 @@ def _cmd_up(args: argparse.Namespace) -> int:
     params["controller"].update(publish_ros2_control=True, min_command_subscribers=1)
     localhost_discovery()
     check_domain_free(args.domain_id)
-    procs = spawn_nodes(params, args.domain_id)
+    # The nodes' parameter file lives as long as they do.
+    with tempfile.TemporaryDirectory(prefix="dualarm_up_") as folder:
+        return _run_up(args, spawn_nodes(params, args.domain_id, params_dir=Path(folder)))
+
+
+def _run_up(args: argparse.Namespace, procs: list) -> int:
+    """Watch the node processes until Ctrl-C, --duration or one of them ends; stop them."""
+    import rclpy
+
+    from dualarm_msgs_util.node_main import take_all
+
+    from .graph_study import stop_processes
+
     domain = args.domain_id if args.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "
           f"{domain}; Ctrl-C stops them", file=sys.stderr)

@@ -2,7 +2,9 @@
 nodes (in this process or each in its own), observed by a collector node.
 
 GraphRunner is the runner.Runner of `dualarm study`: one graph per law on one domain,
-its nodes given the StudySpec's parameters (lockstep_parameters). The collector
+its nodes given the StudySpec's parameters (lockstep_parameters) in one parameter file
+that rcl loads into each (`--ros-args --params-file`, logs/<law>/parameters.yaml of the
+run). The collector
 rebuilds the run from the topics (analysis.assemble) and applies the headless
 runner's divergence test to every state, so a graph run and a headless run of the
 same StudySpec produce the same metrics.
@@ -16,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,6 +34,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
@@ -53,6 +57,8 @@ DRAIN_TIMEOUT_S = 10.0
 OBSERVE_IDLE_S = 0.0002
 #: Messages that make one sample: state, command, controller internals, ground truth.
 SAMPLE_PARTS = 4
+#: The parameter file a run's nodes are started with (in its log folder).
+PARAMETER_FILE = "parameters.yaml"
 
 
 #: Readers of /joint_states each side of a lockstep study waits for: the controller and
@@ -245,16 +251,17 @@ def run_in_process(spec: StudySpec, law: str, domain_id: int,
     executor = EventsExecutor()
     recorder = None
     try:
-        params = lockstep_parameters(spec, law, _readers(bag_dir))
         collector = StudyCollector(spec)
         executor.add_node(collector.node)
         recorder = _start_recorder(bag_dir)
         if recorder is not None:
             executor.add_node(recorder.node)
-        for node_class, name in ((scenario_node.ScenarioNode, "scenario"),
-                                 (controller_node.ControllerNode, "controller"),
-                                 (simulator_node.SimulatorNode, "simulator")):
-            executor.add_node(node_class(parameter_overrides=overrides(params[name])))
+        with tempfile.TemporaryDirectory(prefix="dualarm_params_") as folder:
+            args = params_file_args(write_parameter_file(
+                lockstep_parameters(spec, law, _readers(bag_dir)), Path(folder) / PARAMETER_FILE))
+            for node_class in (scenario_node.ScenarioNode, controller_node.ControllerNode,
+                               simulator_node.SimulatorNode):
+                executor.add_node(node_class(cli_args=args))
         _spin_collector(lambda: executor.spin_once(0.05), collector, progress,
                         f"in-process study ({law})")
         _drain(lambda: executor.spin_once(0.05), recorder, collector)
@@ -314,36 +321,36 @@ NODE_PROCESSES = (
 
 
 def overrides(parameters: dict) -> list[Parameter]:
-    """A node's parameters as rclpy overrides ('' keeps the node's default)."""
+    """Flat parameters as rclpy overrides ('' keeps the node's default)."""
     return [Parameter(k, value=v) for k, v in parameters.items() if v != ""]
 
 
-def ros_args(parameters: dict) -> list[str]:
-    args = ["--ros-args"]
-    for key, value in parameters.items():
-        if value == "":
-            continue  # the node's default; rcl cannot parse an empty `-p name:=`
-        text = json.dumps(value) if not isinstance(value, str) else value
-        if isinstance(value, bool):
-            text = "true" if value else "false"
-        args += ["-p", f"{key}:={text}"]
-    return args
+def params_file_args(*paths: str | os.PathLike[str]) -> list[str]:
+    """The ROS arguments that have rcl load the parameter files ``paths`` into a node."""
+    return ["--ros-args", *(arg for path in paths for arg in ("--params-file", str(path)))]
 
 
 def spawn_nodes(params: dict[str, dict], domain_id: int | None,
-                log_dir: Path | None = None) -> list[tuple[str, subprocess.Popen]]:
-    """Start the graph's node processes with ``params`` (node name -> parameters).
+                log_dir: Path | None = None,
+                params_dir: Path | None = None) -> list[tuple[str, subprocess.Popen]]:
+    """Start the graph's node processes with ``params`` (StudySpec.node_parameters:
+    node name or `/**` -> parameters), written as one parameter file into ``params_dir``
+    (default ``log_dir``) that rcl loads into each node.
 
     Each is supervised: it stops by itself if this process dies, even by SIGKILL.
     Output goes to ``log_dir/<node>.log``, else to our own stderr.
     """
+    folder = params_dir if params_dir is not None else log_dir
+    if folder is None:
+        raise ValueError("spawn_nodes: a folder for the parameter file is needed")
+    args = params_file_args(write_parameter_file(params, Path(folder) / PARAMETER_FILE))
     localhost_discovery()
     env = supervised_env(dict(os.environ))
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     procs = []
     for name, module, script in NODE_PROCESSES:
-        cmd = _executable(module, script) + ros_args(params[name])
+        cmd = _executable(module, script) + args
         if log_dir is None:
             procs.append((name, subprocess.Popen(cmd, env=env)))
             continue
@@ -370,9 +377,11 @@ def run_multi_process(spec: StudySpec, law: str, domain_id: int,
                       progress: RunProgress | None = None,
                       log_dir: Path | None = None,
                       bag_dir: Path | None = None) -> StudyCollector:
-    """Each node in its own process (through its entry point); collector and recorder here."""
+    """Each node in its own process (through its entry point); collector and recorder here.
+    The nodes' parameter file goes to ``log_dir``, else to a folder removed at the end."""
     localhost_discovery()
     rclpy.init(args=[], domain_id=domain_id)
+    scratch = tempfile.TemporaryDirectory(prefix="dualarm_params_") if log_dir is None else None
     procs: list[tuple[str, subprocess.Popen]] = []
     recorder = None
     observers: list[Node] = []
@@ -385,7 +394,7 @@ def run_multi_process(spec: StudySpec, law: str, domain_id: int,
         # Collector and recorder only listen: they take whole batches without an executor.
         wait = _observer(observers)
         procs = spawn_nodes(lockstep_parameters(spec, law, _readers(bag_dir)), domain_id,
-                            log_dir)
+                            log_dir, Path(scratch.name) if scratch is not None else None)
 
         def alive() -> str | None:
             for name, proc in procs:
@@ -404,6 +413,8 @@ def run_multi_process(spec: StudySpec, law: str, domain_id: int,
             recorder.close()
         _destroy_nodes(observers)
         rclpy.try_shutdown()
+        if scratch is not None:
+            scratch.cleanup()
 
 
 def default_domain_id() -> int:

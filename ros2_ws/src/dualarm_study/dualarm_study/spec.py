@@ -3,8 +3,9 @@
 It holds the description and the nominal model built from it (once per study), the
 scenario's timeline and the phase spans of its schedule, the controller file's gains
 and the graph's one control rate (`rate_hz` under `/**` of the controller file). The
-runners take it as it is, and `node_parameters` hands each node of the graph the same
-configuration, so no part of a study reads the files again on its own.
+runners take it as it is, and `node_parameters` gives each node of the graph the
+parameter trees the spec was validated from (in the shape of a ROS parameter file:
+`/**` for the rate, each node under its own name), so no node reads a file.
 """
 
 from __future__ import annotations
@@ -16,24 +17,33 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dualarm_controller.gains import ControllerConfig, load_controller_config
+from dualarm_controller.gains import (
+    CONTROLLER_NODE,
+    ControllerConfig,
+    controller_config_from_parameters,
+    controller_tree,
+)
 from dualarm_controller.laws import LAWS
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
     DEFAULT_SCENARIO_FILE,
+    RATE_PARAMETER,
+    WILDCARD_NODE,
     control_rate_hz,
     resolve_path,
 )
 from dualarm_sim.faults import schedule_phases
 from dualarm_sim.model import (
+    DESCRIPTION_TREE,
     Description,
     MultiArmModel,
     build_model,
     check_mass_matrix,
-    load_description,
+    description_from_parameters,
+    description_tree,
 )
-from dualarm_sim.scenario import Timeline, load_timeline
+from dualarm_sim.scenario import SCENARIO_TREE, Timeline, scenario_tree, timeline_from_parameters
 
 from .analysis.metrics import PhaseSpan, phase_spans
 
@@ -53,6 +63,12 @@ class StudySpec:
     #: below applied) at the graph's rate.
     controller: ControllerConfig
     phases: tuple[PhaseSpan, ...]
+    #: The parameter trees the three were validated from, as the nodes get them: the
+    #: description's (URDF paths made absolute), the timeline's, and the controller
+    #: node's (without the rate, which goes to every node under `/**`).
+    description_parameters: dict[str, Any]
+    scenario_parameters: dict[str, Any] | None
+    controller_parameters: dict[str, Any]
     #: Overrides of the controller file given for this study ("": the file's own).
     gain_set: str = ""
     direction_mode: str = ""
@@ -78,21 +94,33 @@ class StudySpec:
         arms.set_mass_scales([a.plant_mass_scale for a in self.description.arms])
         return arms
 
-    def with_timeline(self, timeline: Timeline) -> StudySpec:
-        """The same study on another timeline (a sweep's case)."""
+    def with_timeline(self, timeline: Timeline,
+                      parameters: dict[str, Any] | None = None) -> StudySpec:
+        """The same study on another timeline (a sweep's case), built from ``parameters``
+        (None: a headless run only; the graph's nodes would need them)."""
         return dataclasses.replace(self, scenario_file=Path(timeline.source), timeline=timeline,
-                                   phases=spans_of(timeline, self.model, self.description))
+                                   phases=spans_of(timeline, self.model, self.description),
+                                   scenario_parameters=parameters)
 
     def node_parameters(self, law: str = "") -> dict[str, dict[str, Any]]:
-        """Each node's parameters for this study (law "": the controller file's)."""
-        files = {"description_file": str(self.description_file),
-                 "scenario_file": str(self.scenario_file)}
+        """What each node of the graph is given for this study (law "": the controller
+        file's): node name -> its parameters (trees nested), and `/**` -> the rate.
+
+        Raises:
+            ValueError: the timeline was given without its parameters (with_timeline).
+        """
+        if self.scenario_parameters is None:
+            raise ValueError(f"{self.timeline.source}: a timeline without its parameters "
+                             "runs headless only")
+        trees = {DESCRIPTION_TREE: self.description_parameters,
+                 SCENARIO_TREE: self.scenario_parameters}
+        chosen = {"law": law, "gain_set": self.gain_set, "direction_mode": self.direction_mode}
         return {
-            "simulator": {**files, "rate_hz": self.rate_hz},
-            "controller": {**files, "controller_file": str(self.controller_file),
-                           "rate_hz": self.rate_hz, "law": law, "gain_set": self.gain_set,
-                           "direction_mode": self.direction_mode},
-            "scenario": {**files, "use_sim_time": True},
+            WILDCARD_NODE: {RATE_PARAMETER: self.rate_hz},
+            "simulator": dict(trees),
+            CONTROLLER_NODE: {**trees, **self.controller_parameters,
+                              **{k: v for k, v in chosen.items() if v}},
+            "scenario": {**trees, "use_sim_time": True},
         }
 
 
@@ -116,17 +144,34 @@ def load_spec(scenario: str | os.PathLike[str] | None = None,
     description_file = resolve_path(description or DEFAULT_DESCRIPTION_FILE)
     scenario_file = resolve_path(scenario or DEFAULT_SCENARIO_FILE)
     controller_file = resolve_path(controller or DEFAULT_CONTROLLER_FILE)
-    desc = load_description(description_file)
+    desc_tree = description_tree(description_file)
+    desc = description_from_parameters(desc_tree, str(description_file))
     model = build_model(desc)
-    timeline = load_timeline(scenario_file, model.joint_names, desc.arm_names)
+    timeline_tree = scenario_tree(scenario_file)
+    timeline = timeline_from_parameters(timeline_tree, str(scenario_file), model.joint_names,
+                                        desc.arm_names)
     rate_hz = control_rate_hz(controller_file)  # refuses a rate named twice
-    config = load_controller_config(controller_file, model.n_arms, model.n_joints,
-                                    gain_set=gain_set, direction_mode=direction_mode)
+    control_tree = {k: v for k, v in controller_tree(controller_file).items()
+                    if k != RATE_PARAMETER}
+    chosen = {"direction_mode": direction_mode} if direction_mode else {}
+    config = controller_config_from_parameters({**control_tree, **chosen},
+                                               str(controller_file), model.n_arms,
+                                               model.n_joints, gain_set=gain_set)
     spec = StudySpec(description_file, scenario_file, controller_file, desc, model, timeline,
                      dataclasses.replace(config, rate_hz=rate_hz),
-                     spans_of(timeline, model, desc), gain_set or "", direction_mode or "")
+                     spans_of(timeline, model, desc), _absolute_urdfs(desc_tree, desc),
+                     timeline_tree, control_tree, gain_set or "", direction_mode or "")
     check_mass_matrix(spec.plant_model())  # as build_model(plant=True) checks it
     return spec
+
+
+def _absolute_urdfs(tree: Any, desc: Description) -> dict[str, Any]:
+    """The description tree with each arm's URDF as the path it was found at, so that a
+    node started from any directory loads the same files."""
+    out = copy.deepcopy(dict(tree))
+    for arm in desc.arms:
+        out[arm.name]["urdf"] = str(arm.urdf_path)
+    return out
 
 
 def check_laws(laws: list[str] | tuple[str, ...]) -> None:

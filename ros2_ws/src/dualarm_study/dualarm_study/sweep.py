@@ -32,16 +32,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from dualarm_controller.gains import ControllerConfig
 from dualarm_controller.laws import LAWS
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
+    WILDCARD_NODE,
     ConfigError,
     Fields,
     node_parameters,
+    parameter_file_text,
     resolve_path,
 )
 from dualarm_sim.model import Description
@@ -49,6 +50,7 @@ from dualarm_sim.scenario import (
     MAX_MASS_SCALE,
     MAX_TOOL_FORCE_N,
     MIN_MASS_SCALE,
+    SCENARIO_TREE,
     Timeline,
     timeline_from_parameters,
 )
@@ -340,8 +342,9 @@ def write_case_scenario(case: dict, config: SweepConfig, path: str | os.PathLike
               f"# drawn with {config.source}; rerun: dualarm study --scenario {out}",
               f"# first fault at {case['t1']:.3f} s: {case['s1'] or 'none'}",
               f"# second fault at {case['t2']:.3f} s: {case['s2'] or 'none'}"]
-    body = yaml.safe_dump({"scenario": {"ros__parameters": case_parameters(case, config)}},
-                          sort_keys=False, default_flow_style=None)
+    # Under `/**`, as config/study_paper.yaml: nodes started with the file get the timeline.
+    body = parameter_file_text({WILDCARD_NODE: {SCENARIO_TREE: case_parameters(case, config)}},
+                               out)
     try:
         if out.parent != Path(""):
             out.parent.mkdir(parents=True, exist_ok=True)
