@@ -21,26 +21,36 @@ x-node: &node
   init: true
   stop_grace_period: 20s
 
+# Each node gets its configuration as ROS parameter files (relative to /dualarm): the
+# description to all, the scenario to all three, the controller file (gains, and the one
+# rate_hz under /**) to the controller and the simulator. `-p controller:law:=...` names
+# the node: a plain `-p law:=...` is a rule for every node (`/**`), and the controller
+# file's own `controller:` law outranks it.
 services:
   simulator:
     <<: *node
     command: ["ros2", "run", "dualarm_sim", "simulator", "--ros-args",
-              "-p", "mode:=${MODE:-lockstep}",
-              "-p", "scenario_file:=${SCENARIO:-config/study_paper.yaml}"]
+              "--params-file", "config/dualarm.yaml",
+              "--params-file", "config/controller.yaml",
+              "--params-file", "${SCENARIO:-config/study_paper.yaml}",
+              "-p", "mode:=${MODE:-lockstep}"]
 
   controller:
     <<: *node
     depends_on: [simulator]
     command: ["ros2", "run", "dualarm_controller", "controller", "--ros-args",
-              "-p", "law:=${LAW:-proposed}", "-p", "use_sim_time:=true",
-              "-p", "scenario_file:=${SCENARIO:-config/study_paper.yaml}"]
+              "--params-file", "config/dualarm.yaml",
+              "--params-file", "config/controller.yaml",
+              "--params-file", "${SCENARIO:-config/study_paper.yaml}",
+              "-p", "controller:law:=${LAW:-proposed}", "-p", "use_sim_time:=true"]
 
   scenario:
     <<: *node
     depends_on: [simulator]
     command: ["ros2", "run", "dualarm_sim", "scenario", "--ros-args",
-              "-p", "use_sim_time:=true",
-              "-p", "scenario_file:=${SCENARIO:-config/study_paper.yaml}"]
+              "--params-file", "config/dualarm.yaml",
+              "--params-file", "${SCENARIO:-config/study_paper.yaml}",
+              "-p", "use_sim_time:=true"]
 
   recorder:
     <<: *node
