@@ -299,7 +299,7 @@ def bench_realtime(duration_s: float, law: str, domain: int) -> dict:
     # Realtime holds the latest command: the controller answers from the first state (its
     # default), not once lockstep's readers (this probe has no internals reader) matched.
     params["controller"]["min_command_subscribers"] = 0
-    rate_hz = float(params["simulator"]["rate_hz"])
+    rate_hz = float(params["/**"]["rate_hz"])
     log_dir = Path(tempfile.mkdtemp(prefix="bench_graph_rt_"))
     procs = spawn_nodes(params, domain, log_dir)
     rclpy.init(args=[], domain_id=domain)

@@ -27,6 +27,9 @@ from dualarm_msgs_util.graph_guard import UNNAMED
 from dualarm_msgs_util.node_main import localhost_discovery
 
 REPO = Path(__file__).resolve().parents[1]
+#: The simulator's parameter files: the description, and the controller file's rate_hz.
+ROBOT_ARGS = ["--ros-args", "--params-file", str(REPO / "config" / "dualarm.yaml"),
+              "--params-file", str(REPO / "config" / "controller.yaml")]
 #: A simulator that has not refused after this long (wall s) missed the other graph.
 RUN_TIMEOUT_S = 60.0
 #: Says "ready" once its /joint_states writer exists, then waits to be killed.
@@ -72,7 +75,7 @@ def main() -> None:
             start = time.monotonic()
             try:
                 done = subprocess.run([sys.executable, "-m", "dualarm_sim.simulator_node",
-                                       "--ros-args", "-p", "mode:=realtime"], cwd=REPO,
+                                       *ROBOT_ARGS, "-p", "mode:=realtime"], cwd=REPO,
                                       env=env, capture_output=True, text=True,
                                       timeout=RUN_TIMEOUT_S)
                 verdict = classify(done)

@@ -105,7 +105,7 @@ def main() -> None:
     params["simulator"].update(mode="realtime", wait_for_scenario=False, stop_after_s=0.0,
                                max_command_writers=2)
     params["controller"]["min_command_subscribers"] = 0
-    rate_hz = float(params["simulator"]["rate_hz"])
+    rate_hz = float(params["/**"]["rate_hz"])
     period_ns = int(round(NS / rate_hz))
     logs = work / "logs"
     logs.mkdir()
