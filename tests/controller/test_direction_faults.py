@@ -13,6 +13,7 @@ from dualarm_controller.direction import (
     Reading,
     SentCommand,
     applied_gain,
+    fit_event,
 )
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
@@ -273,3 +274,17 @@ def test_a_coasting_sample_is_no_direction_switch():
     """Zero gain asserts no direction: +1, 0, +1 is no switch; +1, 0, -1 is one."""
     gain = np.array([[1.0, 1.0], [0.0, 0.0], [1.0, -1.0], [1.0, -1.0], [-1.0, 0.0]])
     assert direction_switches(gain) == 2
+
+
+@pytest.mark.parametrize("free_first", [True, False])
+def test_an_event_with_torque_only_in_its_free_first_sample_is_no_evidence(free_first):
+    """A coasting law leaves torque in an event's first sample only: with a differenced
+    velocity that sample is free, so nothing can be fitted (a singular normal matrix
+    stopped the law with LinAlgError on the issue-14 sensor model)."""
+    command = np.array([2.0, 0.0, 0.0, 0.0])
+    excess = np.array([1.0, 0.3, -0.2, 0.1])
+    fit = fit_event(command, excess, np.zeros((4, 0)), DirectionConfig(), None, free_first)
+    if free_first:
+        assert fit is None
+    else:
+        assert fit is not None and np.isfinite(fit.gain_change)

@@ -250,10 +250,14 @@ def fit_event(command_nm: np.ndarray, excess_nm: np.ndarray, neighbours_nm: np.n
     Residuals are in units of the noise: a pure-noise fit leaves about one per sample.
     `free_first`: the velocity is differenced, so a step reaches the first sample at
     about half its size under either hypothesis; every model then gives that sample a
-    free value of its own (an indicator column) and the test weighs the samples after."""
+    free value of its own (an indicator column) and the test weighs the samples after
+    (None too when they hold no torque)."""
     x, e = command_nm, excess_nm
     n = len(x)
-    if float(x @ x) <= 0.0 or (free_first and n < 3):
+    skip = int(free_first)
+    # The samples compared must hold torque: with a free first sample, torque in it
+    # alone (the law coasting since) leaves "gain change" undetermined.
+    if (free_first and n < 3) or float(x[skip:] @ x[skip:]) <= 0.0:
         return None
     u = neighbours_nm
     cov = config.noise_nm**2 * np.eye(n) + config.coupling_gate**2 * (u @ u.T)
@@ -281,7 +285,6 @@ def fit_event(command_nm: np.ndarray, excess_nm: np.ndarray, neighbours_nm: np.n
     _, step_misfit, _ = fit(ones[:, None])
     coef, misfit, normal = fit(x[:, None])
     beta, error = float(coef[0]), standard_error(normal)
-    skip = int(free_first)
     if n >= 3 + skip and float(np.ptp(x[skip:])) > 0.0:
         coef, with_step, normal = fit(np.column_stack([x, ones]))
         # The free constant must explain more than the noise floor, too.
