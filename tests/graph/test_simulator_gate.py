@@ -125,9 +125,11 @@ def test_a_flood_of_bad_input_logs_at_most_one_line_per_reason_per_second(execut
     for key, needle in REASONS.items():
         lines = probe.reported(needle)
         lines_written += len(lines)
-        assert 1 <= len(lines) <= 3, (key, lines)   # a 1 s flood, then its last counts
+        assert lines, key
+        # One line per reason per second, however long the node takes to drain the flood
+        # (a loaded 2-core machine takes seconds after the 1 s of sending).
         gaps = np.diff([stamp for stamp, _, _ in lines])
-        assert np.all(gaps >= 0.95), (key, gaps)    # one line per reason per second
+        assert np.all(gaps >= 0.95), (key, gaps)
         assert sum(n for _, n, _ in lines) == lines[-1][2], (key, lines)  # nothing lost
     for kind in ("unknown joint", "missing joint", "duplicate joint", "length",
                  "non-finite", "stale stamp", "future stamp"):

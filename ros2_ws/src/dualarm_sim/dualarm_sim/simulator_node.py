@@ -70,6 +70,7 @@ from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
 from .faults import decode as decode_fault
 from .model import DESCRIPTION_TREE, build_model, description_from_parameters
+from .pacing import DeadlinePacer
 from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from .safe_action import (
     BRAKE_DAMPING_NM_S_RAD,
@@ -226,7 +227,7 @@ class SimulatorNode(Node):
         self._last_command_wall = None
         self._silent = False
         self._published_ns: int | None = None
-        self._rt_origin: float | None = None  # wall time (monotonic) of sim time 0
+        self._pacer = DeadlinePacer(p["rate_hz"])  # realtime: when each state leaves
         self._rt_steps = 0
         self.overruns = 0
         self._plant_faulted = False  # the last period was a plant fault (state kept)
@@ -500,7 +501,7 @@ class SimulatorNode(Node):
         if self.finished:
             return
         now = time.monotonic()
-        if self._rt_origin is None and self._still_checking_graph(now):
+        if not self._pacer.started and self._still_checking_graph(now):
             return
         fresh = (not self._commands_blocked() and self._last_command_wall is not None
                  and now - self._last_command_wall <= self.params["command_timeout_s"])
@@ -515,26 +516,30 @@ class SimulatorNode(Node):
         # Drift-free: sim time follows the wall clock. A late tick (a busy machine) runs
         # the periods it owes, up to MAX_CATCH_UP_PERIODS; beyond that it resynchronises
         # and says how many periods were lost rather than running ever further behind.
-        if self._rt_origin is None:
-            self._rt_origin = now - self.core.t_s
-        # Rounded: a tick that fires a little early or late still owes exactly one period.
-        owed = int(round((now - self._rt_origin) * self.params["rate_hz"])) + 1 - self._rt_steps
+        pacer = self._pacer
+        if not pacer.started:
+            pacer.start(now, self._rt_steps)
+        owed = pacer.owed(now, self._rt_steps)
         if owed > MAX_CATCH_UP_PERIODS:
             self.overruns += owed - 1
             self._note("realtime overrun", f"realtime overrun: {owed - 1} periods late; "
                        "resynchronising to the wall clock (counts are periods lost)",
                        count=owed - 1)
-            self._rt_origin = now - self.core.t_s
             self._rt_steps = int(self.core.t_s * self.params["rate_hz"] + 1e-6)
+            pacer.start(now, self._rt_steps)
             owed = 1
         for _ in range(max(owed, 0)):
             result = self.core.step(use_command=fresh)
             self._report_step(result)
+            # The state leaves at its period's deadline, not when the step is done: the
+            # period a subscriber sees carries neither the tick's nor the step's jitter.
+            pacer.wait_until(pacer.deadline(self._rt_steps))
             self._rt_steps += 1
-            self._publish_truth(result)
             if self._done():
+                self._publish_truth(result)
                 return
             self.publish_state()
+            self._publish_truth(result)
 
 
 def main(args: Sequence[str] | None = None) -> None:
