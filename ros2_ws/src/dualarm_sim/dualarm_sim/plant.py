@@ -235,7 +235,7 @@ class MultiArmPlant:
         sub-step here, so the loop inlines `acceleration` and works in place on
         preallocated arrays (_Rk4Work): the same elementwise operations in the same order
         as `x + half * k1` and friends, so the same bits, with fewer calls and no
-        allocations."""
+        allocations. Outputs go positionally: numpy parses an `out=` keyword every call."""
         model, data, aba, jacobian = self.model, self.data, pin.aba, pin.computeFrameJacobian
         fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
         friction = self._has_friction
@@ -243,52 +243,54 @@ class MultiArmPlant:
         multiply, add, subtract, tanh = np.multiply, np.add, np.subtract, np.tanh
         absolute, greater = np.abs, np.greater
         limited = self._limited
+        centre, bound = self._limit_centre, self._limit_bound
         nv = q.size
         w = self._work
         w.set_substep(h)
         tau_nm, coulomb_nm = w.tau_nm, w.coulomb_nm
+        x, total, scaled, gap, outside = w.x[0], w.total, w.scaled, w.gap, w.outside
+        k1, k2, k3, k4 = w.slopes
+        two, sixth, plan, first = w.two, w.sixth, w.plan, w.stages_qva[0]
 
-        def derivative(i: int) -> None:
-            """Stage i's acceleration into w.a[i], from its state (w.q[i], w.v[i])."""
-            qi, vi = w.q[i], w.v[i]
+        def derivative(qi: np.ndarray, vi: np.ndarray, ai: np.ndarray) -> None:
+            """A stage's acceleration into ai, from its state (qi, vi)."""
             tau = drive
             if friction:  # drive - fv * v - fc * tanh(v * inv_eps), left to right
-                multiply(fv, vi, out=tau_nm)
-                subtract(drive, tau_nm, out=tau_nm)
-                multiply(vi, inv_eps, out=coulomb_nm)
-                tanh(coulomb_nm, out=coulomb_nm)
-                multiply(fc, coulomb_nm, out=coulomb_nm)
-                subtract(tau_nm, coulomb_nm, out=tau_nm)
+                multiply(fv, vi, tau_nm)
+                subtract(drive, tau_nm, tau_nm)
+                multiply(vi, inv_eps, coulomb_nm)
+                tanh(coulomb_nm, coulomb_nm)
+                multiply(fc, coulomb_nm, coulomb_nm)
+                subtract(tau_nm, coulomb_nm, tau_nm)
                 tau = tau_nm
             for frame_id, wrench in wrenches:
                 add(tau, wrench @ jacobian(model, data, qi, frame_id, LOCAL_WORLD_ALIGNED),
-                    out=tau_nm)
+                    tau_nm)
                 tau = tau_nm
-            w.a[i][:] = aba(model, data, qi, vi, tau)
+            ai[:] = aba(model, data, qi, vi, tau)
 
-        x, slopes, total, scaled = w.x[0], w.slopes, w.total, w.scaled
         x[:nv] = q
         x[nv:] = v
         for _ in range(n):
-            derivative(0)
-            for i, coefficient in enumerate(w.stage_coefficients):  # x + c_i * k_i
-                multiply(coefficient, slopes[i], out=scaled)
-                add(x, scaled, out=w.x[i + 1])
-                derivative(i + 1)
+            derivative(*first)
+            for coefficient, slope, x_next, stage in plan:  # x_next = x + c_i * k_i
+                multiply(coefficient, slope, scaled)
+                add(x, scaled, x_next)
+                derivative(*stage)
             # x + sixth * (k1 + 2.0 * (k2 + k3) + k4), in place
-            add(slopes[1], slopes[2], out=total)
-            multiply(w.two, total, out=total)
-            add(slopes[0], total, out=total)
-            add(total, slopes[3], out=total)
-            multiply(w.sixth, total, out=total)
-            add(x, total, out=x)
+            add(k2, k3, total)
+            multiply(two, total, total)
+            add(k1, total, total)
+            add(total, k4, total)
+            multiply(sixth, total, total)
+            add(x, total, x)
             if limited:
                 # |x - centre| > bound is the position test on q and the speed test on v
                 # at once.
-                subtract(x, self._limit_centre, out=w.gap)
-                absolute(w.gap, out=w.gap)
-                greater(w.gap, self._limit_bound, out=w.outside)
-                if _any(w.outside) or self._one_sided:
+                subtract(x, centre, gap)
+                absolute(gap, gap)
+                greater(gap, bound, outside)
+                if _any(outside) or self._one_sided:
                     q_new, v_new = self._enforce_limits(x[:nv], x[nv:])
                     x[:nv] = q_new
                     x[nv:] = v_new
@@ -484,9 +486,7 @@ class _Rk4Work:
         self.stages = np.zeros((4, 3 * nv))
         self.x = [row[:2 * nv] for row in self.stages]
         self.slopes = [row[nv:] for row in self.stages]
-        self.q = [row[:nv] for row in self.stages]
-        self.v = [row[nv:2 * nv] for row in self.stages]
-        self.a = [row[2 * nv:] for row in self.stages]
+        self.stages_qva = [(row[:nv], row[nv:2 * nv], row[2 * nv:]) for row in self.stages]
         self.tau_nm = np.zeros(nv)
         self.coulomb_nm = np.zeros(nv)
         self.total = np.zeros(2 * nv)
@@ -495,7 +495,8 @@ class _Rk4Work:
         self.outside = np.zeros(2 * nv, dtype=bool)
         self.two = np.full(2 * nv, 2.0)
         self.h = math.nan
-        self.stage_coefficients: tuple[np.ndarray, ...] = ()
+        #: Per stage after the first: (c_i, k_i, x_{i+1}, (q, v, a)_{i+1}), x_{i+1} = x + c_i k_i.
+        self.plan: tuple[tuple, ...] = ()
         self.sixth = self.two
 
     def set_substep(self, h: float) -> None:
@@ -504,6 +505,7 @@ class _Rk4Work:
             return
         size = 2 * self.nv
         half = np.full(size, 0.5 * h)
-        self.stage_coefficients = (half, half, np.full(size, h))
+        self.plan = tuple((c, self.slopes[i], self.x[i + 1], self.stages_qva[i + 1])
+                          for i, c in enumerate((half, half, np.full(size, h))))
         self.sixth = np.full(size, h / 6.0)
         self.h = h
