@@ -12,7 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.linalg import LinAlgError
-from numpy.linalg import _umath_linalg as _gufuncs
+
+try:  # numpy's private module (1.x and 2.x alike); without it, numpy's own functions
+    from numpy.linalg import _umath_linalg as _gufuncs
+except ImportError:  # pragma: no cover - a numpy that moved it
+    _gufuncs = None
 
 _REAL = "dd->d"
 
@@ -29,7 +33,7 @@ def _errstate() -> np.errstate:
 
 def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """np.linalg.solve(a, b): b one right-hand side (1-D) or one per column (2-D)."""
-    if a.dtype != np.float64 or b.dtype != np.float64 or a.ndim != 2:
+    if _gufuncs is None or a.dtype != np.float64 or b.dtype != np.float64 or a.ndim != 2:
         return np.linalg.solve(a, b)
     with _errstate():
         return (_gufuncs.solve1 if b.ndim == 1 else _gufuncs.solve)(a, b, signature=_REAL)
@@ -37,7 +41,7 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def inv(a: np.ndarray) -> np.ndarray:
     """np.linalg.inv(a) of a square float64 matrix."""
-    if a.dtype != np.float64 or a.ndim != 2:
+    if _gufuncs is None or a.dtype != np.float64 or a.ndim != 2:
         return np.linalg.inv(a)
     with _errstate():
         return _gufuncs.inv(a, signature="d->d")
