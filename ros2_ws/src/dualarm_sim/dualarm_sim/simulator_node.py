@@ -69,7 +69,7 @@ from dualarm_msgs_util.parameters import (
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
 from .faults import decode as decode_fault
-from .model import DESCRIPTION_TREE, build_model, description_from_parameters
+from .model import DESCRIPTION_TREE, Description, build_model, description_from_parameters
 from .pacing import DeadlinePacer
 from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from .safe_action import (
@@ -116,7 +116,47 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("simulator", **NODE_OPTIONS, **kwargs)
-        p = {
+        self.params = p = self._declare_parameters()
+        description = self._build_core(p)
+        self._wire_topics(description)
+        self.reasons = ThrottledReasons()
+        self._clock_msg = Clock()
+        self._last_command_wall = None
+        self._silent = False
+        self._published_ns: int | None = None
+        self._pacer = DeadlinePacer(p["rate_hz"])  # realtime: when each state leaves
+        self._rt_steps = 0
+        self.overruns = 0
+        self._plant_faulted = False  # the last period was a plant fault (state kept)
+        self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
+        self._last_publish_wall = 0.0
+        self.finished = False
+        self._started_wall = time.monotonic()
+        #: Why commands are ignored (another graph on the domain), None while alone.
+        self.conflict: str | None = None
+        #: Holds the verdict on another graph until its writers' nodes are named.
+        self._names = NameWait()
+        command_topics = [topics.EFFORT_COMMANDS.name] + [
+            topics.ros2_control_topic(arm).name for arm in description.arm_names]
+        self._expected_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1,
+                                  **{t: p["max_command_writers"] for t in command_topics}}
+        self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
+        # The simulator owns sim time: its own loops run on the steady wall clock.
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=steady)
+        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_graph, clock=steady)
+        if self.lockstep:
+            self.create_timer(min(p["republish_period_s"], LOCKSTEP_WATCH_S),
+                              self._lockstep_watch, clock=steady)
+        else:
+            self.create_timer(1.0 / p["rate_hz"], self._realtime_tick, clock=steady)
+        self.get_logger().info(
+            f"simulating {len(self.core.joint_names)} joints of {', '.join(description.arm_names)}"
+            f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
+
+    def _declare_parameters(self) -> dict:
+        """Every flat parameter, declared with its descriptor; their values by name."""
+        return {
             "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
             "rate_hz": declare_given(self, RATE_PARAMETER, float,
                                      "control rate (Hz): the period of each step (the /** "
@@ -166,7 +206,9 @@ class SimulatorNode(Node):
                                            "(more: a second controller; commands are then "
                                            "ignored)", read_only=True, low=1),
         }
-        self.params = p
+
+    def _build_core(self, p: dict) -> Description:
+        """The description and scenario trees -> SimulatorCore, checked; the description."""
         if p["mode"] not in MODES:
             raise NodeConfigError(f"simulator: parameter 'mode' must be one of "
                                   f"{', '.join(MODES)}, got {p['mode']!r}")
@@ -200,6 +242,10 @@ class SimulatorNode(Node):
             arm: list(declare(self, f"joints.{arm}", names,
                               f"ros2_control joint order of {arm}'s commands", read_only=True))
             for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
+        return description
+
+    def _wire_topics(self, description: Description) -> None:
+        """Parameter callbacks, publishers and subscriptions."""
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -221,41 +267,6 @@ class SimulatorNode(Node):
                                          spec.qos)
         self.create_subscription(ParameterEvent, topics.FAULTS.name, self._on_fault,
                                  topics.FAULTS.qos)
-
-        self.reasons = ThrottledReasons()
-        self._clock_msg = Clock()
-        self._last_command_wall = None
-        self._silent = False
-        self._published_ns: int | None = None
-        self._pacer = DeadlinePacer(p["rate_hz"])  # realtime: when each state leaves
-        self._rt_steps = 0
-        self.overruns = 0
-        self._plant_faulted = False  # the last period was a plant fault (state kept)
-        self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
-        self._last_publish_wall = 0.0
-        self.finished = False
-        self._started_wall = time.monotonic()
-        #: Why commands are ignored (another graph on the domain), None while alone.
-        self.conflict: str | None = None
-        #: Holds the verdict on another graph until its writers' nodes are named.
-        self._names = NameWait()
-        command_topics = [topics.EFFORT_COMMANDS.name] + [
-            topics.ros2_control_topic(arm).name for arm in description.arm_names]
-        self._expected_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1,
-                                  **{t: p["max_command_writers"] for t in command_topics}}
-        self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
-        # The simulator owns sim time: its own loops run on the steady wall clock.
-        steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=steady)
-        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_graph, clock=steady)
-        if self.lockstep:
-            self.create_timer(min(p["republish_period_s"], LOCKSTEP_WATCH_S),
-                              self._lockstep_watch, clock=steady)
-        else:
-            self.create_timer(1.0 / p["rate_hz"], self._realtime_tick, clock=steady)
-        self.get_logger().info(
-            f"simulating {len(self.core.joint_names)} joints of {', '.join(description.arm_names)}"
-            f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
 
     def _check_graph(self) -> None:
         """Another simulator or controller on this domain: refuse to start if we are the
