@@ -10,7 +10,12 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from dualarm_msgs_util.joint_io import JointNameError, arrays_to_joint_state, joint_state_to_arrays
+from dualarm_msgs_util.joint_io import (
+    JointNameError,
+    all_finite,
+    arrays_to_joint_state,
+    joint_state_to_arrays,
+)
 
 NAMES = [f"arm1_joint{i}" for i in range(1, 4)] + [f"arm2_joint{i}" for i in range(1, 4)]
 JS = JointState
@@ -87,3 +92,11 @@ def test_wrong_lengths_and_non_finite_values() -> None:
         arrays_to_joint_state(JS, NAMES, np.zeros(5))
     with pytest.raises(JointNameError, match="non-finite"):
         arrays_to_joint_state(JS, NAMES, np.full(6, np.nan))
+
+
+@pytest.mark.parametrize(("values", "finite"), [
+    ([], True), ([0.0, -1.5, 2.0], True), ([1e200, -1e300], True),
+    ([1.0, float("nan")], False), ([float("inf"), 0.0], False), ([1e200, float("-inf")], False)])
+def test_all_finite_is_numpys_test(values, finite):
+    arr = np.array(values, dtype=np.float64)
+    assert all_finite(arr) is finite is bool(np.all(np.isfinite(arr)))

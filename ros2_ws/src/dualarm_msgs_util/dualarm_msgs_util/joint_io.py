@@ -8,6 +8,7 @@ this project).
 from __future__ import annotations
 
 import functools
+import math
 from array import array
 from collections.abc import Sequence
 from typing import Any
@@ -19,6 +20,14 @@ from . import stamps
 
 class JointNameError(ValueError):
     """A JointState does not fit the expected joints (names, lengths or values)."""
+
+
+def all_finite(values: np.ndarray) -> bool:
+    """np.all(np.isfinite(values)) of a float64 vector, at a fifth of its cost on a few
+    values (it runs for every field of every message): a finite sum of squares means
+    every value is finite; only a non-finite one (a NaN, an inf, or values beyond 1e154)
+    needs the exact test."""
+    return math.isfinite(float(values @ values)) or bool(np.isfinite(values).all())
 
 
 def _index(joint_names: Sequence[str]) -> dict[str, int]:
@@ -71,7 +80,7 @@ def _by_name(names: tuple[str, ...], fields: tuple[Any, Any, Any], stamp_ns: int
             out.append(np.zeros(len(joint_names)))
             continue
         picked = values[order]
-        if not np.all(np.isfinite(picked)):
+        if not all_finite(picked):
             bad = [joint_names[i] for i in np.flatnonzero(~np.isfinite(picked))]
             raise JointNameError(f"JointState.{field} is not finite for joints {bad}")
         out.append(picked)
@@ -152,7 +161,7 @@ def _doubles(name: str, values: Any, n: int) -> array:
     arr = np.asarray(values, dtype=np.float64).reshape(-1)
     if arr.shape != (n,):
         raise JointNameError(f"{name} has {arr.size} values for {n} joint names")
-    if not np.all(np.isfinite(arr)):
+    if not all_finite(arr):
         raise JointNameError(f"{name} has non-finite values: {arr.tolist()}")
     out.frombytes(np.ascontiguousarray(arr).tobytes())
     return out

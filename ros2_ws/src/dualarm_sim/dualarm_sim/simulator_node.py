@@ -55,7 +55,7 @@ from dualarm_msgs_util.config import (
     given_by,
 )
 from dualarm_msgs_util.graph_guard import NameWait, conflicts
-from dualarm_msgs_util.joint_io import arrays_to_joint_state
+from dualarm_msgs_util.joint_io import all_finite, arrays_to_joint_state
 from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
 from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
 from dualarm_msgs_util.parameters import (
@@ -438,7 +438,7 @@ class SimulatorNode(Node):
         self._last_publish_wall = time.monotonic()
 
     def _publish_truth(self, result) -> None:
-        if not np.all(np.isfinite(result.true_accel)):
+        if not all_finite(result.true_accel):
             return  # a plant fault (reported on /study/events): no truth to tell
         names, values = topics.pack_signal_array(
             {"true_accel": result.true_accel, "direction_gain": result.direction_gain,
