@@ -86,6 +86,7 @@ class MultiArmPlant:
         self.coulomb = np.zeros(nv)
         self.inv_eps = np.full(nv, 100.0)
         self.wrench_world = np.zeros((arms.n_arms, 6))
+        self._friction_coefficients = np.zeros(2 * nv)  # (F_v, F_c), for the RK4 loop
         self._mass_scale = np.array([a.plant_mass_scale for a in arms.description.arms])
         self._wrenches: list[tuple[int, np.ndarray]] = []
         self._has_friction = False
@@ -147,6 +148,7 @@ class MultiArmPlant:
                           zip(self.arms.tool_frame_ids, self.wrench_world, strict=True)
                           if np.any(w)]
         self._has_friction = bool(np.any(self.viscous) or np.any(self.coulomb))
+        self._friction_coefficients = np.concatenate((self.viscous, self.coulomb))
         slope = float(np.max(self.viscous + self.coulomb * self.inv_eps))
         self._friction_rate = (slope / self._min_inertia if self._min_inertia > 0.0
                                else (math.inf if slope > 0.0 else 0.0))
@@ -237,7 +239,7 @@ class MultiArmPlant:
         as `x + half * k1` and friends, so the same bits, with fewer calls and no
         allocations. Outputs go positionally: numpy parses an `out=` keyword every call."""
         model, data, aba, jacobian = self.model, self.data, pin.aba, pin.computeFrameJacobian
-        fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
+        inv_eps = self.inv_eps
         friction = self._has_friction
         wrenches = self._wrenches
         multiply, add, subtract, tanh = np.multiply, np.add, np.subtract, np.tanh
@@ -247,20 +249,21 @@ class MultiArmPlant:
         nv = q.size
         w = self._work
         w.set_substep(h)
-        tau_nm, coulomb_nm = w.tau_nm, w.coulomb_nm
+        tau_nm, products, viscous_nm, coulomb_nm = w.tau_nm, w.products, w.viscous_nm, w.coulomb_nm
+        coefficients = self._friction_coefficients
         x, total, scaled, gap, outside = w.x[0], w.total, w.scaled, w.gap, w.outside
         k1, k2, k3, k4 = w.slopes
         two, sixth, plan, first = w.two, w.sixth, w.plan, w.stages_qva[0]
 
-        def derivative(qi: np.ndarray, vi: np.ndarray, ai: np.ndarray) -> None:
-            """A stage's acceleration into ai, from its state (qi, vi)."""
+        def derivative(qi: np.ndarray, vi: np.ndarray, ai: np.ndarray,
+                       slope: np.ndarray) -> None:
+            """A stage's acceleration into ai, from its state (qi, vi); slope is (vi, ai)."""
             tau = drive
             if friction:  # drive - fv * v - fc * tanh(v * inv_eps), left to right
-                multiply(fv, vi, tau_nm)
-                subtract(drive, tau_nm, tau_nm)
-                multiply(vi, inv_eps, coulomb_nm)
-                tanh(coulomb_nm, coulomb_nm)
-                multiply(fc, coulomb_nm, coulomb_nm)
+                multiply(vi, inv_eps, ai)  # ai is scratch until ABA fills it
+                tanh(ai, ai)
+                multiply(coefficients, slope, products)  # (fv * v, fc * tanh(v * inv_eps))
+                subtract(drive, viscous_nm, tau_nm)
                 subtract(tau_nm, coulomb_nm, tau_nm)
                 tau = tau_nm
             for frame_id, wrench in wrenches:
@@ -486,16 +489,20 @@ class _Rk4Work:
         self.stages = np.zeros((4, 3 * nv))
         self.x = [row[:2 * nv] for row in self.stages]
         self.slopes = [row[nv:] for row in self.stages]
-        self.stages_qva = [(row[:nv], row[nv:2 * nv], row[2 * nv:]) for row in self.stages]
+        #: Per stage (q_i, v_i, a_i, k_i), views of its row.
+        self.stages_qva = [(row[:nv], row[nv:2 * nv], row[2 * nv:], row[nv:])
+                           for row in self.stages]
         self.tau_nm = np.zeros(nv)
-        self.coulomb_nm = np.zeros(nv)
+        #: (F_v v, F_c tanh(v / eps)) of a stage, one product of (F_v, F_c) with k_i.
+        self.products = np.zeros(2 * nv)
+        self.viscous_nm, self.coulomb_nm = self.products[:nv], self.products[nv:]
         self.total = np.zeros(2 * nv)
         self.scaled = np.zeros(2 * nv)
         self.gap = np.zeros(2 * nv)
         self.outside = np.zeros(2 * nv, dtype=bool)
         self.two = np.full(2 * nv, 2.0)
         self.h = math.nan
-        #: Per stage after the first: (c_i, k_i, x_{i+1}, (q, v, a)_{i+1}), x_{i+1} = x + c_i k_i.
+        #: Per stage after the first, x_{i+1} = x + c_i k_i: (c_i, k_i, x_{i+1}, its views).
         self.plan: tuple[tuple, ...] = ()
         self.sixth = self.two
 
