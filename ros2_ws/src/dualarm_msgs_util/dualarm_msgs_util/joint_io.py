@@ -8,7 +8,6 @@ this project).
 from __future__ import annotations
 
 import functools
-import math
 from array import array
 from collections.abc import Sequence
 from typing import Any
@@ -23,11 +22,9 @@ class JointNameError(ValueError):
 
 
 def all_finite(values: np.ndarray) -> bool:
-    """np.all(np.isfinite(values)) of a float64 vector, at a fifth of its cost on a few
-    values (it runs for every field of every message): a finite sum of squares means
-    every value is finite; only a non-finite one (a NaN, an inf, or values beyond 1e154)
-    needs the exact test."""
-    return math.isfinite(float(values @ values)) or bool(np.isfinite(values).all())
+    """np.all(np.isfinite(values)), at half its cost on a few values (it runs for every
+    field of every message): the array method skips np.all's Python wrapper."""
+    return bool(np.isfinite(values).all())
 
 
 def _index(joint_names: Sequence[str]) -> dict[str, int]:
