@@ -542,15 +542,14 @@ class SimulatorNode(Node):
         for _ in range(max(owed, 0)):
             result = self.core.step(use_command=fresh)
             self._report_step(result)
+            self._publish_truth(result)  # before the wait: the controller's CPU after it
             # The state leaves at its period's deadline, not when the step is done: the
             # period a subscriber sees carries neither the tick's nor the step's jitter.
             pacer.wait_until(pacer.deadline(self._rt_steps))
             self._rt_steps += 1
             if self._done():
-                self._publish_truth(result)
                 return
             self.publish_state()
-            self._publish_truth(result)
 
 
 def main(args: Sequence[str] | None = None) -> None:
