@@ -144,7 +144,7 @@ def short_scenario(duration_s: float, folder: Path) -> str:
     """config/study_paper.yaml cut to `duration_s`: phases that would start later are
     dropped, the last one kept is cut at the end."""
     doc = yaml.safe_load(resolve_path("config/study_paper.yaml").read_text())
-    params = doc["scenario"]["ros__parameters"]
+    params = doc["/**"]["ros__parameters"]["scenario"]
     params["duration_s"] = float(duration_s)
     phases = params.get("phases") or {}
     for name in list(phases):
