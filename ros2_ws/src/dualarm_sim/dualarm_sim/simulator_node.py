@@ -9,8 +9,9 @@ direction gain) on /simulator/ground_truth for analysis. Takes named effort comm
 and fault messages on /scenario/faults.
 
 Modes: `lockstep` advances one period only when the command answering the current
-state (same stamp) has arrived; `realtime` runs a drift-free wall-clock loop and
-holds the latest command, falling back to the safe action (`safe_action`: hold
+state (same stamp) has arrived; `realtime` runs a drift-free wall-clock loop (each
+state leaves at a fixed deadline in its period, dualarm_sim.pacing) and holds the
+latest command, falling back to the safe action (`safe_action`: hold
 by default, see dualarm_sim.safe_action) when no valid command came for
 `command_timeout_s`. In realtime mode a named command must also answer a recent
 state: a stamp older than `max_command_age_s` or after the current sim time is
