@@ -189,6 +189,18 @@ class SlidingModeLaw(ControlLaw):
             return np.zeros(self.nv)
         return self.direction.probe_nm(s)
 
+    def command(self, tau0: np.ndarray, s: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """tau0 with the excitation probe, the direction gain, and the torque they command
+        (saturated, finite), which goes into the command history: (tau0, gain, tau)."""
+        tau0 = tau0 + self.excitation(s)
+        gain = self.direction_gain()
+        with np.errstate(over="ignore", invalid="ignore"):
+            tau = self.saturate(gain * tau0)
+        tau = self.finite(tau)
+        self.history.push(tau)
+        return tau0, gain, tau
+
     def modelled_drive(self, tau: np.ndarray) -> np.ndarray:
         """The drive torque the ESO's model assumes: the command itself in `paper` mode
         (paper.md), the command times the estimated direction in `robust` mode."""
@@ -224,12 +236,7 @@ class SlidingModeLaw(ControlLaw):
         if self.use_eso:
             accel = accel - self.eso.disturbance
         tau0 = m_c @ accel + nle_c - self.reaching_gain(m_c) * sv.s - g.eta * np.sign(sv.s)
-        tau0 = tau0 + self.excitation(sv.s)
-        gain = self.direction_gain()
-        with np.errstate(over="ignore", invalid="ignore"):
-            tau = self.saturate(gain * tau0)
-        tau = self.finite(tau)
-        self.history.push(tau)
+        tau0, gain, tau = self.command(tau0, sv.s)
         # The ESO is fed the torque the drive was commanded after saturation (paper.md),
         # times the estimated direction in `robust` mode: the command that moves the
         # plant from this measurement to the next (this one, for undelayed drives).
@@ -323,12 +330,7 @@ class SsmcTdeLaw(SlidingModeLaw):
              else np.maximum(t.k_s, self.direction.estimate.reaching_rate_s))
         tau0 = (m_c @ (ddq_d - self.gains.lam * sv.de - k * sv.s) + self.h_hat
                 - t.eta_nm * np.minimum(np.maximum(sv.s / t.phi_rad_s, -1.0), 1.0))
-        tau0 = tau0 + self.excitation(sv.s)
-        gain = self.direction_gain()
-        with np.errstate(over="ignore", invalid="ignore"):
-            tau = self.saturate(gain * tau0)
-        tau = self.finite(tau)
-        self.history.push(tau)
+        tau0, gain, tau = self.command(tau0, sv.s)
         self.internals = {
             "e": sv.e, "e_s": sv.e_s, "e_c": sv.e_c, "s": sv.s, "tau0": tau0,
             "zeta": self.nussbaum.zeta.copy(), "nussbaum_gain": gain,
