@@ -113,17 +113,22 @@ def worker_env(tree: Path) -> dict[str, str]:
     return env
 
 
-def run_worker(tree: Path, law: str, scenario: str | None) -> dict:
-    """`measure` in a fresh process that imports the packages of `tree`."""
-    cmd = [sys.executable, __file__, "--worker", law]
-    if scenario:
-        cmd += ["--scenario", str(Path(scenario).resolve())]
+def run_in_tree(script: str, tree: Path, args: list[str]) -> dict:
+    """`script --worker ARGS` in a fresh process that imports the packages of `tree`; its
+    last stdout line is its JSON result, whose `imported_from` must lie in `tree`."""
+    cmd = [sys.executable, script, "--worker", *args]
     out = subprocess.run(cmd, cwd=tree, env=worker_env(tree), check=True, capture_output=True,
                          text=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     if not result["imported_from"].startswith(str(tree)):
         raise RuntimeError(f"worker imported {result['imported_from']}, not {tree}")
     return result
+
+
+def run_worker(tree: Path, law: str, scenario: str | None) -> dict:
+    """`measure` in a fresh process that imports the packages of `tree`."""
+    return run_in_tree(__file__, tree,
+                       [law, *(["--scenario", str(Path(scenario).resolve())] if scenario else [])])
 
 
 def summarise(results: list[dict]) -> dict:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,7 +28,7 @@ import numpy as np
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_headless_study import REPO, export_tree, worker_env  # noqa: E402
+from bench_headless_study import REPO, export_tree, run_in_tree  # noqa: E402
 
 #: The noisy sensor model of tests/controller/test_direction_pinned.py (every noise path
 #: of the direction estimator runs under it).
@@ -118,13 +117,7 @@ def replay(law: str, description: Path | None, stream_file: Path, repeats: int,
 
 def run_worker(tree: Path, args: list[str]) -> dict:
     """`replay` in a fresh process that imports the packages of `tree`."""
-    cmd = [sys.executable, __file__, "--worker", *args]
-    out = subprocess.run(cmd, cwd=tree, env=worker_env(tree), check=True, capture_output=True,
-                         text=True)
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    if not result["imported_from"].startswith(str(tree)):
-        raise RuntimeError(f"worker imported {result['imported_from']}, not {tree}")
-    return result
+    return run_in_tree(__file__, tree, args)
 
 
 def main() -> None:
