@@ -22,9 +22,6 @@ import json
 from collections.abc import Sequence
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock as RosClock
-from rclpy.clock_type import ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -44,10 +41,9 @@ from dualarm_msgs_util.joint_io import (
     arrays_to_joint_state,
     joint_state_to_arrays,
 )
-from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
+from dualarm_msgs_util.node_base import GuardedNode
 from dualarm_msgs_util.node_main import NodeConfigError, run_node
 from dualarm_msgs_util.parameters import (
-    NODE_OPTIONS,
     config_source,
     declare,
     declare_given,
@@ -62,8 +58,6 @@ from .controller import ControllerCore
 from .gains import CONFIG_TREES, GAINS_TREE, controller_config_from_parameters
 from .laws import LAWS, make_law
 
-#: How often held-back counts of throttled warnings are looked at (wall s).
-LOG_FLUSH_PERIOD_S = 0.25
 #: The reason key of the off-period warning (one line per second at most).
 OFF_PERIOD = "off-period states"
 #: The parameter trees read once at start-up.
@@ -72,11 +66,11 @@ _TREES = (DESCRIPTION_TREE, SCENARIO_TREE, *CONFIG_TREES)
 _CHOICES = ("law", "gain_set", "direction_mode")
 
 
-class ControllerNode(Node):
+class ControllerNode(GuardedNode):
     """Parameters -> law and ControllerCore; one command per joint state."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("controller", **NODE_OPTIONS, **kwargs)
+        super().__init__("controller", **kwargs)
         p = {
             "law": declare(self, "law", "", f"control law ({', '.join(LAWS)}; '' : the "
                            "configuration's default)", read_only=True),
@@ -117,15 +111,12 @@ class ControllerNode(Node):
             arms.joint_names, description.arm_names)
         self.law = make_law(config.law, arms, config.gains, config.dt_s)
         self.core = ControllerCore(self.law, timeline.reference, period_ns_of(config.rate_hz))
-        self.reasons = ThrottledReasons()
-        self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log,
-                          clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.joint_names = arms.joint_names
         self.arm_joints = {
             arm: list(declare(self, f"joints.{arm}", names,
                               f"ros2_control joint order of {arm}'s commands", read_only=True))
             for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
-        self.add_on_set_parameters_callback(self._check_parameters)
+        self.check_parameters_with(self._check_parameters)
         self.rejected = 0
         self.min_command_subscribers = p["min_command_subscribers"]
         self._readers_ready = self.min_command_subscribers == 0
@@ -150,8 +141,7 @@ class ControllerNode(Node):
             "arms": description.arm_names,
             "signals": list(self.law.internal_names) + ["q_d"]})))
         self._index = {n: i for i, n in enumerate(self.joint_names)}
-        self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_state,
-                                 topics.JOINT_STATES.qos)
+        self.subscribe(JointState, topics.JOINT_STATES, self._on_state)
         self.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "
                                f"{len(self.joint_names)} joints at {config.rate_hz:g} Hz")
 
@@ -191,20 +181,10 @@ class ControllerNode(Node):
 
     def _warn_off_period(self, gap_ns: int) -> None:
         period_ns = self.core.period_ns
-        report = self.reasons.record(OFF_PERIOD, (
+        self.note(OFF_PERIOD, (
             f"joint states {gap_ns / 1e6:.3f} ms apart, not one period of "
             f"{period_ns / 1e6:.3f} ms (rate_hz = {NS_PER_S / period_ns:g}): the simulator "
             "runs at another rate_hz, or states are lost; the law assumes one period"))
-        if report is not None:
-            self._emit(report)
-
-    def _emit(self, report: Report) -> None:
-        self.get_logger().warning(report.line)
-
-    def _flush_log(self) -> None:
-        """Report the counts the throttle held back once their second has passed."""
-        for report in self.reasons.due():
-            self._emit(report)
 
     def _readers_matched(self) -> bool:
         """Every reader of each command (simulator, study collector, recorder) and of the

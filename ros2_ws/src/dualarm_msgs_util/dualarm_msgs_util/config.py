@@ -18,11 +18,13 @@ from typing import Any
 
 import yaml
 
+from .errors import DualarmError
+
 WILDCARD_NODE = "/**"
 SHARE_ENV = "DUALARM_SHARE"
 
 
-class ConfigError(ValueError):
+class ConfigError(DualarmError, ValueError):
     """A configuration value is missing, malformed or out of range."""
 
     def __init__(self, source: str | os.PathLike[str], field: str, message: str) -> None:

@@ -50,8 +50,8 @@ class NodeConfigError(ValueError):
 
 
 class StartRefused(NodeConfigError):
-    """Raised from a running node's callback when it finds it must not start after all
-    (another simulator on the domain): reported like a start-up error, exit 2."""
+    """A running node found it must not go on (another simulator on the domain; it said
+    so with GuardedNode.refuse_start): reported like a start-up error, exit 2."""
 
 
 #: What a node's constructor raises for bad input: reported in one line, exit 2.
@@ -92,16 +92,22 @@ def spin_node(node: Node, stop: threading.Event) -> None:
     executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     try:
-        while not stop.is_set() and node.context.ok():
+        while not stop.is_set() and node.context.ok() and not _refused(node):
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     finally:
         executor.remove_node(node)
         executor.shutdown()
 
 
+def _refused(node: Node) -> str | None:
+    """Why a running node found it must not go on (node_base.GuardedNode.refuse_start)."""
+    return getattr(node, "start_refused", None)
+
+
 def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """Start rclpy with `args` (default sys.argv), build the node, spin until SIGINT or
-    SIGTERM; then destroy the node and shut rclpy down, in that order, and exit 0."""
+    SIGTERM; then destroy the node and shut rclpy down, in that order, and exit 0. A node
+    that refused to go on (another graph on the domain) exits 2 with its one line."""
     node = None
     with stop_on_signals() as stop:
         try:
@@ -109,6 +115,8 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> No
             init_rclpy(args, signals=SignalHandlerOptions.NO)
             node = build()
             spin_node(node, stop)
+            if _refused(node):
+                raise StartRefused(_refused(node))
         except STARTUP_ERRORS as exc:
             if node is not None and not isinstance(exc, StartRefused):
                 raise

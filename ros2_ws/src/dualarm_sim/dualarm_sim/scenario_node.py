@@ -31,7 +31,6 @@ from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from dualarm_msgs_util import topics
@@ -41,9 +40,9 @@ from dualarm_msgs_util.config import (
     ConfigError,
     given_by,
 )
+from dualarm_msgs_util.node_base import GuardedNode
 from dualarm_msgs_util.node_main import run_node
 from dualarm_msgs_util.parameters import (
-    NODE_OPTIONS,
     config_source,
     declare,
     read_tree,
@@ -108,11 +107,11 @@ def _description(name: str) -> str:
     return _DESCRIPTIONS[key].format(parts[1])
 
 
-class ScenarioNode(Node):
+class ScenarioNode(GuardedNode):
     """Publishes the schedule, keeps the fault parameters, forwards hand-set faults."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("scenario", **NODE_OPTIONS, **kwargs)
+        super().__init__("scenario", **kwargs)
         source = config_source(self)
         description = description_from_parameters(
             read_tree(self, DESCRIPTION_TREE, given_by(DEFAULT_DESCRIPTION_FILE)), source)
@@ -131,14 +130,15 @@ class ScenarioNode(Node):
         for name, value in self._fault_values.items():
             declare(self, name, value, _description(name))
         self._scheduling = False
-        self.add_on_set_parameters_callback(self._check_faults)
-        self.add_post_set_parameters_callback(self._forward_faults)
+        self.check_parameters_with(self._check_faults)
+        self.apply_parameters_with(self._forward_faults)
 
         self.pub = self.create_publisher(ParameterEvent, topics.FAULTS.name, topics.FAULTS.qos)
         for msg in self.messages:
             self.pub.publish(msg)
         self._announced = 1
-        self.create_timer(ANNOUNCE_PERIOD_S, self._announce)
+        self.every(ANNOUNCE_PERIOD_S, self._announce, "the phase announcement",
+                   clock=self.get_clock())
         self.get_logger().info(f"published {len(self.messages)} fault phases from "
                                f"{self.timeline.source}")
 

@@ -37,9 +37,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
-from rclpy.clock import Clock as RosClock
-from rclpy.clock_type import ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -57,10 +54,9 @@ from dualarm_msgs_util.config import (
 )
 from dualarm_msgs_util.graph_guard import NameWait, conflicts
 from dualarm_msgs_util.joint_io import all_finite, arrays_to_joint_state
-from dualarm_msgs_util.log_throttle import Report, ThrottledReasons
-from dualarm_msgs_util.node_main import NodeConfigError, StartRefused, run_node
+from dualarm_msgs_util.node_base import GuardedNode
+from dualarm_msgs_util.node_main import NodeConfigError, run_node
 from dualarm_msgs_util.parameters import (
-    NODE_OPTIONS,
     config_source,
     declare,
     declare_given,
@@ -107,20 +103,16 @@ _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
 _TREES = (DESCRIPTION_TREE, SCENARIO_TREE)
 #: Tunable too, but a string (one of SAFE_ACTIONS).
 _SAFE_ACTION = "safe_action"
-#: How often pending counts of throttled warnings are looked at (wall s): a burst that
-#: stopped is still reported, at most this long after its reason's period ended.
-LOG_FLUSH_PERIOD_S = 0.25
 
 
-class SimulatorNode(Node):
+class SimulatorNode(GuardedNode):
     """Parameters -> SimulatorCore, topics wired; the plant itself lives in the core."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__("simulator", **NODE_OPTIONS, **kwargs)
+        super().__init__("simulator", **kwargs)
         self.params = p = self._declare_parameters()
         description = self._build_core(p)
         self._wire_topics(description)
-        self.reasons = ThrottledReasons()
         self._clock_msg = Clock()
         self._last_command_wall = None
         self._silent = False
@@ -143,14 +135,12 @@ class SimulatorNode(Node):
                                   **{t: p["max_command_writers"] for t in command_topics}}
         self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
         # The simulator owns sim time: its own loops run on the steady wall clock.
-        steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=steady)
-        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_graph, clock=steady)
+        self.every(GRAPH_CHECK_PERIOD_S, self._check_graph, "the graph check")
         if self.lockstep:
-            self.create_timer(min(p["republish_period_s"], LOCKSTEP_WATCH_S),
-                              self._lockstep_watch, clock=steady)
+            self.every(min(p["republish_period_s"], LOCKSTEP_WATCH_S), self._lockstep_watch,
+                       "the lockstep watch")
         else:
-            self.create_timer(1.0 / p["rate_hz"], self._realtime_tick, clock=steady)
+            self.every(1.0 / p["rate_hz"], self._realtime_tick, "the realtime tick")
         self.get_logger().info(
             f"simulating {len(self.core.joint_names)} joints of {', '.join(description.arm_names)}"
             f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
@@ -247,8 +237,8 @@ class SimulatorNode(Node):
 
     def _wire_topics(self, description: Description) -> None:
         """Parameter callbacks, publishers and subscriptions."""
-        self.add_on_set_parameters_callback(self._check_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.check_parameters_with(self._check_parameters)
+        self.apply_parameters_with(self._apply_parameters)
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK.name, topics.CLOCK.qos)
         self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES.name,
@@ -258,16 +248,12 @@ class SimulatorNode(Node):
         # Latched: a tool that joins after a fast lockstep run still learns it ended.
         self.pub_events = self.create_publisher(String, topics.STUDY_EVENTS.name,
                                                 topics.STUDY_EVENTS.qos)
-        self.create_subscription(JointState, topics.EFFORT_COMMANDS.name, self._on_command,
-                                 topics.EFFORT_COMMANDS.qos)
+        self.subscribe(JointState, topics.EFFORT_COMMANDS, self._on_command)
         if not self.lockstep:  # ros2_control commands carry no stamp to lock onto
             for arm in description.arm_names:
-                spec = topics.ros2_control_topic(arm)
-                self.create_subscription(Float64MultiArray, spec.name,
-                                         lambda msg, a=arm: self._on_arm_command(a, msg),
-                                         spec.qos)
-        self.create_subscription(ParameterEvent, topics.FAULTS.name, self._on_fault,
-                                 topics.FAULTS.qos)
+                self.subscribe(Float64MultiArray, topics.ros2_control_topic(arm),
+                               lambda msg, a=arm: self._on_arm_command(a, msg))
+        self.subscribe(ParameterEvent, topics.FAULTS, self._on_fault)
 
     def _check_graph(self) -> None:
         """Another simulator or controller on this domain: refuse to start if we are the
@@ -285,8 +271,9 @@ class SimulatorNode(Node):
         first_seen_s = self._names.first_seen_s
         if (found and first_seen_s is not None
                 and first_seen_s - self._started_wall < GRAPH_REFUSAL_WINDOW_S):
-            raise StartRefused(f"simulator: another graph is on this domain ({found}); stop "
-                               "it or choose another ROS_DOMAIN_ID")
+            self.refuse_start(f"simulator: another graph is on this domain ({found}); stop "
+                              "it or choose another ROS_DOMAIN_ID")
+            return
         if found:
             log.error(f"another graph is on this domain ({found}): ignoring commands, "
                       "applying the safe action until it is gone")
@@ -356,7 +343,7 @@ class SimulatorNode(Node):
         try:
             self.core.offer_command(msg.name, msg.effort, stamp)
         except CommandRejected as exc:
-            self._note(f"{topics.EFFORT_COMMANDS.name} {exc.kind}",
+            self.note(f"{topics.EFFORT_COMMANDS.name} {exc.kind}",
                        f"rejected effort command ({exc})")
             return
         self._last_command_wall = time.monotonic()
@@ -370,30 +357,9 @@ class SimulatorNode(Node):
             self.core.offer_arm_command(self.arm_joints[arm], list(msg.data))
         except CommandRejected as exc:
             topic = topics.ros2_control_topic(arm).name
-            self._note(f"{topic} {exc.kind}", f"rejected effort command ({topic}: {exc})")
+            self.note(f"{topic} {exc.kind}", f"rejected effort command ({topic}: {exc})")
             return
         self._last_command_wall = time.monotonic()
-
-    # -- throttled log lines ----------------------------------------------------------------
-    def _note(self, key: str, message: str, count: int = 1, severity: str = "warning") -> None:
-        """Log `message` unless its reason `key` had a line within the last second."""
-        report = self.reasons.record(key, message, count, severity)
-        if report is not None:
-            self._emit(report)
-
-    def _emit(self, report: Report) -> None:
-        # One call site per severity: rclpy raises "Logger severity cannot be changed
-        # between calls" when one line logs at two levels (it killed the node).
-        log = self.get_logger()
-        if report.severity == "info":
-            log.info(report.line)
-        else:
-            log.warning(report.line)
-
-    def _flush_log(self) -> None:
-        """Report what the throttle held back once each reason's second has passed."""
-        for report in self.reasons.due():
-            self._emit(report)
 
     def _on_fault(self, msg: ParameterEvent) -> None:
         """Schedule a fault message; a bad one is refused and logged, changing nothing.
@@ -406,12 +372,12 @@ class SimulatorNode(Node):
         try:
             fault = decode_fault(msg, core.faults_before, core.joint_names, core.arm_names)
         except ConfigError as exc:
-            self._note("rejected fault message", f"rejected fault message: {exc}")
+            self.note("rejected fault message", f"rejected fault message: {exc}")
             return
         try:
             core.add_fault(fault)
         except FaultRejected as exc:
-            self._note("fault schedule full", f"rejected fault message: {exc}")
+            self.note("fault schedule full", f"rejected fault message: {exc}")
             return
         if fault.index is None:
             what = f"fault from '{fault.source}'"
@@ -422,7 +388,7 @@ class SimulatorNode(Node):
             self.get_logger().info(line)
         else:
             # One reason for all: `node` is the sender's to choose, a key per name would grow.
-            self._note("fault scheduled (partial)", line, severity="info")
+            self.note("fault scheduled (partial)", line, severity="info")
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:
@@ -518,11 +484,11 @@ class SimulatorNode(Node):
         fresh = (not self._commands_blocked() and self._last_command_wall is not None
                  and now - self._last_command_wall <= self.params["command_timeout_s"])
         if not fresh and self._last_command_wall is not None and not self._silent:
-            self._note("safe action", f"no valid command for "
+            self.note("safe action", f"no valid command for "
                        f"{self.params['command_timeout_s']:g} s: applying the safe torque "
                        f"({self.core.safe.settings.describe()})")
         if fresh and self._silent:
-            self._note("commands back", "commands are back: leaving the safe torque",
+            self.note("commands back", "commands are back: leaving the safe torque",
                        severity="info")
         self._silent = not fresh and self._last_command_wall is not None
         # Drift-free: sim time follows the wall clock. A late tick (a busy machine) runs
@@ -534,7 +500,7 @@ class SimulatorNode(Node):
         owed = pacer.owed(now, self._rt_steps)
         if owed > MAX_CATCH_UP_PERIODS:
             self.overruns += owed - 1
-            self._note("realtime overrun", f"realtime overrun: {owed - 1} periods late; "
+            self.note("realtime overrun", f"realtime overrun: {owed - 1} periods late; "
                        "resynchronising to the wall clock (counts are periods lost)",
                        count=owed - 1)
             self._rt_steps = int(self.core.t_s * self.params["rate_hz"] + 1e-6)
