@@ -36,11 +36,7 @@ from dualarm_msgs_util.config import (
     RATE_PARAMETER,
     given_by,
 )
-from dualarm_msgs_util.joint_io import (
-    JointNameError,
-    arrays_to_joint_state,
-    joint_state_to_arrays,
-)
+from dualarm_msgs_util.joint_io import all_finite, arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_base import GuardedNode
 from dualarm_msgs_util.node_main import NodeConfigError, run_node
 from dualarm_msgs_util.parameters import (
@@ -110,14 +106,16 @@ class ControllerNode(GuardedNode):
             read_tree(self, SCENARIO_TREE, given_by(DEFAULT_SCENARIO_FILE)), source,
             arms.joint_names, description.arm_names)
         self.law = make_law(config.law, arms, config.gains, config.dt_s)
-        self.core = ControllerCore(self.law, timeline.reference, period_ns_of(config.rate_hz))
+        self.core = ControllerCore(self.law, timeline.reference, period_ns_of(config.rate_hz),
+                                   config.reentry)
         self.joint_names = arms.joint_names
         self.arm_joints = {
             arm: list(declare(self, f"joints.{arm}", names,
                               f"ros2_control joint order of {arm}'s commands", read_only=True))
             for arm, names in zip(description.arm_names, arms.arm_joint_names, strict=True)}
         self.check_parameters_with(self._check_parameters)
-        self.rejected = 0
+        #: States dropped unanswered because a newer one was already waiting.
+        self.skipped_states = 0
         self.min_command_subscribers = p["min_command_subscribers"]
         self._readers_ready = self.min_command_subscribers == 0
 
@@ -141,7 +139,7 @@ class ControllerNode(GuardedNode):
             "arms": description.arm_names,
             "signals": list(self.law.internal_names) + ["q_d"]})))
         self._index = {n: i for i, n in enumerate(self.joint_names)}
-        self.subscribe(JointState, topics.JOINT_STATES, self._on_state)
+        self._state_sub = self.subscribe(JointState, topics.JOINT_STATES, self._on_state)
         self.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "
                                f"{len(self.joint_names)} joints at {config.rate_hz:g} Hz")
 
@@ -150,18 +148,22 @@ class ControllerNode(GuardedNode):
         return refuse_tree_changes(params, _TREES) or SetParametersResult(successful=True)
 
     def _on_state(self, msg: JointState) -> None:
+        """Answer the newest state waiting (a backlog after a pause is not live: only its
+        newest state is), unless the core drops it as out of sequence."""
+        msg = self._newest(msg)
         if not self._readers_ready and not self._readers_matched():
             return  # an answer now could miss a reader; the simulator sends the state again
-        try:
-            q, dq, _, stamp_ns = joint_state_to_arrays(msg, self.joint_names)
-        except JointNameError as exc:
-            self.rejected += 1
-            self.get_logger().warning(f"ignored joint state: {exc}",
-                                           throttle_duration_sec=1.0)
+        q, dq, effort, stamp_ns = joint_state_to_arrays(msg, self.joint_names)
+        out = self.core.on_state(q, dq, stamp_ns, effort if len(msg.effort) else None)
+        if out is None:
+            self.refuse(f"{topics.JOINT_STATES.name} out of sequence", (
+                f"ignored joint state: stamp {stamp_ns / NS_PER_S:.6g} s is out of sequence "
+                "(waiting for the next state to confirm the jump)"))
             return
-        out = self.core.on_state(q, dq, stamp_ns)
         if out.off_period_ns is not None:
             self._warn_off_period(out.off_period_ns)
+        if out.resynced is not None:
+            self._warn_resync(out.resynced, stamp_ns)
         self.pub_cmd.publish(arrays_to_joint_state(JointState, self.joint_names, None, None,
                                                    out.torque_nm, stamp_ns))
         for arm, pub in self.pub_arms.items():
@@ -170,14 +172,40 @@ class ControllerNode(GuardedNode):
         if out.repeated:
             return
         names, values = topics.pack_signal_array(out.signals, self.joint_names)
-        self.pub_internals.publish(arrays_to_joint_state(JointState, names, values,
-                                                         stamp_ns=stamp_ns))
+        if all_finite(values):
+            self.pub_internals.publish(arrays_to_joint_state(JointState, names, values,
+                                                             stamp_ns=stamp_ns))
+        else:
+            self.note("non-finite internals", "the law's internals are not finite: not "
+                      f"published (t = {stamp_ns / NS_PER_S:.3f} s)")
         failure = self.core.new_failure()
         if failure is not None:
             t_s = stamp_ns / NS_PER_S
             self.get_logger().error(f"control law failed at t = {t_s:.3f} s: {failure}")
             self.pub_events.publish(String(data=topics.study_event_json(
                 "controller_failure", t_s, reason=failure)))
+
+    def _newest(self, msg: JointState) -> JointState:
+        """The newest state already received (this one if none came after it); the
+        others are dropped, counted as skipped."""
+        sub = self._state_sub
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return msg
+            msg = taken[0]
+            self.skipped_states += 1
+
+    def _warn_resync(self, why: str, stamp_ns: int) -> None:
+        text = {"gap": "joint states were missed",
+                "commands not applied": "the drives report torques other than the law's "
+                                        "commands (commands lost, late, or the safe action)",
+                "new run": "the joint states' time went back (a new run)"}[why]
+        blend = (f"; re-entering along a {self.core.blend.duration_s:.2f} s blend"
+                 if why != "new run" else "; the law starts afresh")
+        self.note(f"resync {why}", f"resynchronised the law at t = {stamp_ns / NS_PER_S:.3f} s:"
+                  f" {text}{blend}")
 
     def _warn_off_period(self, gap_ns: int) -> None:
         period_ns = self.core.period_ns

@@ -435,6 +435,19 @@ class DirectionEstimator:
         self._tool_force_nm: np.ndarray | None = None
         self.estimate = self._estimate(None)
 
+    def resync(self) -> None:
+        """The law was not in control over the last interval (a pause, lost commands):
+        no sample pairs a command with motion it did not cause. Open events close and
+        the probe and runaway test forget s; b, its slow tracking and the time since
+        the last decision stay."""
+        self.events.reset()
+        self.cautious[:] = False
+        self.probe = ProbeState.initial(self.nv)
+        self._probe_next = None
+        self._interval = None
+        self._last_reading = None
+        self._last_sample = None
+
     def update(self, reading: Reading, sent: SentCommand | None = None,
                disturbance: np.ndarray | None = None) -> DirectionEstimate:
         """One control period: this period's reading, and what the law sent in the

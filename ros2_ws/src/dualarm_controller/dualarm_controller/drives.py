@@ -124,6 +124,17 @@ class CommandHistory:
     def reset(self) -> None:
         self._sent[:] = 0.0
 
+    def fill(self, torque_nm: np.ndarray) -> None:
+        """Every command remembered becomes `torque_nm`: after a pause, what the drives
+        report they applied is the best account of what is in flight."""
+        self._sent[:] = torque_nm
+
+    def applied_last_period(self) -> np.ndarray:
+        """Before this period's push: the command that acted over the period that ended
+        now (in sim time, not at the delayed measurement), what a drive reports with the
+        new state."""
+        return self._sent[self.drives.actuation_delay_periods].copy()
+
     def push(self, torque_nm: np.ndarray) -> None:
         self._sent[1:] = self._sent[:-1]  # in place: numpy copies overlapping rows safely
         self._sent[0] = torque_nm

@@ -64,6 +64,13 @@ class ExtendedStateObserver:
         if dq is not None:
             self.x_hat[1] = dq
 
+    def resync(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Position and velocity estimates restart from the measurement, x3 is kept: the
+        observer missed periods (or was fed commands that did not act), so its x1 and
+        x2 no longer describe the arm, while the disturbance it estimated still does."""
+        self.x_hat[0] = q
+        self.x_hat[1] = dq
+
     @property
     def disturbance(self) -> np.ndarray:
         """x3: estimated unexplained acceleration per joint (rad/s^2)."""

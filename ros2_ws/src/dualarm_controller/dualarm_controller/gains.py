@@ -18,6 +18,7 @@ from dualarm_msgs_util.config import (
 )
 
 from .direction import DIRECTION_MODES, DirectionConfig
+from .reentry import ReentryConfig
 
 #: Defaults of a gain set's `ssmc_tde` section (config/controller.yaml explains them): the
 #: reaching gain (1/s, inside M), the switching gain (N*m) and its boundary layer (rad/s).
@@ -31,7 +32,7 @@ CONTROLLER_NODE = "controller"
 #: gain sets (`gains.<set>.*`, required), the direction estimator's settings and the
 #: Nussbaum limit, which the controller node reads once at start-up.
 GAINS_TREE = "gains"
-CONFIG_TREES = (GAINS_TREE, "direction", "nussbaum_zeta_limit")
+CONFIG_TREES = (GAINS_TREE, "direction", "nussbaum_zeta_limit", "reentry")
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,8 @@ class ControllerConfig:
     gain_set: str
     gains: Gains
     source: str
+    #: How the controller node takes the arms up again after a pause (controller.py).
+    reentry: ReentryConfig = ReentryConfig()
 
     @property
     def dt_s(self) -> float:
@@ -138,7 +141,7 @@ def controller_config_from_parameters(
         direction=direction_config(f),
         tde=tde_gains(g, n_arms, n_joints) if g.has("ssmc_tde") else None,
     )
-    return ControllerConfig(law_name, rate, set_name, gains, source)
+    return ControllerConfig(law_name, rate, set_name, gains, source, reentry_config(f))
 
 
 def tde_gains(g: Fields, n_arms: int, n_joints: int) -> TdeGains:
@@ -156,6 +159,19 @@ def tde_gains(g: Fields, n_arms: int, n_joints: int) -> TdeGains:
     return TdeGains(k_s=vec("k", DEFAULT_TDE_K_S, True),
                     eta_nm=vec("eta", DEFAULT_TDE_ETA_NM, False),
                     phi_rad_s=vec("phi", DEFAULT_TDE_PHI_RAD_S, True))
+
+
+def reentry_config(f: Fields) -> ReentryConfig:
+    """The `reentry` block of the controller parameters: any numeric field of
+    ReentryConfig, > 0; a missing one takes its default."""
+    r = f.sub("reentry")
+    defaults = ReentryConfig()
+    names = list(ReentryConfig.__dataclass_fields__)
+    for key in r.keys():
+        if key not in names:
+            raise r.error(key, f"unknown field (expected one of {', '.join(names)})")
+    return ReentryConfig(**{k: r.number(k, getattr(defaults, k), strictly_positive=True)
+                            for k in names})
 
 
 def direction_config(f: Fields) -> DirectionConfig:

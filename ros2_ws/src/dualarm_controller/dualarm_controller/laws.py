@@ -88,6 +88,19 @@ class ControlLaw(ABC):
         self.failure = None
         self.history.reset()
 
+    def expected_applied_nm(self) -> np.ndarray:
+        """The torque the drives should report for the period that ended at the state
+        about to be computed, if every command this law sent acted."""
+        return self.history.applied_last_period()
+
+    def resync(self, q: np.ndarray, dq: np.ndarray, applied_nm: np.ndarray | None) -> None:
+        """The law was not in control over the last period (states missed, or the drives
+        applied `applied_nm`, their safe action, instead of its commands): restart what
+        pairs commands with motion from the measured state. Gains and estimates of the
+        plant (x3, b) are kept."""
+        if applied_nm is not None:
+            self.history.fill(applied_nm)
+
     def landing_state(self, q: np.ndarray, dq: np.ndarray, m: np.ndarray, nle: np.ndarray,
                       unexplained_nm: np.ndarray, drive_gain: np.ndarray,
                       reference: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -155,6 +168,13 @@ class SlidingModeLaw(ControlLaw):
         self._sent = None
         if self.direction is not None:
             self.direction.reset()
+
+    def resync(self, q: np.ndarray, dq: np.ndarray, applied_nm: np.ndarray | None) -> None:
+        super().resync(q, dq, applied_nm)
+        self.eso.resync(q, dq)
+        self._sent = None
+        if self.direction is not None:
+            self.direction.resync()
 
     def observe(self, q: np.ndarray, dq: np.ndarray, m: np.ndarray, nle: np.ndarray) -> None:
         """The direction estimator's one update of this period (robust mode): the new
@@ -308,6 +328,10 @@ class SsmcTdeLaw(SlidingModeLaw):
         super().reset(q, dq)
         self._last = None
         self.h_hat = np.zeros(self.nv)
+
+    def resync(self, q: np.ndarray, dq: np.ndarray, applied_nm: np.ndarray | None) -> None:
+        super().resync(q, dq, applied_nm)
+        self._last = None  # the last period's pairing is not what the plant felt
 
     def estimate(self, dq: np.ndarray, nle: np.ndarray) -> np.ndarray:
         """H_hat from the previous period (after `observe`, so with the current

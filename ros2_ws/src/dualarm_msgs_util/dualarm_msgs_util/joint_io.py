@@ -15,10 +15,19 @@ from typing import Any
 import numpy as np
 
 from . import stamps
+from .errors import RefusedInput
+
+#: A JointState that may carry joints besides the expected ones (`allow_extra`) names at
+#: most this many: a message naming a million joints is refused before it is read.
+MAX_NAMES = 1024
 
 
-class JointNameError(ValueError):
-    """A JointState does not fit the expected joints (names, lengths or values)."""
+class JointNameError(RefusedInput):
+    """A JointState does not fit the expected joints (names, lengths or values); `kind`
+    says which: "joint names", "length", "non-finite" or "stamp"."""
+
+    def __init__(self, message: str, kind: str = "joint names") -> None:
+        super().__init__(kind, message)
 
 
 def all_finite(values: np.ndarray) -> bool:
@@ -37,14 +46,14 @@ def _index(joint_names: Sequence[str]) -> dict[str, int]:
 
 
 def _field(raw: Any, field: str, n: int, required: bool) -> np.ndarray | None:
-    values = np.asarray(raw, dtype=np.float64)
-    if values.size == 0 and not required:
+    size = len(raw)  # before any copy: a field of a million values is refused at once
+    if size == 0 and not required:
         return None
-    if values.shape != (n,):
+    if size != n:
         raise JointNameError(
-            f"JointState.{field} has {values.size} values for {n} names"
-            + ("" if required else " (it may also be empty)"))
-    return values
+            f"JointState.{field} has {size} values for {n} names"
+            + ("" if required else " (it may also be empty)"), "length")
+    return np.asarray(raw, dtype=np.float64)
 
 
 def joint_state_to_arrays(
@@ -62,6 +71,14 @@ def joint_state_to_arrays(
     duplicate names, wrong lengths and NaN/inf values.
     """
     stamp = msg.header.stamp
+    count = len(msg.name)
+    if count > (MAX_NAMES if allow_extra else len(joint_names)):
+        raise JointNameError(f"JointState names {count} joints, expected "
+                             f"{len(joint_names)}" + (f" (at most {MAX_NAMES})"
+                                                      if allow_extra else ""), "length")
+    if stamp.nanosec >= stamps.NS_PER_S:
+        raise JointNameError(f"header.stamp.nanosec = {stamp.nanosec} is not below 1e9",
+                             "stamp")
     return _by_name(tuple(msg.name), (msg.position, msg.velocity, msg.effort),
                     stamps.stamp_ns(stamp), joint_names, require, allow_extra)
 
@@ -79,7 +96,8 @@ def _by_name(names: tuple[str, ...], fields: tuple[Any, Any, Any], stamp_ns: int
         picked = values[order]
         if not all_finite(picked):
             bad = [joint_names[i] for i in np.flatnonzero(~np.isfinite(picked))]
-            raise JointNameError(f"JointState.{field} is not finite for joints {bad}")
+            raise JointNameError(f"JointState.{field} is not finite for joints {bad}",
+                                 "non-finite")
         out.append(picked)
     return out[0], out[1], out[2], stamp_ns
 
@@ -157,8 +175,8 @@ def _doubles(name: str, values: Any, n: int) -> array:
         return out
     arr = np.asarray(values, dtype=np.float64).reshape(-1)
     if arr.shape != (n,):
-        raise JointNameError(f"{name} has {arr.size} values for {n} joint names")
+        raise JointNameError(f"{name} has {arr.size} values for {n} joint names", "length")
     if not all_finite(arr):
-        raise JointNameError(f"{name} has non-finite values: {arr.tolist()}")
+        raise JointNameError(f"{name} has non-finite values: {arr.tolist()}", "non-finite")
     out.frombytes(np.ascontiguousarray(arr).tobytes())
     return out
