@@ -43,8 +43,9 @@ import yaml
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import resolve_path
+from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
-from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import NS_PER_S as NS
 from dualarm_study.graph_study import (
     NODE_PROCESSES,

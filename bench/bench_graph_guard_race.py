@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import BENCH_DOMAINS, claim_domain_id, release_domain_id
 from dualarm_msgs_util.graph_guard import UNNAMED
-from dualarm_msgs_util.node_main import localhost_discovery
 
 REPO = Path(__file__).resolve().parents[1]
 #: The simulator's parameter files: the description, and the controller file's rate_hz.

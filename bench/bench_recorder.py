@@ -52,7 +52,8 @@ from sensor_msgs.msg import JointState
 
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import Recorder
-from dualarm_msgs_util.node_main import localhost_discovery, spin_until
+from dualarm_msgs_util.dds import localhost_discovery
+from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import NS_PER_S
 
 N_JOINTS = 6

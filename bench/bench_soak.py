@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_graph import _meta, private_domain, status_mb  # noqa: E402
 
 from dualarm_msgs_util import topics  # noqa: E402
-from dualarm_msgs_util.node_main import localhost_discovery  # noqa: E402
+from dualarm_msgs_util.dds import localhost_discovery  # noqa: E402
 from dualarm_msgs_util.stamps import NS_PER_S as NS
 from dualarm_study.graph_study import (  # noqa: E402
     lockstep_parameters,

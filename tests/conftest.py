@@ -13,6 +13,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
+from dualarm_msgs_util.dds import participant_defaults
 from dualarm_msgs_util.domains import TEST_DOMAINS, release_domain_id
 from dualarm_msgs_util.domains import claim_domain_id as claim
 from dualarm_sim.model import build_model, load_description
@@ -21,6 +22,7 @@ from dualarm_sim.model import build_model, load_description
 # says; set before any rclpy.init in this process and inherited by node processes.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
+participant_defaults()
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"

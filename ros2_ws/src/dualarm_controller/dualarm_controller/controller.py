@@ -27,7 +27,9 @@ of a saturated lunge at a reference that moved on while nobody was in control.
 A state is answered only in sequence: a stamp more than `max_jump_s` away from the last
 one answered (forwards, or any step back) is taken only once the next state confirms
 it, so one stray message cannot move the controller's time; a confirmed step back is a
-new run (a restarted simulator) and resets the law.
+new run (a restarted simulator) and resets the law. A controller whose first state is
+not the run's first (t > 0: it was restarted, or started after the simulator) takes the
+arm up along the blend too; at t = 0 a study starts at rest on q_d(0), as the paper's.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ class ControlOutput:
     #: The time since the previous state answered (ns) when it is not one period, else None.
     off_period_ns: int | None = None
     #: Why the law was resynchronised before this state ("gap", "commands not applied",
-    #: "new run"), else None.
+    #: "new run"; "joined": the first state answered is not the run's first), else None.
     resynced: str | None = None
 
 
@@ -109,6 +111,8 @@ class ControllerCore:
         if not self.started:
             self.law.reset(q, dq)
             self.started = True
+            if stamp_ns > 0:  # joining a run under way (a restart): take the arm up gently
+                resync = "joined"
         else:
             step = stamp_ns - last.stamp_ns
             if not 0 < step <= self._max_jump_ns:
@@ -126,6 +130,8 @@ class ControllerCore:
         if resync == "new run":
             self.law.reset(q, dq)
             self.blend.stop()
+        elif resync == "joined":
+            self.blend.start(t_s, q, dq, reference)
         elif resync is not None:
             self.law.resync(q, dq, effort_nm)
             self.blend.start(t_s, q, dq, reference)

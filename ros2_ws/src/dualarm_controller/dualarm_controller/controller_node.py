@@ -201,7 +201,8 @@ class ControllerNode(GuardedNode):
         text = {"gap": "joint states were missed",
                 "commands not applied": "the drives report torques other than the law's "
                                         "commands (commands lost, late, or the safe action)",
-                "new run": "the joint states' time went back (a new run)"}[why]
+                "new run": "the joint states' time went back (a new run)",
+                "joined": "the run was under way when this controller started"}[why]
         blend = (f"; re-entering along a {self.core.blend.duration_s:.2f} s blend"
                  if why != "new run" else "; the law starts afresh")
         self.note(f"resync {why}", f"resynchronised the law at t = {stamp_ns / NS_PER_S:.3f} s:"

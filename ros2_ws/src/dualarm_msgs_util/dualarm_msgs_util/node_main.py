@@ -30,13 +30,13 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .config import ConfigError
+from .dds import participant_defaults
 
 EXIT_CONFIG = 2
 EXIT_INTERRUPTED = 130
 ROS_ARGS = "--ros-args"
 #: The longest a node's spin waits before looking at its context again (s).
 SPIN_POLL_S = 0.1
-DISCOVERY_RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 #: Set by a supervisor (`dualarm study`, `dualarm up`) in the environment of the node
 #: processes it starts: its pid. A node whose supervisor is gone stops by itself (a
 #: SIGKILLed study left its nodes re-parented to init, publishing for ever).
@@ -72,6 +72,7 @@ def init_rclpy(args: Sequence[str] | None, domain_id: int | None = None,
 
     ``signals``: NO for a tool that handles SIGINT/SIGTERM itself (stop_on_signals).
     """
+    participant_defaults()
     try:
         rclpy.init(args=None if args is None else list(args), domain_id=domain_id,
                    signal_handler_options=signals)
@@ -159,16 +160,6 @@ def stop_with_supervisor(stop: threading.Event) -> None:
         stop.set()
 
     threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()
-
-
-def localhost_discovery() -> None:
-    """Keep DDS discovery on this machine unless the caller chose otherwise.
-
-    Set before ``rclpy.init`` by everything this project starts itself (studies,
-    ``dualarm up``, tests, benchmarks); child processes inherit it. Widening discovery
-    is an explicit opt-in: export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET.
-    """
-    os.environ.setdefault(DISCOVERY_RANGE_ENV, "LOCALHOST")
 
 
 def spin_until(executor: Executor, predicate: Callable[[], bool],

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from dualarm_msgs_util.config import ConfigError
-from dualarm_msgs_util.node_main import localhost_discovery
+from dualarm_msgs_util.dds import localhost_discovery
 
 FAULT_MATCH_TIMEOUT_S = 10.0
 #: How often `dualarm up` looks at its node processes and the simulator's events (wall s).

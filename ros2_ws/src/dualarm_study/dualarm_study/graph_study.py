@@ -35,10 +35,11 @@ from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import write_parameter_file
+from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
+from dualarm_msgs_util.node_main import supervised_env, take_all
 from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 
 from .analysis.assemble import RunAssembler
