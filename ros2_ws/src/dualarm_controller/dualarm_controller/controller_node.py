@@ -54,6 +54,8 @@ from .controller import ControllerCore
 from .gains import CONFIG_TREES, GAINS_TREE, controller_config_from_parameters
 from .laws import LAWS, make_law
 
+#: Readers of a topic a graph of ours could have (the range of min_command_subscribers).
+MAX_READERS = 1000
 #: The reason key of the off-period warning (one line per second at most).
 OFF_PERIOD = "off-period states"
 #: The parameter trees read once at start-up.
@@ -81,7 +83,7 @@ class ControllerNode(GuardedNode):
                                                "lockstep: answer states only once "
                                                "/effort_commands has this many readers (the "
                                                "simulator re-sends a state nobody answered)",
-                                               read_only=True, low=0),
+                                               read_only=True, low=0, high=MAX_READERS),
         }
         p["rate_hz"] = declare_given(self, RATE_PARAMETER, float,
                                      "control rate (Hz): the law's period, and the spacing "

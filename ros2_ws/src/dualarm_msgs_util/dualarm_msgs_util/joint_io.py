@@ -76,11 +76,12 @@ def joint_state_to_arrays(
         raise JointNameError(f"JointState names {count} joints, expected "
                              f"{len(joint_names)}" + (f" (at most {MAX_NAMES})"
                                                       if allow_extra else ""), "length")
-    if stamp.nanosec >= stamps.NS_PER_S:
-        raise JointNameError(f"header.stamp.nanosec = {stamp.nanosec} is not below 1e9",
-                             "stamp")
+    try:
+        t_ns = stamps.checked_stamp_ns(stamp)
+    except RefusedInput as exc:
+        raise JointNameError(f"JointState {exc}", "stamp") from None
     return _by_name(tuple(msg.name), (msg.position, msg.velocity, msg.effort),
-                    stamps.stamp_ns(stamp), joint_names, require, allow_extra)
+                    t_ns, joint_names, require, allow_extra)
 
 
 def _by_name(names: tuple[str, ...], fields: tuple[Any, Any, Any], stamp_ns: int,

@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
-from .errors import DualarmError
+from .errors import DualarmError, RefusedInput
 from .log_throttle import Report, ThrottledReasons
 from .parameters import NODE_OPTIONS
 from .topics import TopicSpec
@@ -38,6 +38,18 @@ from .topics import TopicSpec
 LOG_FLUSH_PERIOD_S = 0.25
 #: The throttle key of every internal error (its place and type are in the line).
 INTERNAL_ERROR = "internal error"
+CLOCK_TOPIC = "/clock"
+NS_PER_S = 1_000_000_000
+
+
+def _checked_clock(callback: Callable[[Any], None]) -> Callable[[Any], None]:
+    """rclpy's time-source callback, given only clocks a ROS time can hold."""
+    def checked(msg: Any) -> None:
+        if msg.clock.sec < 0 or msg.clock.nanosec >= NS_PER_S:
+            raise RefusedInput("invalid time", f"clock sec = {msg.clock.sec}, nanosec = "
+                               f"{msg.clock.nanosec}: not a time (sec >= 0, nanosec < 1e9)")
+        callback(msg)
+    return checked
 
 
 class GuardedNode(Node):
@@ -56,6 +68,13 @@ class GuardedNode(Node):
         #: The node's own loops run on the steady wall clock, whatever use_sim_time says.
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=self.steady_clock)
+        # rclpy's own subscriptions (the time source's /clock, with use_sim_time) go behind
+        # the guard too: a /clock of a negative time raised inside rclpy and stopped the node.
+        for sub in self.subscriptions:
+            callback = sub.callback
+            if sub.topic_name == CLOCK_TOPIC:
+                callback = _checked_clock(callback)
+            sub.callback = self.guard(sub.topic_name, callback)
 
     # -- throttled log lines ----------------------------------------------------------------
     def note(self, key: str, message: str, count: int = 1, severity: str = "warning") -> None:

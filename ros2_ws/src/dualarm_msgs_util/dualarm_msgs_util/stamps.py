@@ -6,6 +6,8 @@ seconds and a rate into a period the same way, to the bit.
 
 from __future__ import annotations
 
+from .errors import RefusedInput
+
 NS_PER_S = 1_000_000_000
 
 
@@ -21,6 +23,19 @@ def ns_to_s(t_ns: int) -> float:
 
 def stamp_ns(stamp) -> int:
     """Nanoseconds of a builtin_interfaces/Time (a header stamp, a clock)."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def checked_stamp_ns(stamp) -> int:
+    """`stamp_ns` of a stamp received from the graph, which must be a sim time: sec >= 0
+    and nanosec < 1e9 (a neighbour's nanosec = 1.01e9 would otherwise read as 1.01 s).
+
+    Raises:
+        RefusedInput: kind "stamp", naming both fields.
+    """
+    if stamp.sec < 0 or stamp.nanosec >= NS_PER_S:
+        raise RefusedInput("stamp", f"stamp sec = {stamp.sec}, nanosec = {stamp.nanosec} is "
+                                    "no sim time (sec >= 0, nanosec < 1e9)")
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 

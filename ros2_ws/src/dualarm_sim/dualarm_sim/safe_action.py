@@ -163,6 +163,15 @@ def check_hold_stability(settings: SafeSettings, rate_hz: float,
     radius = hold_spectral_radius(settings.hold_kp_nm_rad, settings.hold_kd_nm_s_rad,
                                   1.0 / rate_hz, inertia_kgm2)
     limit = hold_radius_limit(rate_hz)
+    # The brake, tau = -D dq held over a period, scales a mode's velocity by 1 - D T / m
+    # each period: it must stay within (-1, 1), so D T < 2 m.
+    brake = abs(1.0 - settings.safe_damping_nm_s_rad / (rate_hz * inertia_kgm2))
+    if settings.safe_action == "brake" and not brake < 1.0:
+        raise ValueError(
+            f"safe_action brake with safe_damping_nm_s_rad = "
+            f"{settings.safe_damping_nm_s_rad:g} at rate_hz = {rate_hz:g} is unstable on the "
+            f"lightest joint mode ({inertia_kgm2:.3g} kg*m^2): it needs "
+            f"safe_damping_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}")
     if settings.safe_action == "hold" and not radius < limit:
         raise ValueError(
             f"safe_action hold with hold_kp_nm_rad = {settings.hold_kp_nm_rad:g} and "

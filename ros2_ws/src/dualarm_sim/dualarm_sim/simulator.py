@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_msgs_util.errors import RefusedInput
 from dualarm_msgs_util.stamps import ns_to_s
 
 from .faults import FaultMessage
@@ -60,13 +61,9 @@ class FaultRejected(ValueError):
     """A valid fault message the simulator cannot take (its schedule is full)."""
 
 
-class CommandRejected(ValueError):
+class CommandRejected(RefusedInput):
     """An effort command that cannot be applied; the message says why, `kind` says which
     of a fixed set of reasons it is (for counting and throttled logging)."""
-
-    def __init__(self, kind: str, message: str) -> None:
-        super().__init__(message)
-        self.kind = kind
 
 
 def _listed(names: list[str]) -> str:
@@ -146,10 +143,14 @@ class SimulatorCore:
     # -- inputs ------------------------------------------------------------------------------
     def validate_named(self, names: list[str], efforts: list[float] | np.ndarray) -> np.ndarray:
         """The command in simulator joint order; CommandRejected names what is wrong."""
-        values = np.asarray(efforts, dtype=float).reshape(-1)
-        if len(names) != values.size:
-            raise CommandRejected("length", f"{len(names)} joint names but {values.size} "
+        # Counts first: a command naming a million joints is refused before it is read.
+        if len(names) != len(efforts):
+            raise CommandRejected("length", f"{len(names)} joint names but {len(efforts)} "
                                             f"efforts")
+        if len(names) > len(self.joint_names):
+            raise CommandRejected("length", f"{len(names)} joint names for "
+                                            f"{len(self.joint_names)} joints")
+        values = np.asarray(efforts, dtype=float).reshape(-1)
         unknown = [n for n in names if n not in self._index]
         if unknown:
             raise CommandRejected("unknown joint", f"unknown joints {_listed(unknown)}")
@@ -193,11 +194,11 @@ class SimulatorCore:
 
     def offer_arm_command(self, joints: list[str], data: list[float] | np.ndarray) -> None:
         """A ros2_control-style command for one arm (`joints` order); other arms keep theirs."""
-        values = np.asarray(data, dtype=float).reshape(-1)
         try:
-            if len(joints) != values.size:
-                raise CommandRejected("length", f"{values.size} values for {len(joints)} "
+            if len(joints) != len(data):  # before reading a value of a huge message
+                raise CommandRejected("length", f"{len(data)} values for {len(joints)} "
                                                 f"joints")
+            values = np.asarray(data, dtype=float).reshape(-1)
             unknown = [n for n in joints if n not in self._index]
             if unknown:
                 raise CommandRejected("unknown joint", f"unknown joints {_listed(unknown)}")

@@ -52,6 +52,7 @@ from dualarm_msgs_util.config import (
     ConfigError,
     given_by,
 )
+from dualarm_msgs_util.errors import RefusedInput
 from dualarm_msgs_util.graph_guard import NameWait, conflicts
 from dualarm_msgs_util.joint_io import all_finite, arrays_to_joint_state
 from dualarm_msgs_util.node_base import GuardedNode
@@ -63,7 +64,7 @@ from dualarm_msgs_util.parameters import (
     read_tree,
     refuse_tree_changes,
 )
-from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
+from dualarm_msgs_util.stamps import NS_PER_S, checked_stamp_ns, period_ns_of
 
 from .faults import decode as decode_fault
 from .model import DESCRIPTION_TREE, Description, build_model, description_from_parameters
@@ -95,6 +96,20 @@ GRAPH_CHECK_PERIOD_S = 0.5
 GRAPH_REFUSAL_WINDOW_S = 5.0
 #: Joint limit hits after a joint's first go to /study/events at most this often (wall s).
 LIMIT_EVENT_PERIOD_S = 1.0
+#: Upper ends of the parameters' ranges: values a node can honour, so that no value in
+#: range is one it cannot (1e300 s as a command age overflowed the stamp arithmetic).
+#: A wait longer than a minute is no timeout but an outage (s).
+MAX_WAIT_S = 60.0
+#: A command answering a state this old (s) answers no live state.
+MAX_COMMAND_AGE_LIMIT_S = 10.0
+#: Gains (N*m/rad, N*m*s/rad) and a deceleration (rad/s^2) far beyond any drive; the
+#: stability check at rate_hz refuses unstable ones well below.
+MAX_DRIVE_GAIN = 1e6
+MAX_DECEL_RAD_S2 = 1e6
+#: builtin_interfaces/Time holds whole seconds in an int32.
+MAX_SIM_TIME_S = float(2**31 - 1)
+#: Readers or writers of a topic a graph of ours could have.
+MAX_ENDPOINTS = 1000
 #: Parameters that may change while the node runs; every other one is read-only.
 _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
             "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
@@ -158,36 +173,41 @@ class SimulatorNode(GuardedNode):
                                  read_only=True, low=1e-6, high=1.0),
             "command_timeout_s": declare(self, "command_timeout_s", 0.1,
                                          "realtime: apply the safe torque after this long "
-                                         "without a valid command (s)", low=1e-6),
+                                         "without a valid command (s)", low=1e-6,
+                                         high=MAX_WAIT_S),
             "safe_damping_nm_s_rad": declare(self, "safe_damping_nm_s_rad",
                                              BRAKE_DAMPING_NM_S_RAD,
                                              "safe_action brake: tau = -D dq (N*m*s/rad)",
-                                             low=0.0),
+                                             low=0.0, high=MAX_DRIVE_GAIN),
             "safe_action": declare(self, _SAFE_ACTION, DEFAULT_SAFE_ACTION,
                                    "without a valid command: hold (stop, then hold with a "
                                    "PD plus nominal gravity) | brake | zero"),
             "hold_kp_nm_rad": declare(self, "hold_kp_nm_rad", HOLD_KP_NM_RAD,
-                                      "safe_action hold: stiffness (N*m/rad)", low=0.0),
+                                      "safe_action hold: stiffness (N*m/rad)", low=0.0,
+                                      high=MAX_DRIVE_GAIN),
             "hold_kd_nm_s_rad": declare(self, "hold_kd_nm_s_rad", HOLD_KD_NM_S_RAD,
-                                        "safe_action hold: damping (N*m*s/rad)", low=0.0),
+                                        "safe_action hold: damping (N*m*s/rad)", low=0.0,
+                                        high=MAX_DRIVE_GAIN),
             "hold_decel_rad_s2": declare(self, "hold_decel_rad_s2", HOLD_DECEL_RAD_S2,
                                          "safe_action hold: deceleration of the stop "
-                                         "(rad/s^2)", low=1e-6),
+                                         "(rad/s^2)", low=1e-6, high=MAX_DECEL_RAD_S2),
             "max_command_age_s": declare(self, "max_command_age_s", DEFAULT_MAX_COMMAND_AGE_S,
                                          "realtime: refuse a command answering a state "
                                          "older than this (s; at least one period)",
-                                         low=0.0),
+                                         low=0.0, high=MAX_COMMAND_AGE_LIMIT_S),
             "wait_for_scenario": declare(self, "wait_for_scenario", False,
                                          "lockstep: hold the first state until the whole "
                                          "fault schedule has arrived", read_only=True),
             "min_state_subscribers": declare(self, "min_state_subscribers", 1,
                                              "lockstep: readers of /joint_states to wait for "
-                                             "before the first state", read_only=True, low=0),
+                                             "before the first state", read_only=True, low=0,
+                                             high=MAX_ENDPOINTS),
             "stop_after_s": declare(self, "stop_after_s", 0.0,
-                                    "stop stepping at this sim time (0: never)", low=0.0),
+                                    "stop stepping at this sim time (0: never)", low=0.0,
+                                    high=MAX_SIM_TIME_S),
             "republish_period_s": declare(self, "republish_period_s", 0.5,
                                           "lockstep: re-send an unanswered state after this "
-                                          "long (wall s)", low=1e-3),
+                                          "long (wall s)", low=1e-3, high=MAX_WAIT_S),
             "graph_check_s": declare(self, "graph_check_s", 1.0,
                                      "look this long for another simulator on the domain "
                                      "before the first state (wall s)", read_only=True,
@@ -195,7 +215,8 @@ class SimulatorNode(GuardedNode):
             "max_command_writers": declare(self, "max_command_writers", 1,
                                            "writers of each effort-command topic expected "
                                            "(more: a second controller; commands are then "
-                                           "ignored)", read_only=True, low=1),
+                                           "ignored)", read_only=True, low=1,
+                                           high=MAX_ENDPOINTS),
         }
 
     def _build_core(self, p: dict) -> Description:
@@ -339,10 +360,12 @@ class SimulatorNode(GuardedNode):
     def _on_command(self, msg: JointState) -> None:
         if self._commands_blocked():
             return
-        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         try:
+            stamp = checked_stamp_ns(msg.header.stamp)
             self.core.offer_command(msg.name, msg.effort, stamp)
-        except CommandRejected as exc:
+        except RefusedInput as exc:
+            if not isinstance(exc, CommandRejected):  # the stamp: the core never saw it
+                self.core.rejected[exc.kind] += 1
             self.note(f"{topics.EFFORT_COMMANDS.name} {exc.kind}",
                        f"rejected effort command ({exc})")
             return
@@ -354,7 +377,7 @@ class SimulatorNode(GuardedNode):
         if self._commands_blocked():
             return
         try:
-            self.core.offer_arm_command(self.arm_joints[arm], list(msg.data))
+            self.core.offer_arm_command(self.arm_joints[arm], msg.data)
         except CommandRejected as exc:
             topic = topics.ros2_control_topic(arm).name
             self.note(f"{topic} {exc.kind}", f"rejected effort command ({topic}: {exc})")
