@@ -4,6 +4,7 @@ readable bag); after SIGKILL its node processes notice and stop by themselves, a
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import signal
@@ -85,6 +86,93 @@ def test_a_stopped_study_leaves_no_node_running(tmp_path, domain_id, sig) -> Non
         with Reader(out / "bags" / "proposed") as bag:
             states = [c for c in bag.connections if c.topic == topics.JOINT_STATES.name]
             assert states and sum(c.msgcount for c in states) > 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in nodes:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+#: Bit of a signal in /proc/<pid>/status's pending masks (ShdPnd, SigPnd).
+def _pending(pid: int, sig: int) -> bool:
+    """Whether ``sig`` waits for delivery to ``pid`` (a stopped process keeps it there)."""
+    status = Path(f"/proc/{pid}/status").read_text().splitlines()
+    masks = [int(ln.split()[1], 16) for ln in status if ln.startswith(("ShdPnd:", "SigPnd:"))]
+    return any(mask >> (sig - 1) & 1 for mask in masks)
+
+
+def _node_pid(study_pid: int, name: str) -> int:
+    """The study's node process running ``name`` (scenario, controller, simulator)."""
+    for pid in _children(study_pid):
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        if any(arg.decode(errors="replace").endswith(name) for arg in argv[:3]):
+            return pid
+    raise AssertionError(f"no {name} node among {_children(study_pid)}")
+
+
+def _await(predicate, what: str, timeout_s: float = 60.0, poll_s: float = 0.005) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"{what} within {timeout_s:g} s"
+        time.sleep(poll_s)
+
+
+#: (when the study is signalled, the signal): every phase of a study a bag is open in.
+SIGNAL_POINTS = [("start-up", signal.SIGINT),
+                 ("100 %", signal.SIGINT), ("100 %", signal.SIGTERM),
+                 ("stopping nodes", signal.SIGINT), ("stopping nodes", signal.SIGTERM)]
+
+
+@pytest.mark.parametrize(("when", "sig"), SIGNAL_POINTS,
+                         ids=[f"{w}-{s.name}" for w, s in SIGNAL_POINTS])
+def test_a_signal_at_any_point_leaves_every_bag_closed(tmp_path, domain_id, when, sig) -> None:
+    """SIGINT/SIGTERM as the nodes start, as the progress says 100 % (draining, stopping
+    the nodes, closing the bag, writing the report), or while the study waits for its
+    node processes to stop: exit 130/143 and `dualarm bag info` reads the bag.
+
+    "stopping nodes" is made certain by freezing the scenario node (SIGSTOP) once the run
+    is complete: the study's SIGINT to it stays pending, so the study is seen waiting for
+    it when it is signalled; the node is let go (SIGCONT) right after.
+    """
+    from dualarm_study import cli
+
+    from .scenarios import short_scenario
+
+    out = tmp_path / "run"
+    env = {**os.environ, "ROS_LOG_DIR": str(tmp_path / "log")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dualarm_study.cli", "study", "--controllers", "proposed",
+         "--scenario", str(short_scenario(tmp_path, 2.0)), "--out", str(out),
+         "--domain-id", str(domain_id)],
+        cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    nodes: list[int] = []
+    try:
+        if when == "start-up":
+            _await(lambda: len(_children(proc.pid)) == 3, "three node processes")
+        else:
+            _wait_for_line(proc, "(100 %)", 120.0)
+        nodes = _children(proc.pid)
+        if when == "stopping nodes":
+            frozen = _node_pid(proc.pid, "scenario")
+            os.kill(frozen, signal.SIGSTOP)
+            try:
+                _await(lambda: _pending(frozen, signal.SIGINT), "the study stopping its nodes")
+                proc.send_signal(sig)
+            finally:
+                with contextlib.suppress(ProcessLookupError):  # gone if the study died
+                    os.kill(frozen, signal.SIGCONT)
+        else:
+            proc.send_signal(sig)
+        code = proc.wait(60)
+        rest = proc.stderr.read().decode(errors="replace")
+        assert code == 128 + sig, rest
+        assert "Traceback" not in rest, rest
+        bags = sorted((out / "bags").iterdir())
+        assert bags, "the study started no bag"
+        for bag in bags:
+            assert (bag / "metadata.yaml").is_file(), f"{bag} left unclosed:\n{rest}"
+            assert cli.main(["bag", "info", str(bag)]) == 0
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -286,3 +286,67 @@ def ignore_stop_signals() -> None:
     """While finalising (a bag, say), a second Ctrl-C must not interrupt the work."""
     for s in STOP_SIGNALS:
         signal.signal(s, signal.SIG_IGN)
+
+
+class HeldStop:
+    """SIGINT/SIGTERM noted instead of acted on, then handed to the handler they would
+    have reached (the `dualarm` CLI's raises KeyboardInterrupt) where stopping is safe.
+
+    A handler that raises wherever the signal lands cut `dualarm study`'s clean-up short:
+    a Ctrl-C while the node processes were being stopped skipped closing the bag.
+    """
+
+    def __init__(self) -> None:
+        #: The first stop signal held, None while there is none.
+        self.signum: int | None = None
+        self._delivered = False
+        self._old: dict[int, object] = {}
+
+    def _note(self, signum: int, _frame: object = None) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    def hold(self) -> None:
+        """Note stop signals from now on (only the main thread can; elsewhere a no-op)."""
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self._note) for s in STOP_SIGNALS}
+
+    def deliver(self) -> None:
+        """Act on a held signal now, as its old handler would have: call it (it may raise),
+        end the process for SIG_DFL, nothing for SIG_IGN. Once; later calls do nothing."""
+        if self.signum is None or self._delivered or not self._old:
+            return
+        self._delivered = True
+        handler = self._old[self.signum]
+        if callable(handler):
+            handler(self.signum, None)
+        elif handler in (signal.SIG_DFL, None):
+            self.release_handlers()
+            signal.raise_signal(self.signum)
+
+    def release_handlers(self) -> None:
+        """Put back the old handlers where ours is still installed (a delivered handler
+        that installed another, e.g. SIG_IGN for the clean-up, keeps its choice)."""
+        for s, handler in self._old.items():
+            if signal.getsignal(s) == self._note:
+                signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def held_stop_signals() -> Iterator[HeldStop]:
+    """Hold SIGINT/SIGTERM while inside; call ``deliver()`` at the points where a stop may
+    act (a study's loop), and a signal still held is delivered on the way out, after the
+    clean-up inside has run (node processes stopped, bags closed).
+
+    rclpy must not install its own handlers meanwhile (``SignalHandlerOptions.NO``): they
+    would shut the context down under the clean-up.
+    """
+    held = HeldStop()
+    held.hold()
+    try:
+        yield held
+    finally:
+        try:
+            held.deliver()
+        finally:
+            held.release_handlers()

@@ -30,6 +30,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -38,7 +39,13 @@ from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import localhost_discovery, supervised_env, take_all
+from dualarm_msgs_util.node_main import (
+    HeldStop,
+    held_stop_signals,
+    localhost_discovery,
+    supervised_env,
+    take_all,
+)
 from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 
 from .analysis.assemble import RunAssembler
@@ -242,37 +249,40 @@ def _start_recorder(bag_dir: Path | None):
 def run_in_process(spec: StudySpec, law: str, domain_id: int,
                    progress: RunProgress | None = None,
                    bag_dir: Path | None = None) -> StudyCollector:
-    """All nodes and the collector on one executor in this process (the integration path)."""
+    """All nodes and the collector on one executor in this process (the integration path).
+    Stop signals are held as in run_multi_process, so the bag is closed on every path."""
     from dualarm_controller import controller_node
     from dualarm_sim import scenario_node, simulator_node
 
-    localhost_discovery()
-    rclpy.init(args=[], domain_id=domain_id)
-    executor = EventsExecutor()
-    recorder = None
-    try:
-        collector = StudyCollector(spec)
-        executor.add_node(collector.node)
-        recorder = _start_recorder(bag_dir)
-        if recorder is not None:
-            executor.add_node(recorder.node)
-        with tempfile.TemporaryDirectory(prefix="dualarm_params_") as folder:
-            args = params_file_args(write_parameter_file(
-                lockstep_parameters(spec, law, _readers(bag_dir)), Path(folder) / PARAMETER_FILE))
-            for node_class in (scenario_node.ScenarioNode, controller_node.ControllerNode,
-                               simulator_node.SimulatorNode):
-                executor.add_node(node_class(cli_args=args))
-        _spin_collector(lambda: executor.spin_once(0.05), collector, progress,
-                        f"in-process study ({law})")
-        _drain(lambda: executor.spin_once(0.05), recorder, collector)
-        return collector
-    finally:
-        if recorder is not None:
-            recorder.close()
-        nodes = executor.get_nodes()
-        executor.shutdown(5.0)
-        _destroy_nodes(nodes)
-        rclpy.try_shutdown()
+    with held_stop_signals() as held:
+        localhost_discovery()
+        rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        executor = EventsExecutor()
+        recorder = None
+        try:
+            collector = StudyCollector(spec)
+            executor.add_node(collector.node)
+            recorder = _start_recorder(bag_dir)
+            if recorder is not None:
+                executor.add_node(recorder.node)
+            with tempfile.TemporaryDirectory(prefix="dualarm_params_") as folder:
+                args = params_file_args(write_parameter_file(
+                    lockstep_parameters(spec, law, _readers(bag_dir)),
+                    Path(folder) / PARAMETER_FILE))
+                for node_class in (scenario_node.ScenarioNode, controller_node.ControllerNode,
+                                   simulator_node.SimulatorNode):
+                    executor.add_node(node_class(cli_args=args))
+            wait = _stoppable(lambda: executor.spin_once(0.05), held)
+            _spin_collector(wait, collector, progress, f"in-process study ({law})")
+            _drain(wait, recorder, collector)
+            return collector
+        finally:
+            if recorder is not None:
+                recorder.close()
+            nodes = executor.get_nodes()
+            executor.shutdown(5.0)
+            _destroy_nodes(nodes)
+            rclpy.try_shutdown()
 
 
 def _destroy_nodes(nodes: list[Node]) -> None:
@@ -378,43 +388,59 @@ def run_multi_process(spec: StudySpec, law: str, domain_id: int,
                       log_dir: Path | None = None,
                       bag_dir: Path | None = None) -> StudyCollector:
     """Each node in its own process (through its entry point); collector and recorder here.
-    The nodes' parameter file goes to ``log_dir``, else to a folder removed at the end."""
-    localhost_discovery()
-    rclpy.init(args=[], domain_id=domain_id)
-    scratch = tempfile.TemporaryDirectory(prefix="dualarm_params_") if log_dir is None else None
-    procs: list[tuple[str, subprocess.Popen]] = []
-    recorder = None
-    observers: list[Node] = []
-    try:
-        collector = StudyCollector(spec)
-        observers.append(collector.node)
-        recorder = _start_recorder(bag_dir)
-        if recorder is not None:
-            observers.append(recorder.node)
-        # Collector and recorder only listen: they take whole batches without an executor.
-        wait = _observer(observers)
-        procs = spawn_nodes(lockstep_parameters(spec, law, _readers(bag_dir)), domain_id,
-                            log_dir, Path(scratch.name) if scratch is not None else None)
+    The nodes' parameter file goes to ``log_dir``, else to a folder removed at the end.
 
-        def alive() -> str | None:
-            for name, proc in procs:
-                code = proc.poll()
-                if code is not None:
-                    hint = f" (see {log_dir / (name + '.log')})" if log_dir else ""
-                    return f"the {name} node exited with status {code}{hint}"
-            return None
+    SIGINT/SIGTERM are held from before the bag is opened until it is closed: the loop
+    acts on one between rounds, and one that comes while the nodes are being stopped or
+    the bag closed acts once that is done (held_stop_signals). A handler raising wherever
+    the signal landed skipped ``recorder.close()`` when it hit ``stop_processes``.
+    """
+    with held_stop_signals() as held:
+        localhost_discovery()
+        rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        scratch = (tempfile.TemporaryDirectory(prefix="dualarm_params_") if log_dir is None
+                   else None)
+        procs: list[tuple[str, subprocess.Popen]] = []
+        recorder = None
+        observers: list[Node] = []
+        try:
+            collector = StudyCollector(spec)
+            observers.append(collector.node)
+            recorder = _start_recorder(bag_dir)
+            if recorder is not None:
+                observers.append(recorder.node)
+            # Collector and recorder only listen: they take whole batches without an executor.
+            wait = _stoppable(_observer(observers), held)
+            procs = spawn_nodes(lockstep_parameters(spec, law, _readers(bag_dir)), domain_id,
+                                log_dir, Path(scratch.name) if scratch is not None else None)
 
-        _spin_collector(wait, collector, progress, f"study ({law})", alive)
-        _drain(wait, recorder, collector)
-        return collector
-    finally:
-        stop_processes(procs)
-        if recorder is not None:
-            recorder.close()
-        _destroy_nodes(observers)
-        rclpy.try_shutdown()
-        if scratch is not None:
-            scratch.cleanup()
+            def alive() -> str | None:
+                for name, proc in procs:
+                    code = proc.poll()
+                    if code is not None:
+                        hint = f" (see {log_dir / (name + '.log')})" if log_dir else ""
+                        return f"the {name} node exited with status {code}{hint}"
+                return None
+
+            _spin_collector(wait, collector, progress, f"study ({law})", alive)
+            _drain(wait, recorder, collector)
+            return collector
+        finally:
+            stop_processes(procs)
+            if recorder is not None:
+                recorder.close()
+            _destroy_nodes(observers)
+            rclpy.try_shutdown()
+            if scratch is not None:
+                scratch.cleanup()
+
+
+def _stoppable(wait: Callable[[], None], held: HeldStop) -> Callable[[], None]:
+    """``wait``, acting on a held stop signal first (the loop's safe point)."""
+    def round_() -> None:
+        held.deliver()
+        wait()
+    return round_
 
 
 def default_domain_id() -> int:
