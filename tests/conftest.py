@@ -36,6 +36,21 @@ def dualarm(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
+def dualarm_in_process(capsys: pytest.CaptureFixture[str], *args: str
+                       ) -> subprocess.CompletedProcess:
+    """`dualarm ARGS` run in this process (cli.main), its status and output as `dualarm`'s;
+    for what is not about the process itself (no start-up cost)."""
+    from dualarm_study.cli import main
+
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    except SystemExit as exc:  # argparse reports its errors by exiting
+        code = exc.code
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(["dualarm", *args], code, out, err)
+
+
 def assert_one_line_error(result: subprocess.CompletedProcess, *needles: str) -> None:
     """Status 2, no traceback, one `dualarm: error:` line holding every needle."""
     assert result.returncode == 2, result.stderr

@@ -23,7 +23,7 @@ from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_study.graph_study import overrides, params_file_args
 
-from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm
+from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm, dualarm_in_process
 
 
 def test_unknown_controller(tmp_path):
@@ -274,3 +274,42 @@ def test_up_refuses_a_bad_duration(value) -> None:
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert "--duration" in done.stderr and value in done.stderr
+
+
+#: Verbs that take a domain id, each with what else it needs to get that far.
+DOMAIN_VERBS = {
+    "study": ["study", "--controllers", "proposed"],
+    "study --headless": ["study", "--headless", "--controllers", "proposed"],
+    "up": ["up"],
+    "fault": ["fault", "--direction", "arm1_joint1=-1"],
+    "record": ["record", "--duration", "1"],
+    "replay": ["replay", "no_such_bag"],
+}
+
+
+@pytest.mark.parametrize("value", ["300", "233", "-1"])
+@pytest.mark.parametrize("verb", list(DOMAIN_VERBS))
+def test_a_domain_id_fast_dds_cannot_map_is_refused(capsys, tmp_path, verb, value):
+    """Fast DDS maps domain D to UDP ports 7400 + 250 D + up to 11: over 232 it exited 1
+    with "Calculated port number is too high" (and the headless study took it)."""
+    args = [*DOMAIN_VERBS[verb], "--domain-id", value]
+    if verb.startswith("study") or verb == "record":
+        args += ["--out", str(tmp_path / "out")]
+    result = dualarm_in_process(capsys, *args)
+    assert_one_line_error(result, "--domain-id", value, "0..232")
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_largest_domain_id_fast_dds_maps_is_taken():
+    from dualarm_study.cli import build_parser
+
+    assert build_parser().parse_args(["study", "--domain-id", "232"]).domain_id == 232
+
+
+@pytest.mark.parametrize("verb", ["study", "up", "fault", "record"])
+def test_a_bad_ros_domain_id_is_refused(capsys, monkeypatch, tmp_path, verb):
+    """ROS_DOMAIN_ID is read when no --domain-id is given: checked the same way."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", "300")
+    args = [*DOMAIN_VERBS[verb]] + (["--out", str(tmp_path / "out")]
+                                    if verb in ("study", "record") else [])
+    assert_one_line_error(dualarm_in_process(capsys, *args), "ROS_DOMAIN_ID", "300", "0..232")

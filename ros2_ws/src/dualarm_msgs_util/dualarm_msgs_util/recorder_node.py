@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from . import topics as tp
 from .bag import DEFAULT_STORAGE, STORAGES, Recorder, topic_spec
 from .config import DEFAULT_DESCRIPTION_FILE, ConfigError, node_parameters, resolve_path
+from .domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
 from .node_main import (
     ignore_stop_signals,
     init_rclpy,
@@ -73,7 +74,8 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--storage", choices=sorted(STORAGES), default=DEFAULT_STORAGE,
                         help="bag storage (default mcap, as Jazzy)")
     parser.add_argument("--out", help="new bag folder (default bags/<timestamp>)")
-    parser.add_argument("--domain-id", type=int, help="ROS domain id (default ROS_DOMAIN_ID)")
+    parser.add_argument("--domain-id", type=domain_id_arg,
+                        help=f"ROS domain id 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S seconds of wall time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--description", help="dual-arm description naming the arms "
@@ -135,10 +137,11 @@ def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Record until stopped; the bag is finalised on every exit path."""
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    domain_id = domain_id_or_env(args.domain_id)
     specs = selected_topics(args.topics, description_arms(args.description))
     out = Path(args.out or f"bags/{time.strftime('%Y%m%d-%H%M%S')}")
     with stop_on_signals() as stop:
-        init_rclpy([sys.argv[0], *ros_args], args.domain_id, SignalHandlerOptions.NO)
+        init_rclpy([sys.argv[0], *ros_args], domain_id, SignalHandlerOptions.NO)
         recorder = None
         executor = None
         try:

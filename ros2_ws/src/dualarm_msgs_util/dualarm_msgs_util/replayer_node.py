@@ -29,6 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
 from .bag import BagContents, read_bag, stamp_reader, topic_spec
+from .domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
 from .node_main import init_rclpy, run_tool, spin_until, stop_on_signals
 from .stamps import NS_PER_S
 from .topics import HistoryPolicy, QoSProfile
@@ -212,14 +213,16 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wait", type=float, default=DEFAULT_WAIT_S, metavar="S",
                         help="wait this long for subscribers before starting "
                              f"(default {DEFAULT_WAIT_S:g} s)")
-    parser.add_argument("--domain-id", type=int, help="ROS domain id (default ROS_DOMAIN_ID)")
+    parser.add_argument("--domain-id", type=domain_id_arg,
+                        help=f"ROS domain id 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID)")
 
 
 def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Replay a bag until its end, SIGINT/SIGTERM or a lockstep timeout."""
+    domain_id = domain_id_or_env(args.domain_id)
     contents = read_bag(args.bag, args.topics)
     with stop_on_signals() as stop:
-        init_rclpy([sys.argv[0], *ros_args], args.domain_id, SignalHandlerOptions.NO)
+        init_rclpy([sys.argv[0], *ros_args], domain_id, SignalHandlerOptions.NO)
         executor = None
         try:
             node = Node(NODE_NAME)

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dualarm_msgs_util.config import ConfigError
+from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
 
 EXIT_USAGE = 2
 #: 128 + the signal's number, as a shell reports a process its signal ended.
@@ -60,12 +61,15 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if not controllers:
         raise ValueError("--controllers: give at least one controller name")
     check_laws(controllers)
+    # A bad ROS_DOMAIN_ID is refused before anything is written (a headless run has no use
+    # for it; a --domain-id was checked by argparse even then: a typo does not pass).
+    domain_id = None if args.headless else domain_id_or_env(args.domain_id)
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
     where = "headless" if args.headless else "over the node graph (lockstep)"
     print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
     spec = load_spec(args.scenario, args.description, args.config, gain_set=args.gain_set,
                      direction_mode=args.direction_mode)
-    runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=args.domain_id)
+    runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=domain_id)
     metrics = run_laws(spec, controllers, runner, out,
                        progress=None if args.quiet else _progress_printer())
     print((out / "report.md").read_text())
@@ -95,8 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "Nussbaum law")
     study.add_argument("--out", help="output folder (default runs/<timestamp>)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
-    study.add_argument("--domain-id", type=int, default=None,
-                       help="DDS domain (default: ROS_DOMAIN_ID, else one per process)")
+    study.add_argument("--domain-id", type=domain_id_arg, default=None,
+                       help=f"DDS domain 0..{MAX_DOMAIN_ID} (default: ROS_DOMAIN_ID, else one "
+                            "per process)")
     study.set_defaults(func=_cmd_study)
     from . import graph_cli
 

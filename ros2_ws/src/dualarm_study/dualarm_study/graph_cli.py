@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
 import tempfile
@@ -13,6 +12,7 @@ import time
 from pathlib import Path
 
 from dualarm_msgs_util.config import ConfigError
+from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
 from dualarm_msgs_util.node_main import localhost_discovery
 
 FAULT_MATCH_TIMEOUT_S = 10.0
@@ -32,8 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
     up.add_argument("--config", help="controller parameters (default config/controller.yaml)")
     up.add_argument("--gain-set", default="")
-    up.add_argument("--domain-id", type=int, default=None,
-                    help="DDS domain (default ROS_DOMAIN_ID, else 0)")
+    up.add_argument("--domain-id", type=domain_id_arg, default=None,
+                    help=f"DDS domain 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID, else 0)")
     up.add_argument("--duration", type=_sim_seconds, default=0.0,
                     help="stop everything once sim time reaches this (s; 0: until Ctrl-C)")
     up.set_defaults(func=_cmd_up)
@@ -50,7 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     fault.add_argument("--at", type=float, default=None,
                        help="wait for this sim time (s, from /clock) before setting "
                             "(default: now)")
-    fault.add_argument("--domain-id", type=int, default=None)
+    fault.add_argument("--domain-id", type=domain_id_arg, default=None,
+                       help=f"DDS domain 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID, else 0)")
     fault.set_defaults(func=_cmd_fault)
 
 
@@ -108,6 +109,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
     from .graph_study import spawn_nodes
     from .spec import check_laws, load_spec
 
+    args.domain_id = domain_id_or_env(args.domain_id)
     if args.law:
         check_laws([args.law])
     spec = load_spec(args.scenario, args.description, args.config,
@@ -132,7 +134,7 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
 
     from .graph_study import stop_processes
 
-    domain = args.domain_id if args.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
+    domain = args.domain_id if args.domain_id is not None else 0
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "
           f"{domain}; Ctrl-C stops them", file=sys.stderr)
     stopping = {"now": False}
@@ -243,8 +245,9 @@ def _cmd_fault(args: argparse.Namespace) -> int:
     from dualarm_msgs_util.node_main import spin_until
 
     fields = fault_fields_from_args(args)
+    domain_id = domain_id_or_env(args.domain_id)
     localhost_discovery()
-    rclpy.init(args=[], domain_id=args.domain_id)
+    rclpy.init(args=[], domain_id=domain_id)
     node = None
     try:
         node = Node("dualarm_fault", parameter_overrides=[Parameter("use_sim_time",

@@ -36,7 +36,7 @@ from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import write_parameter_file
-from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id
+from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id, env_domain_id
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import (
@@ -444,11 +444,12 @@ def _stoppable(wait: Callable[[], None], held: HeldStop) -> Callable[[], None]:
 
 
 def default_domain_id() -> int:
-    """ROS_DOMAIN_ID if set, else a free id of the studies' range, claimed with a lock file
-    for the life of this process so that studies side by side never cross."""
-    env = os.environ.get("ROS_DOMAIN_ID")
-    if env:
-        return int(env)
+    """ROS_DOMAIN_ID if set (checked: ConfigError naming it), else a free id of the
+    studies' range, claimed with a lock file for the life of this process so that studies
+    side by side never cross."""
+    env = env_domain_id()
+    if env is not None:
+        return env
     return claim_domain_id(STUDY_DOMAINS)[0]
 
 
