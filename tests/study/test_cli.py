@@ -313,3 +313,11 @@ def test_a_bad_ros_domain_id_is_refused(capsys, monkeypatch, tmp_path, verb):
     args = [*DOMAIN_VERBS[verb]] + (["--out", str(tmp_path / "out")]
                                     if verb in ("study", "record") else [])
     assert_one_line_error(dualarm_in_process(capsys, *args), "ROS_DOMAIN_ID", "300", "0..232")
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "1e300", "-1", "2147483648", "soon"])
+def test_fault_at_must_be_a_ros_time(capsys, domain_id, value):
+    """`--at nan` or `--at 1e300` waited for ever: a ROS time holds 0..2^31-1 s."""
+    result = dualarm_in_process(capsys, "fault", "--direction", "arm1_joint1=-1", "--at",
+                                value, "--domain-id", str(domain_id))
+    assert_one_line_error(result, "--at", value)

@@ -7,6 +7,8 @@ seconds and a rate into a period the same way, to the bit.
 from __future__ import annotations
 
 NS_PER_S = 1_000_000_000
+#: The latest time a ROS stamp holds (s): builtin_interfaces/Time.sec is an int32.
+MAX_STAMP_S = 2**31 - 1
 
 
 def period_ns_of(rate_hz: float) -> int:

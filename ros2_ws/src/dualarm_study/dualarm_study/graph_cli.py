@@ -14,6 +14,7 @@ from pathlib import Path
 from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
 from dualarm_msgs_util.node_main import localhost_discovery
+from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 FAULT_MATCH_TIMEOUT_S = 10.0
 #: How often `dualarm up` looks at its node processes and the simulator's events (wall s).
@@ -47,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     fault.add_argument("--friction", action="append", default=[],
                        metavar="JOINT=FV,FC[,EPS]", help="friction of a joint ('default': all)")
     fault.add_argument("--mass-scale", action="append", default=[], metavar="ARM=S")
-    fault.add_argument("--at", type=float, default=None,
+    fault.add_argument("--at", type=_sim_seconds, default=None,
                        help="wait for this sim time (s, from /clock) before setting "
                             "(default: now)")
     fault.add_argument("--domain-id", type=domain_id_arg, default=None,
@@ -56,13 +57,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _sim_seconds(text: str) -> float:
-    """--duration: a finite number of sim seconds >= 0."""
+    """--duration, --at: a sim time a ROS stamp holds, 0..MAX_STAMP_S s (`--at nan` or
+    `--at 1e300` waited for ever: /clock never gets there)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    if not (math.isfinite(value) and 0 <= value <= MAX_STAMP_S):
+        raise argparse.ArgumentTypeError(f"must be a sim time 0..{MAX_STAMP_S} s (what a ROS "
+                                         f"stamp holds), got {text!r}")
     return value
 
 
