@@ -321,3 +321,31 @@ def test_fault_at_must_be_a_ros_time(capsys, domain_id, value):
     result = dualarm_in_process(capsys, "fault", "--direction", "arm1_joint1=-1", "--at",
                                 value, "--domain-id", str(domain_id))
     assert_one_line_error(result, "--at", value)
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--direction", "arm1_joint1=-1", "--direction", "arm1_joint1=1"],
+     ["--direction", "arm1_joint1", "more than once"]),
+    (["--wrench", "arm2=0,0,10", "--wrench", "arm2=0,0,5"], ["--wrench", "arm2"]),
+    (["--friction", "arm1_joint2=0.1,0.2", "--friction", "arm1_joint2=0.3,0.2"],
+     ["--friction", "arm1_joint2"]),
+    (["--mass-scale", "arm2=1.5", "--direction", "arm1_joint1=-1", "--mass-scale", "arm2=2"],
+     ["--mass-scale", "arm2"]),
+])
+def test_a_fault_given_twice_for_one_joint_or_arm_is_refused(capsys, domain_id, args, needles):
+    """The last value silently won; refused before any traffic."""
+    result = dualarm_in_process(capsys, "fault", *args, "--domain-id", str(domain_id))
+    assert_one_line_error(result, *needles)
+
+
+@pytest.mark.parametrize("order", ["default first", "joint first"])
+def test_friction_of_a_joint_outranks_the_default_in_either_order(order):
+    from dualarm_study.graph_cli import fault_parameters_from_fields
+
+    entries = [("default", {"viscous_nm_s_rad": 0.5}), ("arm1_joint2", {"viscous_nm_s_rad": 2.0})]
+    if order == "joint first":
+        entries.reverse()
+    joints = ["arm1_joint1", "arm1_joint2"]
+    params = fault_parameters_from_fields({"friction": dict(entries)}, joints)
+    assert sorted(params) == [("friction.arm1_joint1.viscous_nm_s_rad", 0.5),
+                              ("friction.arm1_joint2.viscous_nm_s_rad", 2.0)]

@@ -175,11 +175,17 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
 
 
 def _pairs(values: list[str], flag: str) -> list[tuple[str, list[float]]]:
+    """NAME=VALUE[,VALUE...] items of a repeatable flag; a name given twice is refused
+    (the last value silently won, so a typo in a long command line went unseen)."""
     out = []
+    seen: set[str] = set()
     for item in values:
         key, sep, rest = item.partition("=")
         if not sep or not key:
             raise ValueError(f"{flag} {item!r}: expected NAME=VALUE[,VALUE...]")
+        if key in seen:
+            raise ValueError(f"{flag} {key}: given more than once; give each once")
+        seen.add(key)
         try:
             numbers = [float(x) for x in rest.split(",")]
         except ValueError:
@@ -189,6 +195,8 @@ def _pairs(values: list[str], flag: str) -> list[tuple[str, list[float]]]:
 
 
 def fault_fields_from_args(args: argparse.Namespace) -> dict:
+    """`dualarm fault`'s flags as fault fields (kind -> joint or arm -> value); ValueError
+    naming the flag for a malformed or repeated entry."""
     fields: dict = {}
     for joint, (gain, *extra) in _pairs(args.direction, "--direction"):
         if extra:
@@ -216,15 +224,17 @@ def fault_fields_from_args(args: argparse.Namespace) -> dict:
 
 
 def fault_parameters_from_fields(fields: dict, joints: list[str]) -> list[tuple[str, object]]:
-    """`dualarm fault`'s fields as the scenario node's parameters (name, value).
+    """`dualarm fault`'s fields as the scenario node's parameters (name, value), each once.
 
-    A friction entry named 'default' applies to every joint in ``joints``.
+    A friction entry named 'default' applies to every joint in ``joints`` not given its
+    own entry (before, the flag given last won for that joint).
     """
     out: list[tuple[str, object]] = []
     for joint, gain in fields.get("direction", {}).items():
         out.append((f"direction.{joint}", float(gain)))
-    for key, entry in fields.get("friction", {}).items():
-        for joint in (joints if key == "default" else [key]):
+    friction = fields.get("friction", {})
+    for key, entry in friction.items():
+        for joint in ([j for j in joints if j not in friction] if key == "default" else [key]):
             out += [(f"friction.{joint}.{k}", float(v)) for k, v in entry.items()]
     for arm, entry in fields.get("wrench", {}).items():
         out += [(f"wrench.{arm}.{k}", [float(x) for x in v]) for k, v in entry.items()]
