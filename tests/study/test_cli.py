@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import select
+import signal
 import subprocess
 import sys
 import time
@@ -336,6 +338,55 @@ def test_a_fault_given_twice_for_one_joint_or_arm_is_refused(capsys, domain_id, 
     """The last value silently won; refused before any traffic."""
     result = dualarm_in_process(capsys, "fault", *args, "--domain-id", str(domain_id))
     assert_one_line_error(result, *needles)
+
+
+def _read_until(proc: subprocess.Popen, needle: str, timeout_s: float,
+                spin: Callable[[], None] = lambda: None) -> str:
+    """The process's stderr up to a line holding ``needle`` (``spin`` between reads)."""
+    seen = ""
+    deadline = time.monotonic() + timeout_s
+    while needle not in seen:
+        assert time.monotonic() < deadline and proc.poll() is None, f"no {needle!r} in {seen}"
+        spin()
+        if select.select([proc.stderr], [], [], 0.01)[0]:
+            seen += os.read(proc.stderr.fileno(), 65536).decode(errors="replace")
+    return seen
+
+
+def test_fault_stopped_while_waiting_says_nothing_was_set(fault_graph):
+    """Its SIGTERM line said "node processes stopped, bags closed", neither of which it has."""
+    before = fault_graph.fault_values()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dualarm_study.cli", "fault", "--domain-id",
+         str(fault_graph.domain_id), "--direction", "arm1_joint1=-1", "--at", "5"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        _read_until(proc, "waiting for sim time 5 s", 60.0,
+                    lambda: fault_graph.executor.spin_once(0.01))
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 128 + signal.SIGTERM
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    last = proc.stderr.read().decode(errors="replace").strip().splitlines()[-1]
+    assert last == "dualarm: terminated (SIGTERM); no fault was set", last
+    assert fault_graph.fault_values() == before
+
+
+def test_a_headless_study_stopped_claims_no_nodes_or_bags(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dualarm_study.cli", "study", "--headless", "--controllers",
+         "proposed", "--out", str(tmp_path / "out")],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        _read_until(proc, "proposed: ", 60.0)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 128 + signal.SIGINT
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    last = proc.stderr.read().decode(errors="replace").strip().splitlines()[-1]
+    assert last == "dualarm: interrupted", last
 
 
 @pytest.mark.parametrize("order", ["default first", "joint first"])

@@ -70,8 +70,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
     spec = load_spec(args.scenario, args.description, args.config, gain_set=args.gain_set,
                      direction_mode=args.direction_mode)
     runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=domain_id)
-    metrics = run_laws(spec, controllers, runner, out,
-                       progress=None if args.quiet else _progress_printer())
+    try:
+        metrics = run_laws(spec, controllers, runner, out,
+                           progress=None if args.quiet else _progress_printer())
+    except KeyboardInterrupt as stop:
+        if not args.headless:  # what GraphRunner guarantees on every way out
+            stop.add_note("node processes stopped, bags closed")
+        raise
     print((out / "report.md").read_text())
     for name in controllers:
         rt = metrics[name].get("realtime_factor")
@@ -113,7 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt, so every
-    `finally` runs: node processes are stopped and bags are closed readable."""
+    `finally` runs: node processes are stopped and bags are closed readable.
+
+    A verb adds what is true once it has stopped as a note on the exception
+    (``add_note``: "bags closed", "no fault was set"); the stop line says only that.
+    """
 
 
 def _stop_requested(signum: int, _frame: object) -> None:
@@ -121,6 +130,19 @@ def _stop_requested(signum: int, _frame: object) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
     raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _stopped(stop: KeyboardInterrupt) -> int:
+    """Say what stopped the verb, and what its notes say is true now; 130 or 143.
+
+    Every verb said "node processes stopped, bags closed", true only of a graph study:
+    `dualarm fault` has neither, a headless study no nodes.
+    """
+    terminated = isinstance(stop, Terminated)
+    said = ["terminated (SIGTERM)" if terminated else "interrupted",
+            *getattr(stop, "__notes__", ())]
+    sys.stderr.write(f"dualarm: {'; '.join(said)}\n")
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -133,12 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE
-    except Terminated:
-        sys.stderr.write("dualarm: terminated (SIGTERM); node processes stopped, bags closed\n")
-        return EXIT_TERMINATED
-    except KeyboardInterrupt:
-        sys.stderr.write("dualarm: interrupted; node processes stopped, bags closed\n")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as stop:
+        return _stopped(stop)
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)

@@ -254,14 +254,18 @@ def _cmd_fault(args: argparse.Namespace) -> int:
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.signals import SignalHandlerOptions
 
     from dualarm_msgs_util.node_main import spin_until
 
     fields = fault_fields_from_args(args)
     domain_id = domain_id_or_env(args.domain_id)
     localhost_discovery()
-    rclpy.init(args=[], domain_id=domain_id)
+    # The CLI's handlers alone turn SIGINT/SIGTERM into KeyboardInterrupt/Terminated (with
+    # rclpy's, SIGTERM could end the wait as a plain KeyboardInterrupt: status 130).
+    rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    requested = False
     try:
         node = Node("dualarm_fault", parameter_overrides=[Parameter("use_sim_time",
                                                                     value=True)])
@@ -284,7 +288,8 @@ def _cmd_fault(args: argparse.Namespace) -> int:
             print(f"waiting for sim time {args.at:g} s", file=sys.stderr)
             if not spin_until(executor,
                               lambda: node.get_clock().now().nanoseconds / 1e9 >= args.at):
-                raise KeyboardInterrupt  # the context was shut down (Ctrl-C)
+                raise KeyboardInterrupt  # the context is gone: stop as if interrupted
+        requested = True
         result = _wait(executor, client.set_parameters_atomically(params)).result
         if not result.successful:
             raise ConfigError(SCENARIO_NODE, "", f"refused the fault, nothing was changed: "
@@ -293,6 +298,10 @@ def _cmd_fault(args: argparse.Namespace) -> int:
         print(f"fault set at t = {t_s:.3f} s: "
               + ", ".join(f"{p.name} = {p.value}" for p in params))
         executor.shutdown(2.0)
+    except KeyboardInterrupt as stop:
+        stop.add_note("the fault was sent: see /scenario's parameters" if requested
+                      else "no fault was set")
+        raise
     finally:
         if node is not None:
             node.destroy_node()
