@@ -152,3 +152,40 @@ def test_numbers_with_an_exponent_are_numbers(tmp_path, text, value):
 def test_a_quoted_number_is_still_a_string(tmp_path):
     err = _error(tmp_path, second_start='"1.0e1"')
     assert err.field == "phases.second.t_start_s" and "expected a number" in err.message
+
+
+RRR_URDF = CONFIG.parent / "urdf" / "rrr_arm.urdf"
+
+
+@pytest.mark.parametrize("old, new, needles", [
+    ('effort="100.0"', 'effort="0"', ["joint joint1", "effort", "0"]),
+    ('effort="100.0"', 'effort="-5"', ["joint joint1", "effort", "-5"]),
+    ('<mass value="1.5"/>', '<mass value="-1.5"/>', ["link link2", "mass", "-1.5"]),
+    ('<mass value="1.5"/>', '<mass value="nan"/>', ["link link2", "mass", "nan"]),
+    ('ixx="0.00045"', 'ixx="-0.00045"', ["link link3", "inertia", "positive definite"]),
+    ('ixx="0.00045"', 'ixx="nan"', ["link link3", "ixx", "nan"]),
+    ('ixx="0.00045" ixy="0"', 'ixx="0.00045" ixy="0.5"', ["link link3", "positive definite"]),
+    # A link with mass and no rotational inertia (a point mass) is not a rigid body either.
+    ('<inertia ixx="0.00045" ixy="0" ixz="0" iyy="0.0104333" iyz="0" izz="0.0104333"/>',
+     '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+     ["link link3", "positive definite"]),
+], ids=["effort 0", "effort -5", "mass -1.5", "mass nan", "ixx < 0", "ixx nan",
+        "indefinite", "point mass"])
+def test_physically_impossible_urdf_values_are_refused_at_load(tmp_path, old, new, needles):
+    """effort="0", a NaN or negative mass, a NaN or indefinite inertia were taken as they
+    stand (a negative mass was refused, if at all, as "massless links"; a negative effort
+    by Pinocchio, without naming the joint)."""
+    text = RRR_URDF.read_text()
+    assert old in text
+    path = _description_with_urdf(tmp_path, text.replace(old, new, 1))
+    with pytest.raises(ConfigError) as info:
+        build_model(load_description(path))
+    assert info.value.source.endswith("rrr_arm.urdf"), info.value
+    for needle in needles:
+        assert needle in str(info.value), info.value
+
+
+@pytest.mark.parametrize("name", ["dualarm.yaml", "dualarm_ur5.yaml"])
+def test_the_shipped_descriptions_load(name):
+    """UR5's frame links (base, ee_link, tool0) have neither mass nor inertia: fine."""
+    assert build_model(load_description(CONFIG / name)).nv in (6, 12)

@@ -8,8 +8,10 @@ are stacked arm1-then-arm2 in each arm's kinematic order.
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +43,10 @@ MIN_MASS_EIGENVALUE_KGM2 = 1e-9
 MASS_CHECK_SAMPLES = 8
 #: Seed of those configurations: the check is deterministic.
 MASS_CHECK_SEED = 11
+#: URDF joint types a drive moves, and the unit of their effort limit.
+EFFORT_UNITS = {"revolute": "N·m", "continuous": "N·m", "prismatic": "N"}
+#: A URDF <inertia>'s attributes: the rotational inertia about the COM (kg·m²).
+INERTIA_ATTRIBUTES = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 
 
 def locate_urdf(value: str, base: Path | None) -> Path:
@@ -214,7 +220,71 @@ def _parse_urdf(path: Path) -> pin.Model:
     return model
 
 
+def _urdf_number(path: Path, where: str, name: str, text: str | None) -> float:
+    """A URDF attribute's number (NaN and inf included: the caller says which it takes)."""
+    if text is None:
+        raise ConfigError(path, where, f"{name}: no value")
+    try:
+        return float(text)
+    except ValueError:
+        raise ConfigError(path, where, f"{name} {text!r} is not a number") from None
+
+
+def check_urdf_values(path: Path) -> None:
+    """Refuse what Pinocchio takes as it stands but no drive or body can be: an effort
+    limit of a moving joint that is not finite and > 0 (0 saturates every command to
+    nothing), a link mass that is not finite and >= 0, a rotational inertia that is not
+    finite or not positive definite. A link with neither mass nor inertia (all zero, a
+    frame such as UR5's tool0) is fine: check_mass_matrix judges the chain as a whole.
+
+    Read from the XML, link by link: Pinocchio lumps links joined by fixed joints, which
+    could hide a negative mass behind a heavier neighbour. Run before Pinocchio parses the
+    file (which names no joint for a negative effort); XML that does not parse is left to
+    that parse to report.
+    """
+    try:
+        robot = ElementTree.parse(path).getroot()
+    except ElementTree.ParseError:
+        return
+    for joint in robot.findall("joint"):
+        unit = EFFORT_UNITS.get(joint.get("type", ""))
+        limit = joint.find("limit")
+        if unit is None or limit is None or limit.get("effort") is None:
+            continue
+        where = f"joint {joint.get('name')}"
+        effort = _urdf_number(path, where, "effort", limit.get("effort"))
+        if not (math.isfinite(effort) and effort > 0.0):
+            raise ConfigError(path, where, f"effort limit {effort:g} {unit}: must be finite "
+                                           "and > 0 (the drive could not move the joint)")
+    for link in robot.findall("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        where = f"link {link.get('name')}"
+        mass_tag, inertia_tag = inertial.find("mass"), inertial.find("inertia")
+        mass = _urdf_number(path, where, "mass", None if mass_tag is None
+                            else mass_tag.get("value"))
+        if not (math.isfinite(mass) and mass >= 0.0):
+            raise ConfigError(path, where, f"mass {mass:g} kg: must be finite and >= 0")
+        values = {k: _urdf_number(path, where, k, None if inertia_tag is None
+                                  else inertia_tag.get(k, "0")) for k in INERTIA_ATTRIBUTES}
+        for k, v in values.items():
+            if not math.isfinite(v):
+                raise ConfigError(path, where, f"inertia {k} {v:g} kg·m²: must be finite")
+        ixx, ixy, ixz, iyy, iyz, izz = (values[k] for k in INERTIA_ATTRIBUTES)
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        if mass == 0.0 and not inertia.any():
+            continue
+        smallest = float(np.linalg.eigvalsh(inertia)[0])
+        if smallest <= 0.0:
+            shown = ", ".join(f"{k} {values[k]:g}" for k in INERTIA_ATTRIBUTES)
+            raise ConfigError(path, where, f"inertia ({shown}) kg·m² is not positive definite "
+                                           f"(smallest eigenvalue {smallest:.3g}); mass "
+                                           f"{mass:g} kg")
+
+
 def _load_arm(spec: ArmSpec, source: str) -> pin.Model:
+    check_urdf_values(spec.urdf_path)
     arm = _parse_urdf(spec.urdf_path)
     if arm.njoints <= 1:
         raise ConfigError(spec.urdf_path, "", "URDF has no movable joint")
