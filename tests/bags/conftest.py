@@ -57,14 +57,15 @@ def _study_logs() -> dict:
 
 @pytest.fixture
 def study_source_bag(_study_logs: dict):
-    """make(law, path, steps): a bag of the first `steps` control steps of a headless run."""
+    """make(law, path, steps, drop=()): a bag of the first `steps` control steps of a
+    headless run, without the topics in `drop`."""
     from dualarm_msgs_util.bag import study_log_messages, write_messages
     from dualarm_msgs_util.stamps import period_ns_of
     from dualarm_sim.faults import schedule_messages
     from dualarm_study.experiment import HeadlessRunner
     from dualarm_study.spec import load_spec
 
-    def make(law: str, path, steps: int):
+    def make(law: str, path, steps: int, drop: tuple = ()):
         spec = load_spec()
         if law not in _study_logs:
             _study_logs[law] = HeadlessRunner().run(spec, law)
@@ -72,6 +73,7 @@ def study_source_bag(_study_logs: dict):
         faults = schedule_messages(spec.timeline, spec.model.joint_names,
                                    spec.description.arm_names)
         msgs = study_log_messages(_study_logs[law], faults, period_ns, spec.duration_s)
-        return write_messages(path, [m for m in msgs if m[1] < steps * period_ns])
+        return write_messages(path, [m for m in msgs
+                                     if m[1] < steps * period_ns and m[0] not in drop])
 
     return make

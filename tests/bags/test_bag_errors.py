@@ -111,3 +111,17 @@ def test_metadata_that_is_not_utf8_is_named(tmp_path: Path,
     assert dualarm(["bag", "recover", str(bag)]) == 0
     capsys.readouterr()
     assert len(read_bag(bag).messages) == 2 * N
+
+
+@pytest.mark.parametrize("dropped, needle", [
+    (tp.JOINT_STATES, f"no {tp.JOINT_STATES.name} messages"),
+    (tp.FAULTS, f"no {tp.FAULTS.name} messages"),
+], ids=["no joint states", "no fault schedule"])
+def test_report_on_a_bag_it_cannot_split_into_phases_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], study_source_bag,
+        dropped: tp.TopicSpec, needle: str) -> None:
+    """Without the schedule the report had no phase: an empty table, and exit 0."""
+    bag = study_source_bag("proposed", tmp_path / "b", 100, drop=(dropped,))
+    assert dualarm(["report", str(bag), "--out", str(tmp_path / "r"), "--no-figures"]) == 2
+    _one_line(capsys, str(bag), needle)
+    assert not (tmp_path / "r" / "metrics.json").exists()

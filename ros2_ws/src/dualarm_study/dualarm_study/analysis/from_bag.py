@@ -84,7 +84,8 @@ def _add_faults(assembler: RunAssembler, contents: BagContents, info: dict) -> N
 
 
 def load_run(path: str | os.PathLike[str], name: str | None = None) -> BagRun:
-    """Read one controller's run from a bag (BagError naming the file when it cannot).
+    """Read one controller's run from a bag (BagError naming the file when it cannot: no
+    states, commands or internals, no complete sample, no phase in the fault schedule).
 
     Decoded messages feed the same RunAssembler the live graph study uses, so a run
     read back from a bag gives the arrays (and metrics) the study computed live.
@@ -132,8 +133,13 @@ def load_run(path: str | os.PathLike[str], name: str | None = None) -> BagRun:
     durations = [float(ev["duration_s"]) for ev in parsed if "duration_s" in ev]
     last = max(assembler.states)
     t_end = durations[-1] if durations else (last + period_ns) / NS_PER_S
+    phases = assembler.phases(t_end)
+    if not phases:  # the report would be an empty table
+        what = "messages" if not assembler.fault_messages else "named phase"
+        raise BagError(f"{contents.path}: no {tp.FAULTS.name} {what} (the scenario's "
+                       "schedule); cannot split the run into phases")
     run_name = name or str(info.get("law") or contents.path.name)
-    return BagRun(contents.path, run_name, samples, assembler.phases(t_end), info, parsed,
+    return BagRun(contents.path, run_name, samples, phases, info, parsed,
                   assembler.divergence_reason)
 
 
