@@ -131,9 +131,11 @@ def test_a_signal_at_any_point_leaves_every_bag_closed(tmp_path, domain_id, when
     the nodes, closing the bag, writing the report), or while the study waits for its
     node processes to stop: exit 130/143 and `dualarm bag info` reads the bag.
 
-    "stopping nodes" is made certain by freezing the scenario node (SIGSTOP) once the run
-    is complete: the study's SIGINT to it stays pending, so the study is seen waiting for
-    it when it is signalled; the node is let go (SIGCONT) right after.
+    "stopping nodes" is made certain by freezing the scenario node (SIGSTOP) half-way (it
+    sent its latched schedule at the start, and /clock's writer keeps the last 10 without
+    waiting for it): the study's SIGINT to it then stays pending, so the study is seen
+    waiting for it when it is signalled; the node is let go (SIGCONT) right after. Frozen
+    at 100 % instead, it had sometimes stopped already.
     """
     from dualarm_study import cli
 
@@ -151,7 +153,7 @@ def test_a_signal_at_any_point_leaves_every_bag_closed(tmp_path, domain_id, when
         if when == "start-up":
             _await(lambda: len(_children(proc.pid)) == 3, "three node processes")
         else:
-            _wait_for_line(proc, "(100 %)", 120.0)
+            _wait_for_line(proc, "(50 %)" if when == "stopping nodes" else "(100 %)", 120.0)
         nodes = _children(proc.pid)
         if when == "stopping nodes":
             frozen = _node_pid(proc.pid, "scenario")
