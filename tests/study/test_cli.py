@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import select
+import signal
 import subprocess
 import sys
 import time
@@ -23,7 +25,7 @@ from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_study.graph_study import overrides, params_file_args
 
-from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm
+from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm, dualarm_in_process
 
 
 def test_unknown_controller(tmp_path):
@@ -274,3 +276,127 @@ def test_up_refuses_a_bad_duration(value) -> None:
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert "--duration" in done.stderr and value in done.stderr
+
+
+#: Verbs that take a domain id, each with what else it needs to get that far.
+DOMAIN_VERBS = {
+    "study": ["study", "--controllers", "proposed"],
+    "study --headless": ["study", "--headless", "--controllers", "proposed"],
+    "up": ["up"],
+    "fault": ["fault", "--direction", "arm1_joint1=-1"],
+    "record": ["record", "--duration", "1"],
+    "replay": ["replay", "no_such_bag"],
+}
+
+
+@pytest.mark.parametrize("value", ["300", "233", "-1"])
+@pytest.mark.parametrize("verb", list(DOMAIN_VERBS))
+def test_a_domain_id_fast_dds_cannot_map_is_refused(capsys, tmp_path, verb, value):
+    """Fast DDS maps domain D to UDP ports 7400 + 250 D + up to 11: over 232 it exited 1
+    with "Calculated port number is too high" (and the headless study took it)."""
+    args = [*DOMAIN_VERBS[verb], "--domain-id", value]
+    if verb.startswith("study") or verb == "record":
+        args += ["--out", str(tmp_path / "out")]
+    result = dualarm_in_process(capsys, *args)
+    assert_one_line_error(result, "--domain-id", value, "0..232")
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_largest_domain_id_fast_dds_maps_is_taken():
+    from dualarm_study.cli import build_parser
+
+    assert build_parser().parse_args(["study", "--domain-id", "232"]).domain_id == 232
+
+
+@pytest.mark.parametrize("verb", ["study", "up", "fault", "record"])
+def test_a_bad_ros_domain_id_is_refused(capsys, monkeypatch, tmp_path, verb):
+    """ROS_DOMAIN_ID is read when no --domain-id is given: checked the same way."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", "300")
+    args = [*DOMAIN_VERBS[verb]] + (["--out", str(tmp_path / "out")]
+                                    if verb in ("study", "record") else [])
+    assert_one_line_error(dualarm_in_process(capsys, *args), "ROS_DOMAIN_ID", "300", "0..232")
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "1e300", "-1", "2147483648", "soon"])
+def test_fault_at_must_be_a_ros_time(capsys, domain_id, value):
+    """`--at nan` or `--at 1e300` waited for ever: a ROS time holds 0..2^31-1 s."""
+    result = dualarm_in_process(capsys, "fault", "--direction", "arm1_joint1=-1", "--at",
+                                value, "--domain-id", str(domain_id))
+    assert_one_line_error(result, "--at", value)
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--direction", "arm1_joint1=-1", "--direction", "arm1_joint1=1"],
+     ["--direction", "arm1_joint1", "more than once"]),
+    (["--wrench", "arm2=0,0,10", "--wrench", "arm2=0,0,5"], ["--wrench", "arm2"]),
+    (["--friction", "arm1_joint2=0.1,0.2", "--friction", "arm1_joint2=0.3,0.2"],
+     ["--friction", "arm1_joint2"]),
+    (["--mass-scale", "arm2=1.5", "--direction", "arm1_joint1=-1", "--mass-scale", "arm2=2"],
+     ["--mass-scale", "arm2"]),
+])
+def test_a_fault_given_twice_for_one_joint_or_arm_is_refused(capsys, domain_id, args, needles):
+    """The last value silently won; refused before any traffic."""
+    result = dualarm_in_process(capsys, "fault", *args, "--domain-id", str(domain_id))
+    assert_one_line_error(result, *needles)
+
+
+def _read_until(proc: subprocess.Popen, needle: str, timeout_s: float,
+                spin: Callable[[], None] = lambda: None) -> str:
+    """The process's stderr up to a line holding ``needle`` (``spin`` between reads)."""
+    seen = ""
+    deadline = time.monotonic() + timeout_s
+    while needle not in seen:
+        assert time.monotonic() < deadline and proc.poll() is None, f"no {needle!r} in {seen}"
+        spin()
+        if select.select([proc.stderr], [], [], 0.01)[0]:
+            seen += os.read(proc.stderr.fileno(), 65536).decode(errors="replace")
+    return seen
+
+
+def test_fault_stopped_while_waiting_says_nothing_was_set(fault_graph):
+    """Its SIGTERM line said "node processes stopped, bags closed", neither of which it has."""
+    before = fault_graph.fault_values()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dualarm_study.cli", "fault", "--domain-id",
+         str(fault_graph.domain_id), "--direction", "arm1_joint1=-1", "--at", "5"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        _read_until(proc, "waiting for sim time 5 s", 60.0,
+                    lambda: fault_graph.executor.spin_once(0.01))
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 128 + signal.SIGTERM
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    last = proc.stderr.read().decode(errors="replace").strip().splitlines()[-1]
+    assert last == "dualarm: terminated (SIGTERM); no fault was set", last
+    assert fault_graph.fault_values() == before
+
+
+def test_a_headless_study_stopped_claims_no_nodes_or_bags(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dualarm_study.cli", "study", "--headless", "--controllers",
+         "proposed", "--out", str(tmp_path / "out")],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        _read_until(proc, "proposed: ", 60.0)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 128 + signal.SIGINT
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    last = proc.stderr.read().decode(errors="replace").strip().splitlines()[-1]
+    assert last == "dualarm: interrupted", last
+
+
+@pytest.mark.parametrize("order", ["default first", "joint first"])
+def test_friction_of_a_joint_outranks_the_default_in_either_order(order):
+    from dualarm_study.graph_cli import fault_parameters_from_fields
+
+    entries = [("default", {"viscous_nm_s_rad": 0.5}), ("arm1_joint2", {"viscous_nm_s_rad": 2.0})]
+    if order == "joint first":
+        entries.reverse()
+    joints = ["arm1_joint1", "arm1_joint2"]
+    params = fault_parameters_from_fields({"friction": dict(entries)}, joints)
+    assert sorted(params) == [("friction.arm1_joint1.viscous_nm_s_rad", 0.5),
+                              ("friction.arm1_joint2.viscous_nm_s_rad", 2.0)]

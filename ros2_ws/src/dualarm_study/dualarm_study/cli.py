@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dualarm_msgs_util.config import ConfigError
+from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
 
 EXIT_USAGE = 2
 #: 128 + the signal's number, as a shell reports a process its signal ended.
@@ -60,14 +61,22 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if not controllers:
         raise ValueError("--controllers: give at least one controller name")
     check_laws(controllers)
+    # A bad ROS_DOMAIN_ID is refused before anything is written (a headless run has no use
+    # for it; a --domain-id was checked by argparse even then: a typo does not pass).
+    domain_id = None if args.headless else domain_id_or_env(args.domain_id)
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
     where = "headless" if args.headless else "over the node graph (lockstep)"
     print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
     spec = load_spec(args.scenario, args.description, args.config, gain_set=args.gain_set,
                      direction_mode=args.direction_mode)
-    runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=args.domain_id)
-    metrics = run_laws(spec, controllers, runner, out,
-                       progress=None if args.quiet else _progress_printer())
+    runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=domain_id)
+    try:
+        metrics = run_laws(spec, controllers, runner, out,
+                           progress=None if args.quiet else _progress_printer())
+    except KeyboardInterrupt as stop:
+        if not args.headless:  # what GraphRunner guarantees on every way out
+            stop.add_note("node processes stopped, bags closed")
+        raise
     print((out / "report.md").read_text())
     for name in controllers:
         rt = metrics[name].get("realtime_factor")
@@ -95,8 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "Nussbaum law")
     study.add_argument("--out", help="output folder (default runs/<timestamp>)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
-    study.add_argument("--domain-id", type=int, default=None,
-                       help="DDS domain (default: ROS_DOMAIN_ID, else one per process)")
+    study.add_argument("--domain-id", type=domain_id_arg, default=None,
+                       help=f"DDS domain 0..{MAX_DOMAIN_ID} (default: ROS_DOMAIN_ID, else one "
+                            "per process)")
     study.set_defaults(func=_cmd_study)
     from . import graph_cli
 
@@ -108,7 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt, so every
-    `finally` runs: node processes are stopped and bags are closed readable."""
+    `finally` runs: node processes are stopped and bags are closed readable.
+
+    A verb adds what is true once it has stopped as a note on the exception
+    (``add_note``: "bags closed", "no fault was set"); the stop line says only that.
+    """
 
 
 def _stop_requested(signum: int, _frame: object) -> None:
@@ -116,6 +130,19 @@ def _stop_requested(signum: int, _frame: object) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
     raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _stopped(stop: KeyboardInterrupt) -> int:
+    """Say what stopped the verb, and what its notes say is true now; 130 or 143.
+
+    Every verb said "node processes stopped, bags closed", true only of a graph study:
+    `dualarm fault` has neither, a headless study no nodes.
+    """
+    terminated = isinstance(stop, Terminated)
+    said = ["terminated (SIGTERM)" if terminated else "interrupted",
+            *getattr(stop, "__notes__", ())]
+    sys.stderr.write(f"dualarm: {'; '.join(said)}\n")
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -128,12 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE
-    except Terminated:
-        sys.stderr.write("dualarm: terminated (SIGTERM); node processes stopped, bags closed\n")
-        return EXIT_TERMINATED
-    except KeyboardInterrupt:
-        sys.stderr.write("dualarm: interrupted; node processes stopped, bags closed\n")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as stop:
+        return _stopped(stop)
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)

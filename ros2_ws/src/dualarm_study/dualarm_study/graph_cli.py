@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
 import tempfile
@@ -14,6 +13,8 @@ from pathlib import Path
 
 from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.dds import localhost_discovery
+from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 FAULT_MATCH_TIMEOUT_S = 10.0
 #: How often `dualarm up` looks at its node processes and the simulator's events (wall s).
@@ -32,8 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
     up.add_argument("--config", help="controller parameters (default config/controller.yaml)")
     up.add_argument("--gain-set", default="")
-    up.add_argument("--domain-id", type=int, default=None,
-                    help="DDS domain (default ROS_DOMAIN_ID, else 0)")
+    up.add_argument("--domain-id", type=domain_id_arg, default=None,
+                    help=f"DDS domain 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID, else 0)")
     up.add_argument("--duration", type=_sim_seconds, default=0.0,
                     help="stop everything once sim time reaches this (s; 0: until Ctrl-C)")
     up.set_defaults(func=_cmd_up)
@@ -47,21 +48,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     fault.add_argument("--friction", action="append", default=[],
                        metavar="JOINT=FV,FC[,EPS]", help="friction of a joint ('default': all)")
     fault.add_argument("--mass-scale", action="append", default=[], metavar="ARM=S")
-    fault.add_argument("--at", type=float, default=None,
+    fault.add_argument("--at", type=_sim_seconds, default=None,
                        help="wait for this sim time (s, from /clock) before setting "
                             "(default: now)")
-    fault.add_argument("--domain-id", type=int, default=None)
+    fault.add_argument("--domain-id", type=domain_id_arg, default=None,
+                       help=f"DDS domain 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID, else 0)")
     fault.set_defaults(func=_cmd_fault)
 
 
 def _sim_seconds(text: str) -> float:
-    """--duration: a finite number of sim seconds >= 0."""
+    """--duration, --at: a sim time a ROS stamp holds, 0..MAX_STAMP_S s (`--at nan` or
+    `--at 1e300` waited for ever: /clock never gets there)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    if not (math.isfinite(value) and 0 <= value <= MAX_STAMP_S):
+        raise argparse.ArgumentTypeError(f"must be a sim time 0..{MAX_STAMP_S} s (what a ROS "
+                                         f"stamp holds), got {text!r}")
     return value
 
 
@@ -108,6 +112,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
     from .graph_study import spawn_nodes
     from .spec import check_laws, load_spec
 
+    args.domain_id = domain_id_or_env(args.domain_id)
     if args.law:
         check_laws([args.law])
     spec = load_spec(args.scenario, args.description, args.config,
@@ -132,7 +137,7 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
 
     from .graph_study import stop_processes
 
-    domain = args.domain_id if args.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
+    domain = args.domain_id if args.domain_id is not None else 0
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "
           f"{domain}; Ctrl-C stops them", file=sys.stderr)
     stopping = {"now": False}
@@ -170,11 +175,17 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
 
 
 def _pairs(values: list[str], flag: str) -> list[tuple[str, list[float]]]:
+    """NAME=VALUE[,VALUE...] items of a repeatable flag; a name given twice is refused
+    (the last value silently won, so a typo in a long command line went unseen)."""
     out = []
+    seen: set[str] = set()
     for item in values:
         key, sep, rest = item.partition("=")
         if not sep or not key:
             raise ValueError(f"{flag} {item!r}: expected NAME=VALUE[,VALUE...]")
+        if key in seen:
+            raise ValueError(f"{flag} {key}: given more than once; give each once")
+        seen.add(key)
         try:
             numbers = [float(x) for x in rest.split(",")]
         except ValueError:
@@ -184,6 +195,8 @@ def _pairs(values: list[str], flag: str) -> list[tuple[str, list[float]]]:
 
 
 def fault_fields_from_args(args: argparse.Namespace) -> dict:
+    """`dualarm fault`'s flags as fault fields (kind -> joint or arm -> value); ValueError
+    naming the flag for a malformed or repeated entry."""
     fields: dict = {}
     for joint, (gain, *extra) in _pairs(args.direction, "--direction"):
         if extra:
@@ -211,15 +224,17 @@ def fault_fields_from_args(args: argparse.Namespace) -> dict:
 
 
 def fault_parameters_from_fields(fields: dict, joints: list[str]) -> list[tuple[str, object]]:
-    """`dualarm fault`'s fields as the scenario node's parameters (name, value).
+    """`dualarm fault`'s fields as the scenario node's parameters (name, value), each once.
 
-    A friction entry named 'default' applies to every joint in ``joints``.
+    A friction entry named 'default' applies to every joint in ``joints`` not given its
+    own entry (before, the flag given last won for that joint).
     """
     out: list[tuple[str, object]] = []
     for joint, gain in fields.get("direction", {}).items():
         out.append((f"direction.{joint}", float(gain)))
-    for key, entry in fields.get("friction", {}).items():
-        for joint in (joints if key == "default" else [key]):
+    friction = fields.get("friction", {})
+    for key, entry in friction.items():
+        for joint in ([j for j in joints if j not in friction] if key == "default" else [key]):
             out += [(f"friction.{joint}.{k}", float(v)) for k, v in entry.items()]
     for arm, entry in fields.get("wrench", {}).items():
         out += [(f"wrench.{arm}.{k}", [float(x) for x in v]) for k, v in entry.items()]
@@ -239,13 +254,18 @@ def _cmd_fault(args: argparse.Namespace) -> int:
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.signals import SignalHandlerOptions
 
     from dualarm_msgs_util.node_main import spin_until
 
     fields = fault_fields_from_args(args)
+    domain_id = domain_id_or_env(args.domain_id)
     localhost_discovery()
-    rclpy.init(args=[], domain_id=args.domain_id)
+    # The CLI's handlers alone turn SIGINT/SIGTERM into KeyboardInterrupt/Terminated (with
+    # rclpy's, SIGTERM could end the wait as a plain KeyboardInterrupt: status 130).
+    rclpy.init(args=[], domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    requested = False
     try:
         node = Node("dualarm_fault", parameter_overrides=[Parameter("use_sim_time",
                                                                     value=True)])
@@ -268,7 +288,8 @@ def _cmd_fault(args: argparse.Namespace) -> int:
             print(f"waiting for sim time {args.at:g} s", file=sys.stderr)
             if not spin_until(executor,
                               lambda: node.get_clock().now().nanoseconds / 1e9 >= args.at):
-                raise KeyboardInterrupt  # the context was shut down (Ctrl-C)
+                raise KeyboardInterrupt  # the context is gone: stop as if interrupted
+        requested = True
         result = _wait(executor, client.set_parameters_atomically(params)).result
         if not result.successful:
             raise ConfigError(SCENARIO_NODE, "", f"refused the fault, nothing was changed: "
@@ -277,6 +298,10 @@ def _cmd_fault(args: argparse.Namespace) -> int:
         print(f"fault set at t = {t_s:.3f} s: "
               + ", ".join(f"{p.name} = {p.value}" for p in params))
         executor.shutdown(2.0)
+    except KeyboardInterrupt as stop:
+        stop.add_note("the fault was sent: see /scenario's parameters" if requested
+                      else "no fault was set")
+        raise
     finally:
         if node is not None:
             node.destroy_node()
