@@ -162,15 +162,11 @@ RRR_URDF = CONFIG.parent / "urdf" / "rrr_arm.urdf"
     ('effort="100.0"', 'effort="-5"', ["joint joint1", "effort", "-5"]),
     ('<mass value="1.5"/>', '<mass value="-1.5"/>', ["link link2", "mass", "-1.5"]),
     ('<mass value="1.5"/>', '<mass value="nan"/>', ["link link2", "mass", "nan"]),
-    ('ixx="0.00045"', 'ixx="-0.00045"', ["link link3", "inertia", "positive definite"]),
+    ('ixx="0.00045"', 'ixx="-0.00045"', ["link link3", "inertia", "semi-definite"]),
     ('ixx="0.00045"', 'ixx="nan"', ["link link3", "ixx", "nan"]),
-    ('ixx="0.00045" ixy="0"', 'ixx="0.00045" ixy="0.5"', ["link link3", "positive definite"]),
-    # A link with mass and no rotational inertia (a point mass) is not a rigid body either.
-    ('<inertia ixx="0.00045" ixy="0" ixz="0" iyy="0.0104333" iyz="0" izz="0.0104333"/>',
-     '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
-     ["link link3", "positive definite"]),
+    ('ixx="0.00045" ixy="0"', 'ixx="0.00045" ixy="0.5"', ["link link3", "semi-definite"]),
 ], ids=["effort 0", "effort -5", "mass -1.5", "mass nan", "ixx < 0", "ixx nan",
-        "indefinite", "point mass"])
+        "indefinite"])
 def test_physically_impossible_urdf_values_are_refused_at_load(tmp_path, old, new, needles):
     """effort="0", a NaN or negative mass, a NaN or indefinite inertia were taken as they
     stand (a negative mass was refused, if at all, as "massless links"; a negative effort
@@ -183,6 +179,15 @@ def test_physically_impossible_urdf_values_are_refused_at_load(tmp_path, old, ne
     assert info.value.source.endswith("rrr_arm.urdf"), info.value
     for needle in needles:
         assert needle in str(info.value), info.value
+
+
+def test_a_point_mass_link_loads(tmp_path):
+    """A link with mass and no rotational inertia is a point mass: a body Pinocchio
+    integrates (the rotor inertia keeps the mass matrix positive definite)."""
+    text = RRR_URDF.read_text().replace(
+        '<inertia ixx="0.00045" ixy="0" ixz="0" iyy="0.0104333" iyz="0" izz="0.0104333"/>',
+        '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>', 1)
+    assert build_model(load_description(_description_with_urdf(tmp_path, text))).nv == 6
 
 
 @pytest.mark.parametrize("name", ["dualarm.yaml", "dualarm_ur5.yaml"])

@@ -230,12 +230,18 @@ def _urdf_number(path: Path, where: str, name: str, text: str | None) -> float:
         raise ConfigError(path, where, f"{name} {text!r} is not a number") from None
 
 
+#: An inertia's smallest eigenvalue may be this far below zero (relative to its largest
+#: entry) and still count as positive semi-definite: rounding in a URDF's decimals.
+INERTIA_TOLERANCE = 1e-12
+
+
 def check_urdf_values(path: Path) -> None:
     """Refuse what Pinocchio takes as it stands but no drive or body can be: an effort
     limit of a moving joint that is not finite and > 0 (0 saturates every command to
     nothing), a link mass that is not finite and >= 0, a rotational inertia that is not
-    finite or not positive definite. A link with neither mass nor inertia (all zero, a
-    frame such as UR5's tool0) is fine: check_mass_matrix judges the chain as a whole.
+    finite or not positive semi-definite. A point mass (zero inertia) and a link with
+    neither mass nor inertia (a frame such as UR5's tool0) are fine: check_mass_matrix
+    judges the chain as a whole.
 
     Read from the XML, link by link: Pinocchio lumps links joined by fixed joints, which
     could hide a negative mass behind a heavier neighbour. Run before Pinocchio parses the
@@ -273,14 +279,13 @@ def check_urdf_values(path: Path) -> None:
                 raise ConfigError(path, where, f"inertia {k} {v:g} kg·m²: must be finite")
         ixx, ixy, ixz, iyy, iyz, izz = (values[k] for k in INERTIA_ATTRIBUTES)
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        if mass == 0.0 and not inertia.any():
-            continue
+        # Positive semi-definite: a point mass (mass > 0, zero inertia) is a body too.
         smallest = float(np.linalg.eigvalsh(inertia)[0])
-        if smallest <= 0.0:
+        if smallest < -INERTIA_TOLERANCE * max(1.0, float(np.abs(inertia).max())):
             shown = ", ".join(f"{k} {values[k]:g}" for k in INERTIA_ATTRIBUTES)
-            raise ConfigError(path, where, f"inertia ({shown}) kg·m² is not positive definite "
-                                           f"(smallest eigenvalue {smallest:.3g}); mass "
-                                           f"{mass:g} kg")
+            raise ConfigError(path, where, f"inertia ({shown}) kg·m² is not positive "
+                                           f"semi-definite (smallest eigenvalue "
+                                           f"{smallest:.3g}); mass {mass:g} kg")
 
 
 def _load_arm(spec: ArmSpec, source: str) -> pin.Model:
