@@ -83,6 +83,18 @@ def test_wrong_vector_length_is_named(tmp_path):
     assert "expected 3 numbers" in err.message
 
 
+@pytest.mark.parametrize("field, value, why", [
+    ("torque_nm", "[1.0e160, 0.0, 0.0]", "beyond 1000 N*m"),
+    ("torque_nm", "[800.0, 0.0, 800.0]", "beyond 1000 N*m"),
+    ("force_n", "[0.0, 0.0, 1500.0]", "beyond 1000 N"),
+])
+def test_a_tool_wrench_beyond_its_bound_is_refused(tmp_path, field, value, why):
+    """1e160 N*m was taken: the headless study ended with inf in its metrics, the graph's
+    joints hit their stops."""
+    err = _error(tmp_path, body=f"wrench:\n  arm2: {{{field}: {value}}}\n")
+    assert err.field == f"phases.second.wrench.arm2.{field}" and why in err.message
+
+
 def test_unknown_phase_field_is_named(tmp_path):
     err = _error(tmp_path, body="directions:\n  arm1_joint1: -1.0\n")
     assert err.field == "phases.second.directions"

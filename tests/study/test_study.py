@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 
@@ -11,7 +12,7 @@ import pytest
 from dualarm_sim.scenario import scenario_tree, timeline_from_parameters
 from dualarm_study.analysis.metrics import worst
 from dualarm_study.experiment import HeadlessRunner
-from dualarm_study.runner import law_metrics, run_laws
+from dualarm_study.runner import law_metrics, run_laws, write_outputs
 from dualarm_study.spec import StudySpec, load_spec
 
 from ..conftest import CONFIG
@@ -108,6 +109,27 @@ def test_metrics_json_contract(tmp_path):
         assert on_disk[law]["plant_fault"] is None
         assert set(on_disk[law]["joint_limit_hits"]["position"]) == set(
             on_disk["meta"]["joint_names"])
+
+
+def test_a_non_finite_metric_is_written_as_null_and_the_others_are_kept(tmp_path):
+    """A plant that blows up (a torque of inf) ended the study with "Out of range float
+    values are not JSON compliant: inf" and no metrics.json at all."""
+    spec = _setup_until(0.5)
+    run = HeadlessRunner().run(spec, "proposed")
+    torque = run.torque_nm.copy()
+    torque[10, 2] = np.inf
+    metrics = {"proposed": law_metrics(dataclasses.replace(run, torque_nm=torque), spec),
+               "meta": {"scenario": "blow-up", "rate": np.nan}}
+    write_outputs(metrics, tmp_path)
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    (phase,) = on_disk["proposed"]["phases"]
+    assert phase["peak_torque_nm"][0] == [metrics["proposed"]["phases"][0]["peak_torque_nm"][0][0],
+                                          metrics["proposed"]["phases"][0]["peak_torque_nm"][0][1],
+                                          None]
+    assert phase["chattering_nm"] is None  # the inf reaches the mean torque step too
+    assert phase["rms_error_deg"] == metrics["proposed"]["phases"][0]["rms_error_deg"]
+    assert on_disk["meta"] == {"scenario": "blow-up", "rate": None}
+    assert (tmp_path / "report.md").is_file()
 
 
 def test_two_ur5_arms_stay_bounded():

@@ -7,6 +7,7 @@ Outside every phase the defaults hold. Joints and arms are named, never indexed.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,10 @@ SCENARIO_NODE = "scenario"
 FRICTION_DEFAULT_KEY = "default"
 #: A tool force beyond this (N) is no disturbance a 100 N*m arm could meet: refused.
 MAX_TOOL_FORCE_N = 1000.0
+#: The same for a tool torque (N*m): it reaches each revolute joint about its unit axis
+#: one to one (the angular Jacobian's columns are the axes), so this is ten times what a
+#: 100 N*m drive can hold; unbounded, 1e160 N*m overflowed the plant to inf.
+MAX_TOOL_TORQUE_NM = 1000.0
 #: Friction the plant integrates (implicitly) and still honours. Far beyond any joint (a
 #: 1e12 N*m*s/rad joint is welded); larger values would only risk overflow.
 MAX_VISCOUS_NM_S_RAD = 1e12
@@ -225,11 +230,16 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
                 raise entry.error(k, "unknown wrench field (force_n, torque_nm)")
         i = arms.index(arm)
         force = entry.numbers("force_n", [0.0, 0.0, 0.0], length=3)
-        if float(np.linalg.norm(force)) > MAX_TOOL_FORCE_N:
-            raise entry.error("force_n", f"|force| = {np.linalg.norm(force):g} N is beyond "
+        # hypot: the size of 1e160 N is 1e160, where a sum of squares overflows to inf.
+        if math.hypot(*force) > MAX_TOOL_FORCE_N:
+            raise entry.error("force_n", f"|force| = {math.hypot(*force):g} N is beyond "
                                          f"{MAX_TOOL_FORCE_N:g} N")
+        torque = entry.numbers("torque_nm", [0.0, 0.0, 0.0], length=3)
+        if math.hypot(*torque) > MAX_TOOL_TORQUE_NM:
+            raise entry.error("torque_nm", f"|torque| = {math.hypot(*torque):g} N*m is "
+                                           f"beyond {MAX_TOOL_TORQUE_NM:g} N*m")
         wrench[i, :3] = force
-        wrench[i, 3:] = entry.numbers("torque_nm", [0.0, 0.0, 0.0], length=3)
+        wrench[i, 3:] = torque
 
     m = f.sub("mass_scale")
     for arm in m.keys():

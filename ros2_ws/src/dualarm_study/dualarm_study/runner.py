@@ -7,7 +7,6 @@ metrics.json, report.md and the figures into one folder.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -18,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from .analysis.figures import write_figures
-from .analysis.metrics import RunSamples, run_metrics
+from .analysis.metrics import RunSamples, metrics_json_text, run_metrics
 from .analysis.output_dir import prepare_output_dir
 from .analysis.report import markdown_report
 from .spec import StudySpec, check_laws
@@ -113,5 +112,5 @@ def study_meta(spec: StudySpec, laws: Sequence[str], wall_s: float) -> dict:
 def write_outputs(metrics: dict, out_dir: str | os.PathLike[str]) -> None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    (out / "metrics.json").write_text(metrics_json_text(metrics))
     (out / "report.md").write_text(markdown_report(metrics))

@@ -145,7 +145,7 @@ def report_from_bags(paths: Sequence[str | os.PathLike[str]], out_dir: str | os.
     when two bags record the same law). Same schema as the headless study.
     """
     from .figures import write_figures  # matplotlib only when a report is made
-    from .metrics import run_metrics
+    from .metrics import metrics_json_text, run_metrics
     from .output_dir import prepare_output_dir
     from .report import markdown_report
 
@@ -174,7 +174,7 @@ def report_from_bags(paths: Sequence[str | os.PathLike[str]], out_dir: str | os.
         "joint_names": list(runs[0].samples.joint_names),
         "phases": [p.name for p in runs[0].phases],
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    (out / "metrics.json").write_text(metrics_json_text(metrics))
     (out / "report.md").write_text(markdown_report(metrics, title="dualarm report from bags"))
     if figures:
         write_figures({r.name: r.samples for r in runs}, runs[0].phases, out)

@@ -7,9 +7,12 @@ read them.
 
 from __future__ import annotations
 
+import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -211,3 +214,21 @@ def worst(values: list[list[float]] | list[float] | None) -> float | None:
     if values is None:
         return None
     return float(np.max(np.asarray(values, dtype=float)))
+
+
+def finite_or_none(value: Any) -> Any:
+    """`value` with every non-finite number (a plant blow-up's inf, a NaN) as None, in
+    nested dicts, lists and tuples: JSON has no such numbers, and one of them must not
+    cost a run the rest of its metrics."""
+    if isinstance(value, Mapping):
+        return {k: finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_none(v) for v in value]
+    if isinstance(value, float | np.floating) and not math.isfinite(value):
+        return None
+    return value
+
+
+def metrics_json_text(metrics: Mapping[str, Any]) -> str:
+    """The text of metrics.json: non-finite numbers are null (finite_or_none)."""
+    return json.dumps(finite_or_none(metrics), indent=2, allow_nan=False) + "\n"
