@@ -86,6 +86,7 @@ def test_a_partial_wrench_keeps_the_other_half(graph, executor) -> None:
     ("direction.arm1_joint1", math.nan, "finite"),
     ("direction.arm1_joint1", math.inf, "finite"),
     ("direction.arm1_joint1", 0.0, "zero"),
+    ("direction.arm1_joint1", -1e-300, "practically uncontrollable"),
     ("direction.arm1_joint1", 11.0, "<= 1"),
     ("friction.arm2_joint3.coulomb_nm", -0.1, ">= 0"),
     ("friction.arm2_joint3.epsilon_rad_s", 0.0, "> 0"),

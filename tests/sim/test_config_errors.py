@@ -77,6 +77,19 @@ def test_non_finite_numbers_are_rejected(tmp_path, value):
     assert "finite" in err.message
 
 
+@pytest.mark.parametrize("value", ["-1.0e-300", "0.009", "-0.0099"])
+def test_a_direction_gain_too_small_to_control_is_refused(tmp_path, value):
+    err = _error(tmp_path, body=f"direction:\n  arm1_joint2: {value}\n")
+    assert err.field == "phases.second.direction.arm1_joint2"
+    assert "below 0.01: the joint is practically uncontrollable" in err.message
+
+
+def test_the_smallest_direction_gain_is_taken(tmp_path):
+    timeline = load_timeline(_scenario(tmp_path, body="direction:\n  arm1_joint2: -0.01\n"),
+                             JOINTS, ARMS)
+    assert timeline.phases[1].faults.direction_gain[1] == -0.01
+
+
 def test_wrong_vector_length_is_named(tmp_path):
     err = _error(tmp_path, body="wrench:\n  arm2: {force_n: [0.0, 10.0]}\n")
     assert err.field == "phases.second.wrench.arm2.force_n"

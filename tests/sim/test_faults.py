@@ -94,6 +94,8 @@ def _integer(name: str, value: int) -> Parameter:
 @pytest.mark.parametrize("msg, field, why", [
     (_with([_double("direction.arm1_joint1", math.nan)]), "direction.arm1_joint1", "finite"),
     (_with([_double("direction.arm1_joint1", 0.0)]), "direction.arm1_joint1", "uncontrollable"),
+    (_with([_double("direction.arm1_joint1", -1e-300)]), "direction.arm1_joint1",
+     "below 0.01: the joint is practically uncontrollable"),
     (_with([_double("direction.arm3_joint1", -1.0)]), "direction.arm3_joint1", "unknown joint"),
     (_with([_double("friction.arm1_joint2.coulomb_nm", -0.1)]),
      "friction.arm1_joint2.coulomb_nm", ">= 0"),

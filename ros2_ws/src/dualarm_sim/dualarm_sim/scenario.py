@@ -41,6 +41,10 @@ MAX_COULOMB_NM = 1e12
 #: Smoothing velocity floor: 1e-12 rad/s is already an ideal Coulomb law at double
 #: precision; below it F_c / eps (the friction slope) could overflow.
 MIN_EPSILON_RAD_S = 1e-12
+#: A direction gain smaller than this in size is refused, as 0 is: the joint is then
+#: practically uncontrollable (its drive would need 100 times the torque commanded; a
+#: gain of -1e-300 passed as a valid "fault").
+MIN_DIRECTION_GAIN = 0.01
 #: A plant mass factor outside this range is no modelling error but another robot.
 MIN_MASS_SCALE = 1e-3
 MAX_MASS_SCALE = 1e3
@@ -50,7 +54,7 @@ MAX_MASS_SCALE = 1e3
 class FaultState:
     """What the plant suffers at one instant. Arrays are stacked arm1-then-arm2."""
 
-    direction_gain: np.ndarray            # Pi, per joint (-1 reversed, (0, 1] weak)
+    direction_gain: np.ndarray            # Pi, per joint (-1 reversed; 0.01 <= |Pi| <= 1)
     viscous_nm_s_rad: np.ndarray          # F_v per joint
     coulomb_nm: np.ndarray                # F_c per joint
     epsilon_rad_s: np.ndarray             # tanh smoothing velocity per joint
@@ -203,6 +207,9 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
         value = d.number(joint, low=-1.0, high=1.0)
         if value == 0.0:
             raise d.error(joint, "a zero direction gain leaves the joint uncontrollable")
+        if abs(value) < MIN_DIRECTION_GAIN:
+            raise d.error(joint, f"|gain| = {abs(value):g} is below {MIN_DIRECTION_GAIN:g}: "
+                                 "the joint is practically uncontrollable")
         gain[_joint_index(d, joint, joints)] = value
 
     fr = f.sub("friction")

@@ -52,7 +52,7 @@ from dualarm_msgs_util.stamps import NS_PER_S
 
 from .faults import apply_parameters, encode, schedule_events, schedule_messages, state_parameters
 from .model import DESCRIPTION_TREE, build_model, description_from_parameters
-from .scenario import SCENARIO_TREE, FaultState, timeline_from_parameters
+from .scenario import MIN_DIRECTION_GAIN, SCENARIO_TREE, FaultState, timeline_from_parameters
 
 #: How often (sim s) the node checks whether a scheduled phase has begun.
 ANNOUNCE_PERIOD_S = 0.01
@@ -91,7 +91,8 @@ def changed_values(values: dict[str, Any], names: Sequence[str]) -> dict[str, An
 
 
 _DESCRIPTIONS = {
-    "direction": "control-direction gain Pi of {0} (-1: reversed; 0 < |Pi| <= 1)",
+    "direction": "control-direction gain Pi of {0} (-1: reversed; "
+                 f"{MIN_DIRECTION_GAIN:g} <= |Pi| <= 1)",
     "viscous_nm_s_rad": "viscous friction F_v of {0} (N*m*s/rad)",
     "coulomb_nm": "Coulomb friction F_c of {0} (N*m)",
     "epsilon_rad_s": "tanh smoothing velocity of {0}'s Coulomb friction (rad/s)",
