@@ -13,7 +13,7 @@ from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, Paramet
 from dualarm_msgs_util.bag import decode as decode_cdr
 from dualarm_msgs_util.bag import rosbags_message, typestore
 from dualarm_msgs_util.config import ConfigError
-from dualarm_msgs_util.stamps import NS_PER_S, stamp_ns
+from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, stamp_ns
 from dualarm_sim.faults import (
     MAX_SCHEDULE_MESSAGES,
     decode,
@@ -137,6 +137,23 @@ def test_a_stamp_before_zero_is_refused():
     msg.stamp.sec = -1
     with pytest.raises(ConfigError, match="stamp: expected a sim time >= 0"):
         decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
+
+
+@pytest.mark.parametrize("onset_s, stamp", [
+    (0.0, 0), (1.5, 1_500_000_000),
+    (2147483647.999999999, MAX_STAMP_NS),  # the latest stamp; as a double it is 2**31 s
+    (float(2**31), MAX_STAMP_NS),
+])
+def test_every_time_a_stamp_holds_is_an_onset(onset_s, stamp):
+    msg = encode(onset_s, {"direction.arm1_joint1": -1.0}, complete=False, source="/t")
+    assert stamp_ns(msg.stamp) == stamp
+    assert decode(msg, healthy_faults(6, 2), JOINTS, ARMS).onset_s == stamp / NS_PER_S
+
+
+@pytest.mark.parametrize("onset_s", [-1e-9, float(2**31) + 1e-6, math.inf, math.nan])
+def test_an_onset_no_stamp_holds_is_refused(onset_s):
+    with pytest.raises(ValueError, match="the times a ROS stamp holds"):
+        encode(onset_s, {"direction.arm1_joint1": -1.0}, complete=False, source="/t")
 
 
 def test_the_analysis_reads_a_schedule_phase_from_a_bags_bytes():

@@ -38,6 +38,8 @@ from .topics import TopicSpec
 LOG_FLUSH_PERIOD_S = 0.25
 #: The throttle key of every internal error (its place and type are in the line).
 INTERNAL_ERROR = "internal error"
+#: The parameter rclpy's TimeSource switches a node's clock with (ROS or system time).
+USE_SIM_TIME = "use_sim_time"
 
 
 class GuardedNode(Node):
@@ -56,6 +58,22 @@ class GuardedNode(Node):
         #: The node's own loops run on the steady wall clock, whatever use_sim_time says.
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(LOG_FLUSH_PERIOD_S, self._flush_log, clock=self.steady_clock)
+        # Registered after the TimeSource's own callback, so called before it: rclpy calls
+        # the last one added first and stops at the first refusal, and the TimeSource
+        # switches the clock inside its callback, before the set is decided.
+        self.add_on_set_parameters_callback(self._refuse_clock_switch)
+
+    def _refuse_clock_switch(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a run-time change of use_sim_time: it moves the node's time under it (a
+        sim time of 23.5 s became the system's 1.7e9 s, and every phase began at once)."""
+        current = self.get_parameter(USE_SIM_TIME).value
+        for param in params:
+            if param.name == USE_SIM_TIME and param.value != current:
+                return SetParametersResult(successful=False, reason=(
+                    f"{USE_SIM_TIME} is read at start-up: switching the clock of a running "
+                    f"node moves its time under it (it is {current}; restart the node with "
+                    f"use_sim_time:={param.value})"))
+        return SetParametersResult(successful=True)
 
     # -- throttled log lines ----------------------------------------------------------------
     def note(self, key: str, message: str, count: int = 1, severity: str = "warning") -> None:

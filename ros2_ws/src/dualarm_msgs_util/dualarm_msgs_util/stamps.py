@@ -7,6 +7,8 @@ seconds and a rate into a period the same way, to the bit.
 from __future__ import annotations
 
 NS_PER_S = 1_000_000_000
+#: The latest time a builtin_interfaces/Time holds: int32 seconds, nanoseconds below 1 s.
+MAX_STAMP_NS = (2**31 - 1) * NS_PER_S + NS_PER_S - 1
 
 
 def period_ns_of(rate_hz: float) -> int:

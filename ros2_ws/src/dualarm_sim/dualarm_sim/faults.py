@@ -17,7 +17,7 @@ from typing import Any
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
 
 from dualarm_msgs_util.config import ConfigError, Fields, unflatten
-from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, set_stamp, stamp_ns
+from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, ns_to_s, set_stamp, stamp_ns
 
 from .scenario import FaultState, Timeline, apply_fault_fields, healthy_faults
 
@@ -27,8 +27,10 @@ PHASE, INDEX, COUNT = "schedule.phase", "schedule.index", "schedule.count"
 #: The most messages a scenario schedule may have (each is remembered by its index, so a
 #: hostile "schedule" of endless indices would grow without bound).
 MAX_SCHEDULE_MESSAGES = 1000
-#: builtin_interfaces/Time holds whole seconds in an int32.
-MAX_ONSET_S = float(2**31 - 1)
+#: The latest onset a stamp holds (s). As a double it rounds up to 2**31 s exactly: an
+#: onset up to it goes out as the latest stamp (MAX_STAMP_NS), so every time a /clock can
+#: carry is an onset (2**31 - 1 s plus a fraction was refused and crashed /scenario).
+MAX_ONSET_S = MAX_STAMP_NS / NS_PER_S
 _EXPECTED_NAMES = ("direction.<joint>, friction.<joint>.<field>, wrench.<arm>.force_n|torque_nm, "
                    f"mass_scale.<arm>, {PHASE}, {INDEX}, {COUNT}")
 _TYPE_NAMES = {
@@ -151,20 +153,32 @@ def encode(onset_s: float, values: Mapping[str, Any], *, complete: bool, source:
         ValueError: the onset is not a time a ROS stamp holds.
         ConfigError: a name is no fault parameter.
     """
-    if not 0.0 <= onset_s <= MAX_ONSET_S:
-        raise ValueError(f"fault onset {onset_s!r} s is outside 0 .. {MAX_ONSET_S:g} s")
+    onset_ns = onset_stamp_ns(onset_s)
     params = [_parameter(n, v) for n, v in values.items()]
     if phase:
         params.append(_parameter(PHASE, phase))
     if index is not None:
         params += [_parameter(INDEX, index), _parameter(COUNT, count if count is not None else 0)]
     msg = ParameterEvent(node=source)
-    set_stamp(msg.stamp, int(round(onset_s * NS_PER_S)))
+    set_stamp(msg.stamp, onset_ns)
     if complete:
         msg.new_parameters = params
     else:
         msg.changed_parameters = params
     return msg
+
+
+def onset_stamp_ns(onset_s: float) -> int:
+    """The stamp (ns) of a fault onset: every time a builtin_interfaces/Time holds.
+
+    Raises:
+        ValueError: the onset is negative, not finite or later than any stamp holds.
+    """
+    if not 0.0 <= onset_s <= MAX_ONSET_S:
+        raise ValueError(f"fault onset {onset_s!r} s is outside 0 .. "
+                         f"{MAX_STAMP_NS // NS_PER_S}.{MAX_STAMP_NS % NS_PER_S:09d} s (the "
+                         "times a ROS stamp holds)")
+    return min(int(round(onset_s * NS_PER_S)), MAX_STAMP_NS)
 
 
 def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:

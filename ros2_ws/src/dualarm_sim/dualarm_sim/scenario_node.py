@@ -27,10 +27,13 @@ scheduled phase.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
+from rclpy.clock import JumpThreshold, TimeJump
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 
 from dualarm_msgs_util import topics
@@ -50,7 +53,14 @@ from dualarm_msgs_util.parameters import (
 )
 from dualarm_msgs_util.stamps import NS_PER_S
 
-from .faults import apply_parameters, encode, schedule_events, schedule_messages, state_parameters
+from .faults import (
+    apply_parameters,
+    encode,
+    onset_stamp_ns,
+    schedule_events,
+    schedule_messages,
+    state_parameters,
+)
 from .model import DESCRIPTION_TREE, build_model, description_from_parameters
 from .scenario import MIN_DIRECTION_GAIN, SCENARIO_TREE, FaultState, timeline_from_parameters
 
@@ -137,9 +147,18 @@ class ScenarioNode(GuardedNode):
         self.pub = self.create_publisher(ParameterEvent, topics.FAULTS.name, topics.FAULTS.qos)
         for msg in self.messages:
             self.pub.publish(msg)
-        self._announced = 1
-        self.every(ANNOUNCE_PERIOD_S, self._announce, "the phase announcement",
-                   clock=self.get_clock())
+        self._onsets_s = [onset for onset, _, _ in self.events]
+        #: The schedule event whose state the parameters show (the first at start-up).
+        self._shown = 0
+        self._announcer = self.every(ANNOUNCE_PERIOD_S, self._announce,
+                                     "the phase announcement", clock=self.get_clock())
+        # rcl's timer on a clock moved back waits for its old next call time (silent until
+        # sim time passes the old time again): a jump back is announced here, and the
+        # timer restarted from the new time.
+        self._jump_back = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=True),
+            post_callback=self.guard("the clock jump", self._on_clock_jump))
         self.get_logger().info(f"published {len(self.messages)} fault phases from "
                                f"{self.timeline.source}")
 
@@ -149,21 +168,39 @@ class ScenarioNode(GuardedNode):
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds / NS_PER_S
 
+    def _in_force(self, t_s: float) -> int:
+        """The schedule event in force at `t_s`: the last one begun by then."""
+        return max(bisect.bisect_right(self._onsets_s, t_s) - 1, 0)
+
+    def _on_clock_jump(self, _jump: TimeJump) -> None:
+        self._announcer.reset()
+        self._announce()
+
     def _announce(self) -> None:
-        """As sim time reaches each scheduled phase, show its fault state as parameters."""
+        """Show the fault state of the schedule event in force at the current time as
+        parameters. The time decides, not the order: a clock that jumps ahead shows the
+        phase it lands in (not each one passed), one that is moved back (a second /clock
+        writer) shows the phase of the new time again."""
         t = self._now_s()
-        while self._announced < len(self.events) and self.events[self._announced][0] <= t:
-            onset, phase, state = self.events[self._announced]
-            self._announced += 1
-            self._state = state
-            self._scheduling = True
-            try:
-                self.set_parameters([Parameter(n, value=v)
-                                     for n, v in self._parameters_of(state).items()])
-            finally:
-                self._scheduling = False
-            what = f"phase '{phase}'" if phase else "the defaults (no phase)"
-            self.get_logger().info(f"{what} from t = {onset:g} s")
+        shown = self._in_force(t)
+        if shown == self._shown:
+            return
+        back = shown < self._shown
+        self._shown = shown
+        onset, phase, state = self.events[shown]
+        self._state = state
+        self._scheduling = True
+        try:
+            self.set_parameters([Parameter(n, value=v)
+                                 for n, v in self._parameters_of(state).items()])
+        finally:
+            self._scheduling = False
+        what = f"phase '{phase}'" if phase else "the defaults (no phase)"
+        if back:
+            self.note("sim time went back", f"sim time went back to t = {t:.3f} s: {what} "
+                      f"(from t = {onset:g} s) is in force again")
+        else:
+            self.note("phase announced", f"{what} from t = {onset:g} s", severity="info")
 
     def _check_faults(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse a change of a tree read at start-up; validate fault parameters with the
@@ -180,6 +217,13 @@ class ScenarioNode(GuardedNode):
                              self.joints, self.arms, PARAMETER_SOURCE)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if not self._scheduling:
+            try:  # here, not where it is sent: a value taken must go out
+                onset_stamp_ns(max(self._now_s(), 0.0))
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=(
+                    f"{PARAMETER_SOURCE}: {changed[0].name}: a fault set by hand acts from "
+                    f"the current time, which no fault message can carry: {exc}"))
         return SetParametersResult(successful=True)
 
     def _forward_faults(self, params: list[Parameter]) -> None:
