@@ -239,8 +239,9 @@ class ScenarioNode(GuardedNode):
         onset = max(self._now_s(), 0.0)
         self.pub.publish(encode(onset, sent, complete=False,
                                 source=self.get_fully_qualified_name()))
-        self.get_logger().info(f"fault set by hand at t = {onset:.3f} s: "
-                               + ", ".join(f"{n} = {values[n]}" for n in names))
+        # Through the throttle: a client setting faults in a loop must not flood the log.
+        self.note("fault set by hand", f"fault set by hand at t = {onset:.3f} s: "
+                  + ", ".join(f"{n} = {values[n]}" for n in names), severity="info")
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -1,9 +1,12 @@
-"""The clock under /scenario (#22 item 4): a second /clock writer or a switch of
-use_sim_time moved its time; the phase it shows must follow the current time, the
-switch is refused on every dualarm node, and a hand-set fault at the last time a stamp
-holds goes out instead of crashing the node."""
+"""/scenario under a hostile neighbour (#22). Its clock: a second /clock writer or a
+switch of use_sim_time moved its time; the phase it shows must follow the current time,
+the switch is refused on every dualarm node, and a hand-set fault at the last time a
+stamp holds goes out instead of crashing the node. Its log: hand-set faults go through
+the throttle."""
 
 from __future__ import annotations
+
+import re
 
 import pytest
 from builtin_interfaces.msg import Time
@@ -26,6 +29,8 @@ from ..conftest import STUDY_FILES
 from .probe import QOS_ROSOUT
 
 WAIT_S = 10.0
+#: The total a throttled line ends with (log_throttle.Report.line).
+TOTAL = re.compile(r"(\d+) in total\]$")
 P3, P4 = "p3_arm1_joint1_reversed", "p4_arm2_joint1_reversed"
 
 
@@ -144,3 +149,22 @@ def test_a_hand_set_fault_at_a_time_no_stamp_holds_is_refused(executor, scenario
     assert node.get_parameter("direction.arm1_joint2").value == 1.0
     assert not spin_until(executor, probe.manual, 0.5)
     assert node.internal_errors == 0
+
+
+def test_hand_set_faults_are_logged_through_the_throttle(executor, scenario):
+    """Each hand-set fault had a line of its own: a client setting one in a loop flooded
+    the log."""
+    node, probe = scenario
+    sets = 50
+    for k in range(sets):
+        gain = -0.5 if k % 2 else 0.5
+        assert node.set_parameters([Parameter("direction.arm1_joint2", value=gain)])[0].successful
+    assert spin_until(executor, lambda: len(probe.manual()) == sets, WAIT_S)
+    needle = "fault set by hand at t = "
+    def totals() -> list[int]:
+        return [int(m[1]) for line in probe.log if needle in line
+                and (m := TOTAL.search(line))]
+
+    assert spin_until(executor, lambda: sets in totals(), WAIT_S), probe.log
+    lines = [line for line in probe.log if needle in line]
+    assert len(lines) <= 3, lines  # the first at once, the rest counted in later ones
