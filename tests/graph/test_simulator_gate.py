@@ -11,7 +11,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from rcl_interfaces.msg import ParameterEvent
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
@@ -40,7 +41,7 @@ REASONS = {
     "/effort_commands stale stamp": "rejected effort command (stale stamp",
     "/effort_commands future stamp": "rejected effort command (future stamp",
     "/arm1_effort_controller/commands length": "(/arm1_effort_controller/commands: 2 values",
-    "rejected fault message": "rejected fault message",
+    "rejected fault message (shape)": "rejected fault message: /scenario/faults: no parameters",
 }
 
 
@@ -137,6 +138,57 @@ def test_a_flood_of_bad_input_logs_at_most_one_line_per_reason_per_second(execut
         assert sim.core.rejected[kind] == sum(logged) and all(logged), kind
     received = sum(sim.reasons.total(key) for key in REASONS)
     assert sent >= received > 20 * lines_written, (sent, received, lines_written)
+
+
+def _fault(name: str, value: ParameterValue, sec: int = 0) -> ParameterEvent:
+    msg = ParameterEvent(node="/flood", changed_parameters=[ParameterMsg(name=name, value=value)])
+    msg.stamp.sec = sec
+    return msg
+
+
+_DOUBLE = ParameterType.PARAMETER_DOUBLE
+#: One bad fault message of each kind of refusal, and the text of its lines.
+BAD_FAULTS = {
+    "stamp": (_fault("direction.arm1_joint1", ParameterValue(type=_DOUBLE, double_value=-1.0),
+                     sec=-1), "stamp: expected a sim time >= 0"),
+    "shape": (BAD_FAULT, "no parameters"),
+    "size": (_fault("wrench.arm1.force_n", ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[0.0] * 4)),
+        "wrench.arm1.force_n: expected 3 numbers, got 4"),
+    "unknown parameter": (_fault("gain.arm1_joint1", ParameterValue(type=_DOUBLE)),
+                          "gain.arm1_joint1: unknown fault parameter"),
+    "type": (_fault("direction.arm1_joint1", ParameterValue(
+        type=ParameterType.PARAMETER_INTEGER, integer_value=-1)), "expected a double"),
+    "schedule fields": (_fault("schedule.index", ParameterValue(
+        type=ParameterType.PARAMETER_INTEGER)), "schedule.index and schedule.count go"),
+    "value": (_fault("direction.arm1_joint1", ParameterValue(type=_DOUBLE,
+                                                             double_value=float("nan"))),
+              "direction.arm1_joint1: must be finite"),
+}
+
+
+def test_each_kind_of_bad_fault_message_has_lines_of_its_own(executor, gate):
+    """All bad fault messages shared one throttle key: the line of one reason stood for
+    every other, whose texts were never seen."""
+    sim, probe = gate()
+    assert spin_until(executor, lambda: probe.full, 20.0)
+    rounds = 20
+    for _ in range(rounds):
+        for msg, _ in BAD_FAULTS.values():
+            probe.faults.publish(msg)
+        executor.spin_once(timeout_sec=0.0)
+
+    def seen(kind: str) -> bool:  # a line of its own, and every occurrence counted
+        lines = [line for _, line in probe.stamped_log if BAD_FAULTS[kind][1] in line
+                 and line.startswith("rejected fault message: /scenario/faults: ")]
+        key = f"rejected fault message ({kind})"
+        return bool(lines) and probe.reported(BAD_FAULTS[kind][1])[-1][2] == (
+            sim.reasons.total(key)) > 0
+
+    assert spin_until(executor, lambda: all(seen(kind) for kind in BAD_FAULTS), 10.0), (
+        {kind: sim.reasons.total(f"rejected fault message ({kind})") for kind in BAD_FAULTS},
+        probe.log[-20:])
+    assert sim.core.faults_before(float("inf")) is sim.core.faults  # none was taken
 
 
 def test_realtime_refuses_stale_and_future_commands_and_applies_fresh_ones(executor, gate):

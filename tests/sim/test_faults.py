@@ -5,6 +5,7 @@ field named."""
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -16,6 +17,8 @@ from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, stamp_ns
 from dualarm_sim.faults import (
     MAX_SCHEDULE_MESSAGES,
+    REFUSAL_KINDS,
+    FaultMessageError,
     decode,
     encode,
     schedule_events,
@@ -130,6 +133,49 @@ def test_a_bad_message_is_refused_with_the_field_named(msg, field, why):
         decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
     text = str(caught.value)
     assert text.startswith("/scenario/faults") and field in text and why in text, text
+
+
+def _stamped(msg: ParameterEvent, sec: int) -> ParameterEvent:
+    msg.stamp.sec = sec
+    return msg
+
+
+@pytest.mark.parametrize("msg, kind", [
+    (_stamped(_with([_double("direction.arm1_joint1", -1.0)]), -1), "stamp"),
+    (_with([]), "shape"),
+    (_with([_double("direction.arm1_joint1", -1.0), _double("direction.arm1_joint1", 1.0)]),
+     "shape"),
+    (_with([_array("wrench.arm2.force_n", [0.0] * 4)]), "size"),
+    (_with([_double(f"direction.arm1_joint{i}", 1.0) for i in range(34)]), "size"),
+    (_with([_double("gain.arm1_joint1", 1.0)]), "unknown parameter"),
+    (_with([_integer("direction.arm1_joint1", -1)]), "type"),
+    (_with([_integer("schedule.index", 0)]), "schedule fields"),
+    (_with([_double("direction.arm1_joint1", math.nan)]), "value"),
+    (_with([_double("direction.arm3_joint1", -1.0)]), "value"),
+])
+def test_each_refusal_says_which_of_a_fixed_set_of_kinds_it_is(msg, kind):
+    """The simulator keys its throttled lines by kind: one shared key let one reason
+    hide every other."""
+    with pytest.raises(FaultMessageError) as caught:
+        decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
+    assert caught.value.kind == kind and kind in REFUSAL_KINDS
+
+
+@pytest.mark.parametrize("msg, field, why", [
+    (_with([_array("wrench.arm1.force_n", [0.0] * 10**6)]), "wrench.arm1.force_n",
+     "expected 3 numbers, got 1000000"),
+    (_with([_double(f"direction.arm1_joint{i}", 1.0) for i in range(10**5)]),
+     "changed_parameters", "100000 parameters; a fault message names at most 33"),
+])
+def test_a_huge_message_is_refused_before_it_is_read(msg, field, why):
+    """Every element was read and checked before the length: a 1e6-element wrench took
+    0.67 s, 1e5 parameters 0.37 s (of the simulator's loop); now tens of microseconds."""
+    started = time.perf_counter()
+    with pytest.raises(FaultMessageError, match=why) as caught:
+        decode(msg, healthy_faults(6, 2), JOINTS, ARMS)
+    elapsed_s = time.perf_counter() - started
+    assert caught.value.field == field and caught.value.kind == "size"
+    assert elapsed_s < 0.01, elapsed_s
 
 
 def test_a_stamp_before_zero_is_refused():

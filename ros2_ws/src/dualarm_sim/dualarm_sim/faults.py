@@ -31,6 +31,19 @@ MAX_SCHEDULE_MESSAGES = 1000
 #: onset up to it goes out as the latest stamp (MAX_STAMP_NS), so every time a /clock can
 #: carry is an onset (2**31 - 1 s plus a fraction was refused and crashed /scenario).
 MAX_ONSET_S = MAX_STAMP_NS / NS_PER_S
+#: Parameters a fault message can name at most, each once (a name twice is refused): per
+#: joint its direction gain and three friction fields, per arm its force, torque and mass
+#: scale, and the three schedule fields. A longer message is refused before any is read.
+PARAMETERS_PER_JOINT = 4
+PARAMETERS_PER_ARM = 3
+SCHEDULE_FIELDS = (PHASE, INDEX, COUNT)
+#: A wrench's force or torque: 3 components. A longer array is refused before it is read
+#: (reading and checking a 1e6-element one took 0.67 s of the simulator's loop).
+WRENCH_COMPONENTS = 3
+#: Why a fault message is refused: a fixed set (throttle keys, counts), so that one reason
+#: never hides another in the log and no key is built from the input.
+REFUSAL_KINDS = ("stamp", "shape", "size", "unknown parameter", "type", "schedule fields",
+                 "value")
 _EXPECTED_NAMES = ("direction.<joint>, friction.<joint>.<field>, wrench.<arm>.force_n|torque_nm, "
                    f"mass_scale.<arm>, {PHASE}, {INDEX}, {COUNT}")
 _TYPE_NAMES = {
@@ -49,6 +62,21 @@ _READ_VALUE = {
     ParameterType.PARAMETER_INTEGER: lambda v: int(v.integer_value),
     ParameterType.PARAMETER_STRING: lambda v: str(v.string_value),
 }
+
+
+class FaultMessageError(ConfigError):
+    """A refused fault message: the ConfigError naming its field, and `kind`, one of
+    REFUSAL_KINDS."""
+
+    def __init__(self, kind: str, field: str, message: str) -> None:
+        super().__init__(SOURCE, field, message)
+        self.kind = kind
+
+
+def max_parameters(n_joints: int, n_arms: int) -> int:
+    """The most parameters a fault message for this robot can name."""
+    return (PARAMETERS_PER_JOINT * n_joints + PARAMETERS_PER_ARM * n_arms
+            + len(SCHEDULE_FIELDS))
 
 
 @dataclass(frozen=True)
@@ -80,7 +108,7 @@ def value_type(name: str) -> int:
     """The ParameterType a fault message's parameter `name` must have.
 
     Raises:
-        ConfigError: `name` is no fault parameter of /scenario nor a schedule field.
+        FaultMessageError: `name` is no fault parameter of /scenario nor a schedule field.
     """
     if name in (INDEX, COUNT):
         return ParameterType.PARAMETER_INTEGER
@@ -91,7 +119,8 @@ def value_type(name: str) -> int:
     if kind in FAULT_KINDS and len(rest) == parts and all(rest):
         return (ParameterType.PARAMETER_DOUBLE_ARRAY if kind == "wrench"
                 else ParameterType.PARAMETER_DOUBLE)
-    raise ConfigError(SOURCE, name, f"unknown fault parameter (expected {_EXPECTED_NAMES})")
+    raise FaultMessageError("unknown parameter", name,
+                            f"unknown fault parameter (expected {_EXPECTED_NAMES})")
 
 
 def state_parameters(state: FaultState, joints: Sequence[str],
@@ -218,65 +247,86 @@ def schedule_phases(timeline: Timeline, joints: Sequence[str],
 
 def _onset_s(msg: ParameterEvent) -> float:
     if msg.stamp.sec < 0 or msg.stamp.nanosec >= NS_PER_S:
-        raise ConfigError(SOURCE, "stamp", f"expected a sim time >= 0, got sec = "
+        raise FaultMessageError("stamp", "stamp", f"expected a sim time >= 0, got sec = "
                           f"{msg.stamp.sec}, nanosec = {msg.stamp.nanosec}")
     return ns_to_s(stamp_ns(msg.stamp))
 
 
 def _values(params: Sequence[Parameter]) -> dict[str, Any]:
-    """Name -> value of a message's parameters, each of the type its name asks for."""
+    """Name -> value of a message's parameters, each of the type its name asks for; an
+    array's length is checked before it is read."""
     out: dict[str, Any] = {}
     for p in params:
         if p.name in out:
-            raise ConfigError(SOURCE, p.name, "named twice in one message")
+            raise FaultMessageError("shape", p.name, "named twice in one message")
         kind = value_type(p.name)
         if p.value.type != kind:
             got = _TYPE_NAMES.get(p.value.type, f"type {p.value.type}")
-            raise ConfigError(SOURCE, p.name, f"expected {_TYPE_NAMES[kind]}, got {got}")
+            raise FaultMessageError("type", p.name, f"expected {_TYPE_NAMES[kind]}, got {got}")
+        if (kind == ParameterType.PARAMETER_DOUBLE_ARRAY
+                and len(p.value.double_array_value) != WRENCH_COMPONENTS):
+            raise FaultMessageError("size", p.name, f"expected {WRENCH_COMPONENTS} numbers, "
+                                    f"got {len(p.value.double_array_value)}")
         out[p.name] = _READ_VALUE[kind](p.value)
     return out
 
 
-def _parts(msg: ParameterEvent) -> tuple[bool, dict[str, Any], dict[str, Any]]:
-    """(complete, fault values, schedule fields) of a message, types and shape checked."""
+def _parts(msg: ParameterEvent, limit: int | None = None
+           ) -> tuple[bool, dict[str, Any], dict[str, Any]]:
+    """(complete, fault values, schedule fields) of a message, types and shape checked;
+    more than `limit` parameters are refused before any is read."""
     if len(msg.deleted_parameters):
-        raise ConfigError(SOURCE, "deleted_parameters",
-                          "a fault is never deleted (set its healthy value instead)")
+        raise FaultMessageError("shape", "deleted_parameters",
+                                "a fault is never deleted (set its healthy value instead)")
     if len(msg.new_parameters) and len(msg.changed_parameters):
-        raise ConfigError(SOURCE, "", "both new_parameters (a complete state) and "
-                          "changed_parameters (a partial one): send one of them")
+        raise FaultMessageError("shape", "", "both new_parameters (a complete state) and "
+                                "changed_parameters (a partial one): send one of them")
     complete = bool(len(msg.new_parameters))
-    values = _values(msg.new_parameters if complete else msg.changed_parameters)
+    params = msg.new_parameters if complete else msg.changed_parameters
+    if limit is not None and len(params) > limit:
+        raise FaultMessageError("size", "new_parameters" if complete else "changed_parameters",
+                                f"{len(params)} parameters; a fault message names at most "
+                                f"{limit} (each fault parameter once)")
+    values = _values(params)
     if not values:
-        raise ConfigError(SOURCE, "", "no parameters: a fault message names what it sets")
-    schedule = {k: values.pop(k) for k in (PHASE, INDEX, COUNT) if k in values}
+        raise FaultMessageError("shape", "", "no parameters: a fault message names what it "
+                                "sets")
+    schedule = {k: values.pop(k) for k in SCHEDULE_FIELDS if k in values}
     index, count = schedule.get(INDEX), schedule.get(COUNT)
     if (index is None) != (count is None):
-        raise ConfigError(SOURCE, INDEX if index is None else COUNT,
-                          f"{INDEX} and {COUNT} go together")
+        raise FaultMessageError("schedule fields", INDEX if index is None else COUNT,
+                                f"{INDEX} and {COUNT} go together")
     if index is not None and not 0 <= index < count:
-        raise ConfigError(SOURCE, INDEX, f"expected 0 <= index < count, got {index} / {count}")
+        raise FaultMessageError("schedule fields", INDEX,
+                                f"expected 0 <= index < count, got {index} / {count}")
     if count is not None and count > MAX_SCHEDULE_MESSAGES:
-        raise ConfigError(SOURCE, COUNT, f"a schedule of at most {MAX_SCHEDULE_MESSAGES} "
-                          f"messages, got {count}")
+        raise FaultMessageError("schedule fields", COUNT, f"a schedule of at most "
+                                f"{MAX_SCHEDULE_MESSAGES} messages, got {count}")
     return complete, values, schedule
 
 
 def decode(msg: ParameterEvent, current: FaultState | Callable[[float], FaultState],
            joints: Sequence[str], arms: Sequence[str]) -> FaultMessage:
-    """Validate a fault message; ConfigError names the offending field.
+    """Validate a fault message; FaultMessageError names the offending field and says
+    which kind of refusal it is. Sizes are checked first: a huge message costs
+    microseconds.
 
     A complete message starts from no fault at all (healthy_faults), a partial one from
     `current`: a state, or a function of the onset giving the state then in force (the
     simulator: the last pending message due by then, so back-to-back changes add up).
     """
     onset_s = _onset_s(msg)
-    complete, values, schedule = _parts(msg)
+    complete, values, schedule = _parts(msg, max_parameters(len(joints), len(arms)))
     if complete:
         base = healthy_faults(len(joints), len(arms))
     else:
         base = current(onset_s) if callable(current) else current
-    state = apply_parameters(values, base, joints, arms)
+    try:
+        state = apply_parameters(values, base, joints, arms)
+    except FaultMessageError:
+        raise
+    except ConfigError as exc:  # the scenario file's rules: a value out of range, ...
+        raise FaultMessageError("value", exc.field, exc.message) from None
     return FaultMessage(onset_s, state, complete, msg.node, schedule.get(PHASE, ""),
                         schedule.get(INDEX), schedule.get(COUNT))
 
@@ -288,7 +338,7 @@ def schedule_phase(msg: Any) -> SchedulePhase | None:
     against a model (the simulator did that).
 
     Raises:
-        ConfigError: naming the field of a malformed message.
+        FaultMessageError: naming the field of a malformed message.
     """
     onset_s = _onset_s(msg)
     _, values, schedule = _parts(msg)

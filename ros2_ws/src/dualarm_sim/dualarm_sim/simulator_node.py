@@ -23,7 +23,7 @@ from parameter files (`--ros-args --params-file config/dualarm.yaml --params-fil
 config/controller.yaml [--params-file config/study_paper.yaml]`); the trees are read
 once at start-up and a later change of one is refused.
 
-Every repeated warning (rejected commands by reason, bad fault messages, realtime
+Every repeated warning (rejected commands and bad fault messages by reason, realtime
 overruns, entering and leaving the safe action) goes through ThrottledReasons: at
 most one line per reason per second, each with its counts.
 """
@@ -372,7 +372,10 @@ class SimulatorNode(GuardedNode):
         try:
             fault = decode_fault(msg, core.faults_before, core.joint_names, core.arm_names)
         except ConfigError as exc:
-            self.note("rejected fault message", f"rejected fault message: {exc}")
+            # One key per kind of refusal (faults.REFUSAL_KINDS): one reason must not hide
+            # the others, and the sender chooses no key.
+            kind = getattr(exc, "kind", "value")
+            self.note(f"rejected fault message ({kind})", f"rejected fault message: {exc}")
             return
         try:
             core.add_fault(fault)
