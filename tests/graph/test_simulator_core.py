@@ -262,9 +262,40 @@ def test_the_fault_schedule_is_bounded(core):
     """A flood of valid fault messages with future onsets grew the schedule, and the cost
     of every later message, without bound."""
     for i in range(MAX_PENDING_FAULTS):
-        core.add_fault(FaultMessage(100.0 + i, core.faults, False, "manual"))
+        assert core.add_fault(FaultMessage(100.0 + i, core.faults, False, "manual")) is None
     with pytest.raises(FaultRejected, match="already wait"):
-        core.add_fault(FaultMessage(5.0, core.faults, False, "manual"))
+        core.add_fault(FaultMessage(100.0 + MAX_PENDING_FAULTS, core.faults, False, "late"))
+    assert core.pending_faults == MAX_PENDING_FAULTS
+
+
+def test_a_flood_due_far_ahead_cannot_block_a_fault_due_now(core):
+    """1000 faults due at 2.1e9 s filled the schedule: a fault set by hand for now was
+    refused ("1000 fault messages already wait") and never acted."""
+    far = healthy_faults(6, 2)
+    for i in range(MAX_PENDING_FAULTS):
+        core.add_fault(FaultMessage(2.1e9 + i, far, False, "flood"))
+    now = healthy_faults(6, 2)
+    now.direction_gain[2] = -1.0
+    evicted = core.add_fault(FaultMessage(0.0, now, False, "dualarm fault"))
+    assert evicted is not None and evicted.onset_s == 2.1e9 + MAX_PENDING_FAULTS - 1
+    assert core.pending_faults == MAX_PENDING_FAULTS
+    core.step()
+    assert core.faults.direction_gain[2] == -1.0
+
+
+def test_schedule_messages_are_kept_apart_from_the_bounded_others(core):
+    joints, arms = core.joint_names, core.arm_names
+    for i in range(MAX_PENDING_FAULTS):
+        core.add_fault(FaultMessage(100.0 + i, core.faults, False, "flood"))
+    timeline = load_timeline(CONFIG / "study_paper.yaml", joints, arms)
+    messages = schedule_messages(timeline, joints, arms)
+    for msg in messages:
+        assert core.add_fault(decode(msg, core.faults, joints, arms)) is None
+    assert core.schedule_complete
+    assert core.pending_faults == MAX_PENDING_FAULTS + len(messages)
+    again = decode(messages[0], core.faults, joints, arms)
+    assert core.knows(again) and core.add_fault(again) is None  # once per index
+    assert core.pending_faults == MAX_PENDING_FAULTS + len(messages)
 
 
 def test_a_schedule_longer_than_the_limit_is_refused(core):

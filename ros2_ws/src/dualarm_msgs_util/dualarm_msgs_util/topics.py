@@ -74,8 +74,9 @@ STUDY_EVENTS = TopicSpec(
     "/study/events", "std_msgs/msg/String", QOS_FAULTS,
     'JSON events, e.g. {"event": "diverged", "t_s": 20.42, "reason": "..."} or '
     '{"event": "controller_failure", ...}; from the simulator "stopped" (reached '
-    'stop_after_s), "plant_fault", "joint_limit" (joint, kind, hits), "graph_conflict" '
-    'and "graph_conflict_cleared"')
+    'stop_after_s), "plant_fault", "joint_limit" (joint, kind, hits), "faults_dropped" '
+    '(count, total, reason: valid fault messages not kept), "graph_conflict" and '
+    '"graph_conflict_cleared"')
 
 
 def study_event_json(event: str, t_s: float, **fields: object) -> str:

@@ -51,13 +51,17 @@ from .sensors import make_sensor
 DEFAULT_MAX_COMMAND_AGE_S = 0.05
 #: A refusal lists at most this many joint names (a command may name thousands).
 MAX_LISTED_NAMES = 6
-#: Fault messages waiting for their onset, at most: a flood of valid messages with future
-#: onsets grew the schedule (and the cost of each new message) without bound.
+#: Fault messages other than the scenario's schedule waiting for their onset, at most: a
+#: flood of valid messages with future onsets grew the schedule (and the cost of each new
+#: message) without bound. The ones due soonest are kept, so a flood due far ahead cannot
+#: block a fault due now. (Schedule messages, at most faults.MAX_SCHEDULE_MESSAGES by
+#: their distinct indices, are kept apart from this bound.)
 MAX_PENDING_FAULTS = 1000
 
 
 class FaultRejected(ValueError):
-    """A valid fault message the simulator cannot take (its schedule is full)."""
+    """A valid fault message the simulator does not keep: MAX_PENDING_FAULTS others wait,
+    none due later than it."""
 
 
 class CommandRejected(ValueError):
@@ -67,6 +71,10 @@ class CommandRejected(ValueError):
     def __init__(self, kind: str, message: str) -> None:
         super().__init__(message)
         self.kind = kind
+
+
+def _onset_of(message: FaultMessage) -> float:
+    return message.onset_s
 
 
 def _listed(names: list[str]) -> str:
@@ -122,7 +130,8 @@ class SimulatorCore:
         self.step_count = 0
         self.plant_faults = 0  # periods the plant could not integrate (state kept)
         self.faults: FaultState = healthy_faults(len(self.joint_names), len(self.arm_names))
-        self._schedule: list[FaultMessage] = []
+        self._schedule: list[FaultMessage] = []  # pending, by onset, then arrival
+        self._others = 0  # of them, messages that are no schedule message
         self.schedule_expected: int | None = None
         self._schedule_seen: set[int] = set()
         self.rejected: Counter[str] = Counter()
@@ -212,27 +221,52 @@ class SimulatorCore:
         self.command_nm = base
         self.command_stamp_ns = None
 
-    def add_fault(self, message: FaultMessage) -> None:
-        """Schedule a fault message; a message whose onset has passed applies at the next step.
+    def add_fault(self, message: FaultMessage) -> FaultMessage | None:
+        """Schedule a fault message; a message whose onset has passed applies at the next
+        step. Returns the message it pushed out of the schedule, if any.
+
+        A schedule message is kept (once per index); of the others at most
+        MAX_PENDING_FAULTS wait, those due soonest: a new one due before the latest of
+        them pushes that one out.
 
         Raises:
-            FaultRejected: MAX_PENDING_FAULTS messages are already waiting for their onset.
+            FaultRejected: MAX_PENDING_FAULTS others wait, none due later than `message`.
         """
-        if message.index is not None and message.index in self._schedule_seen:
-            return  # a re-sent schedule (late joiner, replay): already known
-        if len(self._schedule) >= MAX_PENDING_FAULTS:
-            raise FaultRejected(f"{len(self._schedule)} fault messages already wait for their "
-                                f"onset (at most {MAX_PENDING_FAULTS})")
         if message.index is not None:
+            if message.index in self._schedule_seen:
+                return None  # a re-sent schedule (late joiner, replay): already known
             self.schedule_expected = message.count
             self._schedule_seen.add(message.index)
-        bisect.insort(self._schedule, message, key=lambda m: m.onset_s)
+            bisect.insort(self._schedule, message, key=_onset_of)
+            return None
+        evicted = None
+        if self._others >= MAX_PENDING_FAULTS:
+            latest = next(i for i in range(len(self._schedule) - 1, -1, -1)
+                          if self._schedule[i].index is None)
+            if message.onset_s >= self._schedule[latest].onset_s:
+                raise FaultRejected(f"{self._others} fault messages already wait for their "
+                                    f"onset (at most {MAX_PENDING_FAULTS}), all due by "
+                                    f"t = {self._schedule[latest].onset_s:g} s")
+            evicted = self._schedule.pop(latest)
+            self._others -= 1
+        bisect.insort(self._schedule, message, key=_onset_of)
+        self._others += 1
+        return evicted
+
+    def knows(self, message: FaultMessage) -> bool:
+        """`message` is a schedule message whose index was taken already."""
+        return message.index is not None and message.index in self._schedule_seen
+
+    @property
+    def pending_faults(self) -> int:
+        """Fault messages waiting for their onset (schedule messages included)."""
+        return len(self._schedule)
 
     def faults_before(self, onset_s: float) -> FaultState:
         """The fault state a message with this onset will follow: that of the last pending
         message due at or before it, else the state in force now."""
-        before = [m for m in self._schedule if m.onset_s <= onset_s]
-        return before[-1].state if before else self.faults
+        k = bisect.bisect_right(self._schedule, onset_s, key=_onset_of)
+        return self._schedule[k - 1].state if k else self.faults
 
     @property
     def schedule_complete(self) -> bool:
@@ -240,11 +274,11 @@ class SimulatorCore:
             self._schedule_seen) >= self.schedule_expected
 
     def _apply_due_faults(self) -> None:
-        t = self.t_s
-        due = [m for m in self._schedule if m.onset_s <= t]
-        if not due:
+        k = bisect.bisect_right(self._schedule, self.t_s, key=_onset_of)
+        if not k:
             return
-        self._schedule = [m for m in self._schedule if m.onset_s > t]
+        due, self._schedule = self._schedule[:k], self._schedule[k:]
+        self._others -= sum(m.index is None for m in due)
         for message in due:
             self.faults = message.state
         self.plant.apply_faults(self.faults)

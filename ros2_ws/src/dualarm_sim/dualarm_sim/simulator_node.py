@@ -65,6 +65,7 @@ from dualarm_msgs_util.parameters import (
 )
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
+from .faults import FaultMessage
 from .faults import decode as decode_fault
 from .model import DESCRIPTION_TREE, Description, build_model, description_from_parameters
 from .pacing import DeadlinePacer
@@ -95,6 +96,12 @@ GRAPH_CHECK_PERIOD_S = 0.5
 GRAPH_REFUSAL_WINDOW_S = 5.0
 #: Joint limit hits after a joint's first go to /study/events at most this often (wall s).
 LIMIT_EVENT_PERIOD_S = 1.0
+#: Dropped fault messages go to /study/events at most this often (wall s), each event with
+#: the counts since the last: a flood must not flood the latched events either.
+DROPPED_EVENT_PERIOD_S = 1.0
+#: Why a valid fault message was dropped (event reasons: fixed texts, not the input's).
+PUSHED_OUT = "pushed out by a fault message due sooner (the pending ones are full)"
+NOT_KEPT = "the pending fault messages are full and all due no later than it"
 #: Parameters that may change while the node runs; every other one is read-only.
 _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
             "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
@@ -122,6 +129,11 @@ class SimulatorNode(GuardedNode):
         self.overruns = 0
         self._plant_faulted = False  # the last period was a plant fault (state kept)
         self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
+        #: Valid fault messages the simulator did not keep (MAX_PENDING_FAULTS others wait).
+        self.faults_dropped = 0
+        self._drops_unreported = 0
+        self._drop_reason = ""
+        self._drops_event_wall = -math.inf
         self._last_publish_wall = 0.0
         self.finished = False
         self._started_wall = time.monotonic()
@@ -136,6 +148,7 @@ class SimulatorNode(GuardedNode):
         self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
         # The simulator owns sim time: its own loops run on the steady wall clock.
         self.every(GRAPH_CHECK_PERIOD_S, self._check_graph, "the graph check")
+        self.every(DROPPED_EVENT_PERIOD_S, self._report_drops, "the dropped-fault report")
         if self.lockstep:
             self.every(min(p["republish_period_s"], LOCKSTEP_WATCH_S), self._lockstep_watch,
                        "the lockstep watch")
@@ -377,11 +390,15 @@ class SimulatorNode(GuardedNode):
             kind = getattr(exc, "kind", "value")
             self.note(f"rejected fault message ({kind})", f"rejected fault message: {exc}")
             return
+        if core.knows(fault):
+            return  # a schedule message already taken (re-sent, or on both topics)
         try:
-            core.add_fault(fault)
+            evicted = core.add_fault(fault)
         except FaultRejected as exc:
-            self.note("fault schedule full", f"rejected fault message: {exc}")
+            self._dropped(fault, NOT_KEPT, str(exc))
             return
+        if evicted is not None:
+            self._dropped(evicted, PUSHED_OUT, f"{PUSHED_OUT}, at t = {fault.onset_s:g} s")
         if fault.index is None:
             what = f"fault from '{fault.source}'"
         else:
@@ -392,6 +409,27 @@ class SimulatorNode(GuardedNode):
         else:
             # One reason for all: `node` is the sender's to choose, a key per name would grow.
             self.note("fault scheduled (partial)", line, severity="info")
+
+    def _dropped(self, message: FaultMessage, reason: str, detail: str) -> None:
+        """A valid fault message not kept: a throttled warning, and /study/events."""
+        self.faults_dropped += 1
+        self._drops_unreported += 1
+        self._drop_reason = reason
+        self.note("fault message dropped", f"dropped the fault message from "
+                  f"'{message.source}' due at t = {message.onset_s:g} s: {detail}")
+        self._report_drops()
+
+    def _report_drops(self) -> None:
+        """The drops since the last "faults_dropped" event, at most once per
+        DROPPED_EVENT_PERIOD_S (in the bag: the latched events keep the last 100)."""
+        now = time.monotonic()
+        if not self._drops_unreported or now - self._drops_event_wall < DROPPED_EVENT_PERIOD_S:
+            return
+        self.pub_events.publish(String(data=topics.study_event_json(
+            "faults_dropped", self.core.t_s, count=self._drops_unreported,
+            total=self.faults_dropped, reason=self._drop_reason)))
+        self._drops_unreported = 0
+        self._drops_event_wall = now
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:
