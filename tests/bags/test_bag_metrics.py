@@ -8,9 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualarm_msgs_util.bag import write_study_log_bag
+from dualarm_msgs_util import topics as tp
+from dualarm_msgs_util.bag import (
+    rosbags_message,
+    study_log_messages,
+    typestore,
+    write_messages,
+    write_study_log_bag,
+)
 from dualarm_msgs_util.stamps import period_ns_of
-from dualarm_sim.faults import schedule_messages
+from dualarm_sim.faults import schedule_message, schedule_messages
 from dualarm_study.analysis.from_bag import load_run
 from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.cli import main as dualarm
@@ -90,3 +97,17 @@ def test_report_from_bags_writes_metrics_report_and_figures(study_bags: dict,
     assert {"fig_tracking_errors.png", "fig_torques.png", "fig_sync_errors.png"} <= {
         f.name for f in figures}
     assert all(_pixels_vary(f) for f in figures)
+
+
+def test_the_phases_come_from_the_one_message_schedule_alone(study_bags: dict, tmp_path):
+    """A recorder that joined after more than 100 fault messages finds no schedule message
+    on /scenario/faults: the phases come from /scenario/schedule."""
+    run, spec, _ = study_bags["proposed"]
+    whole = schedule_message(schedule_messages(spec.timeline, spec.model.joint_names,
+                                               spec.description.arm_names))
+    data = bytes(typestore().serialize_cdr(rosbags_message(whole, tp.SCHEDULE.ros_type),
+                                           tp.SCHEDULE.ros_type))
+    messages = [(tp.SCHEDULE, 0, data), *study_log_messages(
+        run, [], period_ns_of(spec.rate_hz), spec.duration_s)]
+    bag = write_messages(tmp_path / "bag", messages)
+    assert load_run(bag).phases == list(spec.phases)

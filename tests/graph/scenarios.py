@@ -77,3 +77,18 @@ def paper_first_phase(folder: Path, duration_s: float = 0.5, friction: str | Non
     path = folder / "paper_first_phase.yaml"
     path.write_text(text)
     return path
+
+
+def many_phases_scenario(folder: Path, phases: int = 60, length_s: float = 0.02,
+                         every_s: float = 0.04) -> Path:
+    """`phases` phases of `length_s`, one every `every_s`, each reversing arm1_joint1, with
+    the defaults between them: a schedule of 2 * phases messages (more than the 100 that
+    /scenario/faults keeps for a late joiner at 60 phases), `phases * every_s` long."""
+    body = "".join(
+        f"        p{k:03d}:\n"
+        f"          t_start_s: {k * every_s:.6f}\n"
+        f"          t_end_s: {k * every_s + length_s:.6f}\n"
+        f"          direction: {{arm1_joint1: -1.0}}\n" for k in range(phases))
+    path = folder / "many_phases.yaml"
+    path.write_text(HEAD.format(duration=f"{phases * every_s:.6f}") + body)
+    return path

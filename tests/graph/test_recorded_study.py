@@ -32,6 +32,7 @@ def test_recorded_lockstep_run_is_complete_and_reproduces_the_live_metrics(tmp_p
     stamps = [t for t, _ in contents.of(topics.JOINT_STATES.name)]
     assert np.array_equal(np.diff(stamps), np.full(periods - 1, PERIOD_NS))
     assert counts[topics.FAULTS.name] == len(collector.assembler.fault_messages) == 3
+    assert counts[topics.SCHEDULE.name] == 1  # the whole schedule again, in one message
 
     live = run_metrics(collector.assembler.samples(), collector.assembler.phases(3.0))
     run = load_run(bag)

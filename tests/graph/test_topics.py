@@ -28,3 +28,10 @@ def test_every_graph_topic_has_a_ros2_type_and_an_absolute_name():
     for spec in topics.GRAPH_TOPICS:
         assert spec.name.startswith("/") and spec.ros_type.count("/msg/") == 1
     assert topics.ros2_control_topic("arm1").name == "/arm1_effort_controller/commands"
+
+
+def test_the_whole_schedule_is_a_graph_topic_latched_once():
+    """The recorder records GRAPH_TOPICS by default: its bags hold the whole schedule."""
+    assert topics.SCHEDULE in topics.GRAPH_TOPICS
+    assert topics.SCHEDULE.qos.depth == 1
+    assert topics.SCHEDULE.qos.durability == topics.FAULTS.qos.durability

@@ -11,7 +11,7 @@ import pytest
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.model import build_model, load_description
-from dualarm_sim.scenario import load_timeline
+from dualarm_sim.scenario import MAX_PHASES, load_timeline
 
 from ..conftest import CONFIG
 
@@ -106,6 +106,23 @@ def test_a_tool_wrench_beyond_its_bound_is_refused(tmp_path, field, value, why):
     joints hit their stops."""
     err = _error(tmp_path, body=f"wrench:\n  arm2: {{{field}: {value}}}\n")
     assert err.field == f"phases.second.wrench.arm2.{field}" and why in err.message
+
+
+def test_more_phases_than_a_schedule_carries_are_refused(tmp_path):
+    """10,000 phases were taken: the headless study ran them, the graph's simulator waited
+    for a schedule it never completed."""
+    phases = "".join(f"    p{k}: {{t_start_s: {k * 0.01:.2f}, t_end_s: {k * 0.01 + 0.005:.3f}}}\n"
+                     for k in range(MAX_PHASES + 1))
+    path = tmp_path / "long.yaml"
+    path.write_text(f"scenario:\n  ros__parameters:\n    duration_s: 20.0\n    reference: "
+                    "{offset_deg: [0.0], amplitude_deg: [1.0], frequency_hz: [0.1]}\n"
+                    f"    phases:\n{textwrap.indent(phases, '  ')}")
+    with pytest.raises(ConfigError) as info:
+        load_timeline(path, JOINTS, ARMS)
+    assert info.value.source == str(path) and info.value.field == "phases"
+    assert f"a scenario has at most {MAX_PHASES}" in info.value.message
+    path.write_text(path.read_text().replace(f"    p{MAX_PHASES}: ", "    # "))
+    assert len(load_timeline(path, JOINTS, ARMS).phases) == MAX_PHASES
 
 
 def test_unknown_phase_field_is_named(tmp_path):

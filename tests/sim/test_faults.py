@@ -17,13 +17,18 @@ from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, stamp_ns
 from dualarm_sim.faults import (
     MAX_SCHEDULE_MESSAGES,
+    ONSET_NS,
     REFUSAL_KINDS,
     FaultMessageError,
     decode,
+    decode_schedule,
     encode,
     schedule_events,
+    schedule_message,
     schedule_messages,
     schedule_phase,
+    schedule_phases,
+    schedule_phases_of,
 )
 from dualarm_sim.scenario import FaultState, healthy_faults, load_timeline
 
@@ -213,3 +218,82 @@ def test_the_analysis_reads_a_schedule_phase_from_a_bags_bytes():
     assert phase.direction_gains["arm1_joint1"] == -1.0 and phase.arms == ("arm1", "arm2")
     manual = encode(3.0, {"direction.arm1_joint1": -1.0}, complete=False, source="/scenario")
     assert schedule_phase(manual) is None
+
+
+def _schedule() -> tuple[list[ParameterEvent], ParameterEvent]:
+    timeline = load_timeline(CONFIG / "study_paper.yaml", JOINTS, ARMS)
+    messages = schedule_messages(timeline, JOINTS, ARMS)
+    return messages, schedule_message(messages)
+
+
+def test_the_one_message_schedule_decodes_to_the_messages_it_carries():
+    messages, whole = _schedule()
+    assert whole.node == "/scenario" and not whole.changed_parameters
+    one_by_one = [decode(m, healthy_faults(6, 2), JOINTS, ARMS) for m in messages]
+    together = decode_schedule(whole, JOINTS, ARMS)
+    assert [(f.onset_s, f.phase, f.index, f.count) for f in together] == [
+        (f.onset_s, f.phase, f.index, f.count) for f in one_by_one]
+    assert all(_same(a.state, b.state) for a, b in zip(together, one_by_one, strict=True))
+    timeline = load_timeline(CONFIG / "study_paper.yaml", JOINTS, ARMS)
+    assert schedule_phases_of(whole) == schedule_phases(timeline, JOINTS, ARMS)
+
+
+def test_the_analysis_reads_the_one_message_schedule_from_a_bags_bytes():
+    _, whole = _schedule()
+    data = bytes(typestore().serialize_cdr(rosbags_message(whole, FAULT_TYPE), FAULT_TYPE))
+    phases = schedule_phases_of(decode_cdr(data, FAULT_TYPE))
+    assert [p.phase for p in phases] == ["p1_nominal", "p2_external_force",
+                                         "p3_arm1_joint1_reversed", "p4_arm2_joint1_reversed"]
+
+
+def _renamed(whole: ParameterEvent, old: str, new: str | None) -> ParameterEvent:
+    """`whole` with parameter `old` renamed `new` (None: left out)."""
+    params = []
+    for p in whole.new_parameters:
+        if p.name != old:
+            params.append(p)
+        elif new is not None:
+            params.append(Parameter(name=new, value=p.value))
+    return ParameterEvent(node=whole.node, new_parameters=params)
+
+
+@pytest.mark.parametrize("change, field, why", [
+    (("0.direction.arm1_joint1", "x.direction.arm1_joint1"), "x.direction.arm1_joint1",
+     "expected <index>.<fault parameter>"),
+    (("0.direction.arm1_joint1", "00.direction.arm1_joint1"), "00.direction.arm1_joint1",
+     "expected <index>.<fault parameter>"),
+    ((f"1.{ONSET_NS}", None), f"1.{ONSET_NS}", "expected an integer onset"),
+    (("2.schedule.index", None), "2.schedule.index", "go together"),
+    (("3.direction.arm1_joint1", "3.direction.arm3_joint1"), "3.direction.arm3_joint1",
+     "unknown joint"),
+    (("3.schedule.index", f"{MAX_SCHEDULE_MESSAGES}.schedule.index"),
+     f"{MAX_SCHEDULE_MESSAGES}.schedule.index", f"at most {MAX_SCHEDULE_MESSAGES} messages"),
+])
+def test_a_bad_schedule_message_is_refused_whole_naming_the_field(change, field, why):
+    _, whole = _schedule()
+    with pytest.raises(FaultMessageError) as caught:
+        decode_schedule(_renamed(whole, *change), JOINTS, ARMS)
+    text = str(caught.value)
+    assert text.startswith(f"/scenario/schedule: {field}: ") and why in text, text
+
+
+def test_a_schedule_message_holds_the_whole_schedule():
+    messages, _ = _schedule()
+    part = schedule_message(messages[:3])  # count says 4
+    with pytest.raises(FaultMessageError, match="a whole schedule: messages 0 .. "
+                                                 "schedule.count - 1 each at its own index"):
+        decode_schedule(part, JOINTS, ARMS)
+    swapped = schedule_message([messages[1], messages[0], *messages[2:]])
+    with pytest.raises(FaultMessageError, match="0.schedule.index: a whole schedule"):
+        decode_schedule(swapped, JOINTS, ARMS)
+    with pytest.raises(FaultMessageError, match="a schedule is whole"):
+        decode_schedule(ParameterEvent(changed_parameters=list(part.new_parameters)),
+                        JOINTS, ARMS)
+
+
+def test_a_huge_schedule_message_is_refused_before_it_is_read():
+    params = [_double(f"{i % 7}.direction.arm1_joint1", 1.0) for i in range(10**5)]
+    started = time.perf_counter()
+    with pytest.raises(FaultMessageError, match="100000 parameters; a schedule names at most"):
+        decode_schedule(ParameterEvent(new_parameters=params), JOINTS, ARMS)
+    assert time.perf_counter() - started < 0.01

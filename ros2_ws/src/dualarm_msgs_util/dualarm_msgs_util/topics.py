@@ -30,10 +30,15 @@ class TopicSpec:
 #: its history is full): 1000 samples are 10 s of a 100 Hz stream.
 QOS_STREAM = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
-#: The fault schedule: late joiners (a simulator started later, the recorder) get it all.
+#: Fault messages: late joiners (a simulator started later, the recorder) get the last
+#: 100 of them (a schedule may be longer: SCHEDULE carries all of it).
 QOS_FAULTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The whole schedule in one message: the latest is all a late joiner needs.
+QOS_SCHEDULE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Our /clock writer is reliable so lockstep runs are deterministic; ROS 2 readers
 #: (best effort) still match it.
 QOS_CLOCK_WRITER = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -62,6 +67,11 @@ FAULTS = TopicSpec(
     "<field>, wrench.<arm>.force_n|torque_nm, mass_scale.<arm>); stamp = onset (sim time); "
     "a complete state in new_parameters (with schedule.phase|index|count), a partial one in "
     "changed_parameters (dualarm_sim.faults)")
+SCHEDULE = TopicSpec(
+    "/scenario/schedule", "rcl_interfaces/msg/ParameterEvent", QOS_SCHEDULE,
+    "the whole fault schedule in one latched message: message i of /scenario/faults as "
+    "new_parameters named '<i>.<name>', its onset (ns) as '<i>.onset_ns' "
+    "(dualarm_sim.faults.schedule_message); a late joiner gets all of it")
 GROUND_TRUTH = TopicSpec(
     "/simulator/ground_truth", "sensor_msgs/msg/JointState", QOS_STREAM,
     "simulator truth for analysis only (true acceleration, direction gains); "
@@ -112,8 +122,8 @@ def with_history(qos: QoSProfile, history: HistoryPolicy) -> QoSProfile:
                       durability=qos.durability)
 
 
-GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, GROUND_TRUTH,
-                CONTROLLER_INFO, STUDY_EVENTS)
+GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, SCHEDULE,
+                GROUND_TRUTH, CONTROLLER_INFO, STUDY_EVENTS)
 
 SIGNAL_SEPARATOR = "/"
 

@@ -19,14 +19,20 @@ from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, Paramet
 from dualarm_msgs_util.config import ConfigError, Fields, unflatten
 from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, ns_to_s, set_stamp, stamp_ns
 
-from .scenario import FaultState, Timeline, apply_fault_fields, healthy_faults
+from .scenario import MAX_PHASES, FaultState, Timeline, apply_fault_fields, healthy_faults
 
 SOURCE = "/scenario/faults"
+#: The whole schedule in one message (schedule_message), for late joiners.
+SCHEDULE_SOURCE = "/scenario/schedule"
+#: In that message, message i's parameters are named "<i>.<name>"; its onset (its stamp,
+#: ns) is "<i>.onset_ns".
+ONSET_NS = "onset_ns"
 FAULT_KINDS = ("direction", "friction", "wrench", "mass_scale")
 PHASE, INDEX, COUNT = "schedule.phase", "schedule.index", "schedule.count"
-#: The most messages a scenario schedule may have (each is remembered by its index, so a
-#: hostile "schedule" of endless indices would grow without bound).
-MAX_SCHEDULE_MESSAGES = 1000
+#: The most messages a scenario schedule may have: the longest a scenario's can be (see
+#: scenario.MAX_PHASES). Each is remembered by its index, so a hostile "schedule" of
+#: endless indices would grow without bound.
+MAX_SCHEDULE_MESSAGES = 2 * MAX_PHASES + 1
 #: The latest onset a stamp holds (s). As a double it rounds up to 2**31 s exactly: an
 #: onset up to it goes out as the latest stamp (MAX_STAMP_NS), so every time a /clock can
 #: carry is an onset (2**31 - 1 s plus a fraction was refused and crashed /scenario).
@@ -65,12 +71,36 @@ _READ_VALUE = {
 
 
 class FaultMessageError(ConfigError):
-    """A refused fault message: the ConfigError naming its field, and `kind`, one of
-    REFUSAL_KINDS."""
+    """A refused fault message: the ConfigError naming its topic and field, and `kind`,
+    one of REFUSAL_KINDS."""
 
-    def __init__(self, kind: str, field: str, message: str) -> None:
-        super().__init__(SOURCE, field, message)
+    def __init__(self, kind: str, field: str, message: str, source: str = SOURCE) -> None:
+        super().__init__(source, field, message)
         self.kind = kind
+
+
+@dataclass(frozen=True)
+class _Stamp:
+    sec: int
+    nanosec: int
+
+
+@dataclass(frozen=True)
+class _Named:
+    name: str
+    value: Any
+
+
+@dataclass(frozen=True)
+class _Event:
+    """One message of a one-message schedule, as a ParameterEvent reads (duck typed, as a
+    rosbags message is): its parameters, names unprefixed, and its onset as its stamp."""
+
+    node: str
+    stamp: _Stamp
+    new_parameters: list[_Named]
+    changed_parameters: tuple = ()
+    deleted_parameters: tuple = ()
 
 
 def max_parameters(n_joints: int, n_arms: int) -> int:
@@ -234,6 +264,111 @@ def schedule_messages(timeline: Timeline, joints: Sequence[str], arms: Sequence[
             for i, (t, name, s) in enumerate(events)]
 
 
+def schedule_message(messages: Sequence[ParameterEvent],
+                     source: str = "/scenario") -> ParameterEvent:
+    """The whole schedule (schedule_messages) as one message for /scenario/schedule: each
+    message's parameters renamed "<index>.<name>", its stamp as "<index>.onset_ns". A
+    depth-1 latched topic then gives a late joiner all of it, however long (on
+    /scenario/faults the latched history keeps the last messages only)."""
+    params: list[Parameter] = []
+    for i, msg in enumerate(messages):
+        params += [Parameter(name=f"{i}.{p.name}", value=p.value) for p in msg.new_parameters]
+        params.append(Parameter(name=f"{i}.{ONSET_NS}", value=ParameterValue(
+            type=ParameterType.PARAMETER_INTEGER, integer_value=stamp_ns(msg.stamp))))
+    return ParameterEvent(node=source, new_parameters=params)
+
+
+def _schedule_error(exc: FaultMessageError, index: int) -> FaultMessageError:
+    """An error in message `index` of a one-message schedule, named as its field there."""
+    field = f"{index}.{exc.field}" if exc.field else str(index)
+    return FaultMessageError(exc.kind, field, exc.message, SCHEDULE_SOURCE)
+
+
+def split_schedule(msg: Any, limit: int | None = None) -> list[tuple[int, _Event]]:
+    """The messages a one-message schedule carries, by index, each as its
+    /scenario/faults message reads; sizes and names are checked before any value is read
+    (the values are the caller's to decode: decode, schedule_phase).
+
+    Raises:
+        FaultMessageError: naming /scenario/schedule and the field (a message's
+            "<index>.<name>") of a malformed message.
+    """
+    def error(kind: str, field: str, message: str) -> FaultMessageError:
+        return FaultMessageError(kind, field, message, SCHEDULE_SOURCE)
+
+    if len(msg.changed_parameters) or len(msg.deleted_parameters):
+        raise error("shape", "", "a schedule is whole: its messages in new_parameters only")
+    params = msg.new_parameters
+    if limit is not None and len(params) > MAX_SCHEDULE_MESSAGES * (limit + 1):
+        raise error("size", "new_parameters", f"{len(params)} parameters; a schedule names "
+                    f"at most {MAX_SCHEDULE_MESSAGES * (limit + 1)} ({MAX_SCHEDULE_MESSAGES} "
+                    f"messages of at most {limit} parameters and an onset)")
+    groups: dict[int, list[_Named]] = {}
+    onsets: dict[int, Any] = {}
+    for p in params:
+        head, _, name = p.name.partition(".")
+        if not (name and head.isascii() and head.isdigit() and str(int(head)) == head):
+            raise error("unknown parameter", p.name, "expected <index>.<fault parameter> or "
+                        f"<index>.{ONSET_NS}")
+        index = int(head)
+        if index >= MAX_SCHEDULE_MESSAGES:
+            raise error("schedule fields", p.name, f"a schedule of at most "
+                        f"{MAX_SCHEDULE_MESSAGES} messages: index {index}")
+        if name == ONSET_NS:
+            if index in onsets:
+                raise error("shape", p.name, "named twice in one message")
+            onsets[index] = p.value
+        else:
+            groups.setdefault(index, []).append(_Named(name, p.value))
+    if not groups:
+        raise error("shape", "", "no parameters: a schedule names its messages")
+    out = []
+    for index in sorted(groups):
+        value = onsets.get(index)
+        if value is None or value.type != ParameterType.PARAMETER_INTEGER:
+            raise error("stamp", f"{index}.{ONSET_NS}", "expected an integer onset (ns)")
+        if not 0 <= value.integer_value <= MAX_STAMP_NS:
+            raise error("stamp", f"{index}.{ONSET_NS}", f"expected a sim time of 0 .. "
+                        f"{MAX_STAMP_NS} ns, got {value.integer_value}")
+        out.append((index, _Event(str(msg.node), _Stamp(*divmod(value.integer_value, NS_PER_S)),
+                                  groups[index])))
+    if set(onsets) - set(groups):
+        raise error("shape", f"{min(set(onsets) - set(groups))}.{ONSET_NS}",
+                    "an onset of no message")
+    return out
+
+
+def _check_whole(indices: Sequence[int | None], counts: Sequence[int | None]) -> None:
+    """A one-message schedule holds messages 0 .. count - 1, each naming its own index."""
+    for i, (index, count) in enumerate(zip(indices, counts, strict=True)):
+        if index is None:
+            raise FaultMessageError("schedule fields", f"{i}.{INDEX}", "every message of a "
+                                    f"schedule names its {INDEX} and {COUNT}", SCHEDULE_SOURCE)
+        if index != i or count != len(indices):
+            raise FaultMessageError("schedule fields", f"{i}.{INDEX}", f"a whole schedule: "
+                                    f"messages 0 .. {COUNT} - 1 each at its own index, got "
+                                    f"index {index} of {count} at position {i} of "
+                                    f"{len(indices)}", SCHEDULE_SOURCE)
+
+
+def decode_schedule(msg: Any, joints: Sequence[str], arms: Sequence[str]
+                    ) -> list[FaultMessage]:
+    """Validate a one-message schedule: every message it carries with the rules of
+    /scenario/faults (decode), and the whole of it (each index once, count messages).
+
+    Raises:
+        FaultMessageError: naming /scenario/schedule and the field ("<index>.<name>").
+    """
+    out = []
+    for index, event in split_schedule(msg, max_parameters(len(joints), len(arms))):
+        try:
+            out.append(decode(event, healthy_faults(len(joints), len(arms)), joints, arms))
+        except FaultMessageError as exc:
+            raise _schedule_error(exc, index) from None
+    _check_whole([f.index for f in out], [f.count for f in out])
+    return out
+
+
 def schedule_phases(timeline: Timeline, joints: Sequence[str],
                     arms: Sequence[str]) -> list[SchedulePhase]:
     """The schedule as the analysis reads it, straight from the timeline: what
@@ -329,6 +464,24 @@ def decode(msg: ParameterEvent, current: FaultState | Callable[[float], FaultSta
         raise FaultMessageError("value", exc.field, exc.message) from None
     return FaultMessage(onset_s, state, complete, msg.node, schedule.get(PHASE, ""),
                         schedule.get(INDEX), schedule.get(COUNT))
+
+
+def schedule_phases_of(msg: Any) -> list[SchedulePhase]:
+    """The phases of a one-message schedule (rclpy or rosbags), for the analysis: each
+    message read as schedule_phase reads it.
+
+    Raises:
+        FaultMessageError: naming /scenario/schedule and the field of a malformed one.
+    """
+    out = []
+    for index, event in split_schedule(msg):
+        try:
+            phase = schedule_phase(event)
+        except FaultMessageError as exc:
+            raise _schedule_error(exc, index) from None
+        out.append(phase)
+    _check_whole([p.index if p else None for p in out], [p.count if p else None for p in out])
+    return [p for p in out if p is not None]
 
 
 def schedule_phase(msg: Any) -> SchedulePhase | None:

@@ -28,6 +28,12 @@ SCENARIO_TREE = "scenario"
 #: The node whose own parameters older scenario files hold the timeline in.
 SCENARIO_NODE = "scenario"
 FRICTION_DEFAULT_KEY = "default"
+#: The most phases a scenario may have. Its schedule has at most 2 * MAX_PHASES + 1
+#: messages (the defaults before the first phase, each phase, the defaults after each one
+#: no phase follows at once): at most faults.MAX_SCHEDULE_MESSAGES, which all travel in
+#: one latched message on /scenario/schedule (about 3 MB at this bound). 10,000 phases
+#: were taken, and the graph then waited for a schedule it never completed.
+MAX_PHASES = 499
 #: A tool force beyond this (N) is no disturbance a 100 N*m arm could meet: refused.
 MAX_TOOL_FORCE_N = 1000.0
 #: The same for a tool torque (N*m): it reaches each revolute joint about its unit axis
@@ -146,6 +152,9 @@ def timeline_from_parameters(
     defaults = apply_fault_fields(root.sub("defaults"), base, joint_names, arm_names)
 
     phases_f = root.sub("phases")
+    if len(phases_f.keys()) > MAX_PHASES:
+        raise root.error("phases", f"{len(phases_f.keys())} phases; a scenario has at most "
+                                   f"{MAX_PHASES} (its schedule must reach every node)")
     phases = []
     for name in phases_f.keys():
         pf = phases_f.sub(name)

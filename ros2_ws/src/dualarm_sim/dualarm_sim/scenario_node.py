@@ -2,7 +2,9 @@
 
 The whole schedule goes out at start-up on /scenario/faults (latched), each
 message with its onset time (faults.py: ParameterEvents named as the parameters
-below), so the simulator applies every fault at exactly its step even in lockstep.
+below), so the simulator applies every fault at exactly its step even in lockstep;
+and all of it in one latched message on /scenario/schedule, so that a late joiner
+gets a schedule of any length (/scenario/faults keeps the last 100 messages).
 The fault state is also this node's parameters, set by the schedule as each phase
 begins (so ``ros2 param get /scenario direction.arm1_joint1`` shows the fault in force):
 
@@ -58,6 +60,7 @@ from .faults import (
     encode,
     onset_stamp_ns,
     schedule_events,
+    schedule_message,
     schedule_messages,
     state_parameters,
 )
@@ -147,6 +150,11 @@ class ScenarioNode(GuardedNode):
         self.pub = self.create_publisher(ParameterEvent, topics.FAULTS.name, topics.FAULTS.qos)
         for msg in self.messages:
             self.pub.publish(msg)
+        # All of it in one message too: /scenario/faults keeps the last 100 for late joiners.
+        self.pub_schedule = self.create_publisher(ParameterEvent, topics.SCHEDULE.name,
+                                                  topics.SCHEDULE.qos)
+        self.pub_schedule.publish(schedule_message(self.messages,
+                                                   self.get_fully_qualified_name()))
         self._onsets_s = [onset for onset, _, _ in self.events]
         #: The schedule event whose state the parameters show (the first at start-up).
         self._shown = 0

@@ -6,7 +6,8 @@ led to the state, after saturation: the command, or the safe torque while it is 
 force) each control period, and the simulator's truth (true q, dq, acceleration and
 direction gain) on /simulator/ground_truth for analysis. Takes named effort commands on
 /effort_commands and ros2_control commands on /<arm>_effort_controller/commands,
-and fault messages on /scenario/faults.
+and fault messages on /scenario/faults and the whole schedule on /scenario/schedule (the
+same messages, each taken once by its index).
 
 Modes: `lockstep` advances one period only when the command answering the current
 state (same stamp) has arrived; `realtime` runs a drift-free wall-clock loop (each
@@ -65,7 +66,7 @@ from dualarm_msgs_util.parameters import (
 )
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
-from .faults import FaultMessage
+from .faults import FaultMessage, decode_schedule
 from .faults import decode as decode_fault
 from .model import DESCRIPTION_TREE, Description, build_model, description_from_parameters
 from .pacing import DeadlinePacer
@@ -267,6 +268,7 @@ class SimulatorNode(GuardedNode):
                 self.subscribe(Float64MultiArray, topics.ros2_control_topic(arm),
                                lambda msg, a=arm: self._on_arm_command(a, msg))
         self.subscribe(ParameterEvent, topics.FAULTS, self._on_fault)
+        self.subscribe(ParameterEvent, topics.SCHEDULE, self._on_schedule)
 
     def _check_graph(self) -> None:
         """Another simulator or controller on this domain: refuse to start if we are the
@@ -390,15 +392,39 @@ class SimulatorNode(GuardedNode):
             kind = getattr(exc, "kind", "value")
             self.note(f"rejected fault message ({kind})", f"rejected fault message: {exc}")
             return
+        if self._take(fault):
+            self._scheduled(fault)
+
+    def _on_schedule(self, msg: ParameterEvent) -> None:
+        """Schedule every message of a one-message schedule (/scenario/schedule) that did
+        not come on /scenario/faults already; a bad one is refused whole, changing nothing."""
+        core = self.core
+        try:
+            faults = decode_schedule(msg, core.joint_names, core.arm_names)
+        except ConfigError as exc:
+            kind = getattr(exc, "kind", "value")
+            self.note(f"rejected schedule message ({kind})", f"rejected schedule message: {exc}")
+            return
+        taken = sum(self._take(fault) for fault in faults)
+        self.note("schedule taken", f"schedule of {len(faults)} messages from '{msg.node}': "
+                  f"{taken} not known before", severity="info")
+
+    def _take(self, fault: FaultMessage) -> bool:
+        """Schedule a valid fault message (reporting what is dropped); False if it was a
+        schedule message already known or was not kept."""
+        core = self.core
         if core.knows(fault):
-            return  # a schedule message already taken (re-sent, or on both topics)
+            return False  # a schedule message already taken (re-sent, or on both topics)
         try:
             evicted = core.add_fault(fault)
         except FaultRejected as exc:
             self._dropped(fault, NOT_KEPT, str(exc))
-            return
+            return False
         if evicted is not None:
             self._dropped(evicted, PUSHED_OUT, f"{PUSHED_OUT}, at t = {fault.onset_s:g} s")
+        return True
+
+    def _scheduled(self, fault: FaultMessage) -> None:
         if fault.index is None:
             what = f"fault from '{fault.source}'"
         else:

@@ -120,6 +120,9 @@ class StudyCollector:
         sub(JointState, topics.CONTROLLER_INTERNALS, self._on_internals)
         sub(JointState, topics.GROUND_TRUTH, self._on_truth)
         sub(topics.message_class(topics.FAULTS.ros_type), topics.FAULTS, self.assembler.add_fault)
+        # The whole schedule in one message: /scenario/faults keeps only its last 100.
+        sub(topics.message_class(topics.SCHEDULE.ros_type), topics.SCHEDULE,
+            self.assembler.add_schedule)
         sub(String, topics.STUDY_EVENTS, lambda m: self.assembler.add_event(m.data))
         # Latched, so a recorder's bag knows the study's length even if it ends early.
         self.pub_events.publish(String(data=json.dumps(

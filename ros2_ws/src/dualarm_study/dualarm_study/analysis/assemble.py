@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from dualarm_msgs_util.stamps import ns_to_s
-from dualarm_sim.faults import SchedulePhase, schedule_phase
+from dualarm_sim.faults import SchedulePhase, schedule_phase, schedule_phases_of
 
 from .metrics import PhaseSpan, RunSamples, phase_spans
 
@@ -34,6 +34,7 @@ class RunAssembler:
     internals: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     truth: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     fault_messages: list[SchedulePhase] = field(default_factory=list)  # the schedule's
+    _indices: set[int] = field(default_factory=set, repr=False)  # of fault_messages
     events: list[dict] = field(default_factory=list)
 
     def add_state(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray) -> None:
@@ -49,13 +50,30 @@ class RunAssembler:
         self.truth[stamp_ns] = signals
 
     def add_fault(self, msg: Any) -> None:
-        """Keep a /scenario/faults message of the schedule (a hand-set one names no phase).
+        """Keep a /scenario/faults message of the schedule (a hand-set one names no phase),
+        once per index (it may also have come on /scenario/schedule).
 
         Raises:
             ConfigError: naming the field of a malformed message.
         """
         phase = schedule_phase(msg)
         if phase is not None:
+            self._keep(phase)
+
+    def add_schedule(self, msg: Any) -> None:
+        """Keep the messages of a one-message schedule (/scenario/schedule) not already
+        kept: the whole schedule, however long (/scenario/faults' latched history keeps
+        its last 100 messages for a late reader).
+
+        Raises:
+            ConfigError: naming the field of a malformed message.
+        """
+        for phase in schedule_phases_of(msg):
+            self._keep(phase)
+
+    def _keep(self, phase: SchedulePhase) -> None:
+        if phase.index not in self._indices:
+            self._indices.add(phase.index)
             self.fault_messages.append(phase)
 
     def add_event(self, text: str) -> None:

@@ -4,9 +4,9 @@ Decoded messages go through analysis.assemble.RunAssembler, the live study's own
 collector: samples are the stamps with a /joint_states sample, the /effort_commands
 answering it and the /controller/internals of that step (before a divergence); the
 true lumped disturbance is true_accel - nominal_accel at the same stamp. Phases come
-from the scenario's fault schedule on /scenario/faults (the last one ends at the
-`duration_s` of a /study/events "started" event, else one period after the last
-state), the law and joints from the latched /controller/info (the bag folder's name
+from the scenario's fault schedule on /scenario/faults and /scenario/schedule (the last
+one ends at the `duration_s` of a /study/events "started" event, else one period after
+the last state), the law and joints from the latched /controller/info (the bag folder's name
 when there is none), divergence from /study/events.
 """
 
@@ -64,19 +64,23 @@ def _stamp_ns(msg: Any) -> int:
 
 
 def _add_faults(assembler: RunAssembler, contents: BagContents, info: dict) -> None:
-    """The fault schedule into `assembler`; the arms from it unless /controller/info says.
+    """The fault schedule into `assembler` (from /scenario/faults and, in bags that have
+    it, /scenario/schedule); the arms from it unless /controller/info says.
 
     Raises:
-        BagError: the topic holds another type (a bag from before typed faults) or a
+        BagError: a topic holds another type (a bag from before typed faults) or a
             malformed message (naming its field).
     """
-    topic = contents.topics.get(tp.FAULTS.name)
-    if topic is not None and topic.ros_type != tp.FAULTS.ros_type:
-        raise BagError(f"{contents.path}: {tp.FAULTS.name}: recorded as {topic.ros_type}, "
-                       f"expected {tp.FAULTS.ros_type}")
+    readers = ((tp.FAULTS, assembler.add_fault), (tp.SCHEDULE, assembler.add_schedule))
+    for spec, _ in readers:
+        topic = contents.topics.get(spec.name)
+        if topic is not None and topic.ros_type != spec.ros_type:
+            raise BagError(f"{contents.path}: {spec.name}: recorded as {topic.ros_type}, "
+                           f"expected {spec.ros_type}")
     try:
-        for _, data in contents.of(tp.FAULTS.name):
-            assembler.add_fault(decode(data, tp.FAULTS.ros_type))
+        for spec, add in readers:
+            for _, data in contents.of(spec.name):
+                add(decode(data, spec.ros_type))
     except ConfigError as exc:
         raise BagError(f"{contents.path}: {exc}") from None
     named = [len(p.arms) for p in assembler.fault_messages if p.arms]
