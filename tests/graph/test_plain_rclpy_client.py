@@ -38,4 +38,5 @@ def test_plain_rclpy_client_sees_reads_and_sets_faults(domain_id: int) -> None:
     assert seen["truth_gain_seen"] == -1.0
     assert not seen["set_nan"]["successful"]
     assert "direction.arm1_joint1" in seen["set_nan"]["reason"]
-    assert "finite" in seen["set_nan"]["reason"]
+    assert "out of range" in seen["set_nan"]["reason"]  # rclpy's check of the range
+    assert "value: nan" in seen["set_nan"]["reason"]

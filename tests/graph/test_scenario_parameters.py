@@ -7,7 +7,9 @@ from __future__ import annotations
 import math
 
 import pytest
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 
 from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util.config import write_parameter_file
@@ -82,17 +84,24 @@ def test_a_partial_wrench_keeps_the_other_half(graph, executor) -> None:
     assert simulator.core.faults.wrench_world[0].tolist() == [1.0, 0.0, 0.0, 0.0, 0.5, 0.0]
 
 
+#: rclpy's own reason for a double outside its descriptor's range (checked before ours).
+OUT_OF_RANGE = "out of range"
+
+
 @pytest.mark.parametrize(("name", "value", "why"), [
-    ("direction.arm1_joint1", math.nan, "finite"),
-    ("direction.arm1_joint1", math.inf, "finite"),
+    ("direction.arm1_joint1", math.nan, "value: nan"),
+    ("direction.arm1_joint1", math.inf, "value: inf"),
     ("direction.arm1_joint1", 0.0, "zero"),
     ("direction.arm1_joint1", -1e-300, "practically uncontrollable"),
-    ("direction.arm1_joint1", 11.0, "<= 1"),
-    ("friction.arm2_joint3.coulomb_nm", -0.1, ">= 0"),
-    ("friction.arm2_joint3.epsilon_rad_s", 0.0, "> 0"),
-    ("wrench.arm2.force_n", [0.0, 0.0, 1500.0], "1000 N"),
+    ("direction.arm1_joint1", 11.0, OUT_OF_RANGE),
+    ("friction.arm2_joint3.coulomb_nm", -0.1, OUT_OF_RANGE),
+    ("friction.arm2_joint3.coulomb_nm", math.inf, "value: inf"),
+    ("friction.arm2_joint3.epsilon_rad_s", 0.0, OUT_OF_RANGE),
+    ("friction.arm2_joint3.epsilon_rad_s", math.inf, "finite"),  # inf ends its range: ours
+    ("wrench.arm2.force_n", [0.0, 0.0, 1500.0], "1000 N"),  # rclpy: no range on arrays
     ("wrench.arm2.force_n", [0.0, 0.0], "3"),
-    ("mass_scale.arm1", -1.0, "> 0"),
+    ("wrench.arm2.torque_nm", [800.0, 0.0, 800.0], "1000 N*m"),
+    ("mass_scale.arm1", -1.0, OUT_OF_RANGE),
 ])
 def test_bad_values_are_refused_with_a_reason(graph, executor, name, value, why) -> None:
     scenario, simulator = graph
@@ -109,3 +118,39 @@ def test_unknown_joint_is_refused(graph) -> None:
 
     with pytest.raises(ParameterNotDeclaredException):
         scenario.set_parameters([Parameter("direction.arm3_joint1", value=-1.0)])
+
+
+#: The range each fault parameter is described with, as the scenario file's rules bound it.
+RANGES = {
+    "direction.arm1_joint1": (-1.0, 1.0),
+    "friction.arm2_joint3.viscous_nm_s_rad": (0.0, 1e12),
+    "friction.arm2_joint3.coulomb_nm": (0.0, 1e12),
+    "friction.arm2_joint3.epsilon_rad_s": (1e-12, math.inf),
+    "wrench.arm1.force_n": (-1000.0, 1000.0),
+    "wrench.arm1.torque_nm": (-1000.0, 1000.0),
+    "mass_scale.arm2": (1e-3, 1e3),
+}
+
+
+def test_fault_parameters_are_described_with_their_ranges(graph, executor) -> None:
+    """describe_parameters over the parameter service: a description and its range for
+    every fault parameter (they had descriptions only)."""
+    scenario, _ = graph
+    client_node = Node("describer")
+    executor.add_node(client_node)
+    try:
+        client = AsyncParameterClient(client_node, "/scenario")
+        assert spin_until(executor, client.services_are_ready, 10.0)
+        names = sorted(scenario._fault_values)
+        future = client.describe_parameters(names)
+        assert spin_until(executor, future.done, 10.0)
+        described = {d.name: d for d in future.result().descriptors}
+    finally:
+        executor.remove_node(client_node)
+        client_node.destroy_node()
+    assert set(described) == set(names)
+    for name, d in described.items():
+        assert d.description and len(d.floating_point_range) == 1, name
+    for name, (low, high) in RANGES.items():
+        (bounds,) = described[name].floating_point_range
+        assert (bounds.from_value, bounds.to_value, bounds.step) == (low, high, 0.0), name

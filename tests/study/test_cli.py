@@ -213,7 +213,7 @@ def test_fault_sets_the_scenario_parameters_and_the_simulator_gets_one_message(f
 
 @pytest.mark.parametrize("args, needles", [
     (["--direction", "arm1_joint2=0"], ["direction.arm1_joint2", "uncontrollable"]),
-    (["--mass-scale", "arm2=-1"], ["mass_scale.arm2", "must be > 0"]),
+    (["--mass-scale", "arm2=-1"], ["mass_scale.arm2", "out of range", "value: -1.0"]),
     # One bad value refuses the whole fault: the good direction gain is not set either.
     (["--direction", "arm2_joint2=-0.5", "--wrench", "arm2=0,0,2000"],
      ["wrench.arm2.force_n", "beyond 1000 N"]),

@@ -65,7 +65,19 @@ from .faults import (
     state_parameters,
 )
 from .model import DESCRIPTION_TREE, build_model, description_from_parameters
-from .scenario import MIN_DIRECTION_GAIN, SCENARIO_TREE, FaultState, timeline_from_parameters
+from .scenario import (
+    MAX_COULOMB_NM,
+    MAX_MASS_SCALE,
+    MAX_TOOL_FORCE_N,
+    MAX_TOOL_TORQUE_NM,
+    MAX_VISCOUS_NM_S_RAD,
+    MIN_DIRECTION_GAIN,
+    MIN_EPSILON_RAD_S,
+    MIN_MASS_SCALE,
+    SCENARIO_TREE,
+    FaultState,
+    timeline_from_parameters,
+)
 
 #: How often (sim s) the node checks whether a scheduled phase has begun.
 ANNOUNCE_PERIOD_S = 0.01
@@ -115,10 +127,29 @@ _DESCRIPTIONS = {
 }
 
 
-def _description(name: str) -> str:
+#: The range of each fault parameter (low, high; None: unbounded), as the scenario file's
+#: rules have it (scenario.apply_fault_fields), for describe_parameters. rclpy refuses a
+#: double outside its range itself, before our check; it ignores the range of a double
+#: array, where it bounds each component and our check the wrench's size.
+_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "direction": (-1.0, 1.0),
+    "viscous_nm_s_rad": (0.0, MAX_VISCOUS_NM_S_RAD),
+    "coulomb_nm": (0.0, MAX_COULOMB_NM),
+    "epsilon_rad_s": (MIN_EPSILON_RAD_S, None),
+    "force_n": (-MAX_TOOL_FORCE_N, MAX_TOOL_FORCE_N),
+    "torque_nm": (-MAX_TOOL_TORQUE_NM, MAX_TOOL_TORQUE_NM),
+    "mass_scale": (MIN_MASS_SCALE, MAX_MASS_SCALE),
+}
+
+
+def _kind(name: str) -> str:
+    """The key of a fault parameter in _DESCRIPTIONS and _RANGES."""
     parts = name.split(".")
-    key = parts[0] if parts[0] in ("direction", "mass_scale") else parts[-1]
-    return _DESCRIPTIONS[key].format(parts[1])
+    return parts[0] if parts[0] in ("direction", "mass_scale") else parts[-1]
+
+
+def _description(name: str) -> str:
+    return _DESCRIPTIONS[_kind(name)].format(name.split(".")[1])
 
 
 class ScenarioNode(GuardedNode):
@@ -142,7 +173,8 @@ class ScenarioNode(GuardedNode):
         self._state = self.events[0][2]
         self._fault_values = self._parameters_of(self._state)
         for name, value in self._fault_values.items():
-            declare(self, name, value, _description(name))
+            low, high = _RANGES[_kind(name)]
+            declare(self, name, value, _description(name), low=low, high=high)
         self._scheduling = False
         self.check_parameters_with(self._check_faults)
         self.apply_parameters_with(self._forward_faults)
