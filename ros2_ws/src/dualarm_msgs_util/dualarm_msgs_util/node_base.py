@@ -8,6 +8,9 @@ bug, so its traceback is logged (in full the first time for each place and excep
 type, then as throttled counts) and the node goes on with its next callback. rclpy's
 executors would instead log it and stop the node.
 
+Every dualarm node refuses a run-time change of `use_sim_time`: switching the clock of
+a running node moves its time under it.
+
 A node that finds it must not start after all (another graph on the domain) calls
 `refuse_start`: the spin ends and the node's main exits 2 with that one line, without
 the executor's traceback.

@@ -4,7 +4,10 @@
 schedule) travels in `new_parameters` and replaces the state in force, starting from no
 fault; a partial one (a value set by hand) in `changed_parameters` changes only what it
 names. Schedule messages also carry `schedule.phase`, `schedule.index` and
-`schedule.count`. Every message is validated on receipt with the scenario file's rules.
+`schedule.count`; the whole schedule also travels as one message on /scenario/schedule
+(schedule_message), for late joiners. Every message is validated on receipt with the
+scenario file's rules, sizes first; a refusal (FaultMessageError) names the field and
+says which of a fixed set of kinds it is.
 """
 
 from __future__ import annotations

@@ -5,8 +5,9 @@ message with its onset time (faults.py: ParameterEvents named as the parameters
 below), so the simulator applies every fault at exactly its step even in lockstep;
 and all of it in one latched message on /scenario/schedule, so that a late joiner
 gets a schedule of any length (/scenario/faults keeps the last 100 messages).
-The fault state is also this node's parameters, set by the schedule as each phase
-begins (so ``ros2 param get /scenario direction.arm1_joint1`` shows the fault in force):
+The fault state is also this node's parameters: those of the schedule's phase in force
+at the node's current time (so ``ros2 param get /scenario direction.arm1_joint1`` shows
+the fault in force, also after a clock was moved back), each described with its range:
 
     direction.<joint>                      control-direction gain (-1 reversed)
     friction.<joint>.viscous_nm_s_rad      F_v
@@ -22,9 +23,10 @@ config/study_paper.yaml``), read once at start-up; a later change of one is refu
 
 A value set by hand (``ros2 param set``, any SetParameters client, `dualarm
 fault`) is validated with the scenario file's own rules, refused with a reason if
-bad, and otherwise sent to the simulator as a partial fault message stamped with the
-current sim time: it acts from the next control period and holds until the next
-scheduled phase.
+bad (or if the current time is one no stamp holds), and otherwise sent to the simulator
+as a partial fault message stamped with the current sim time, and logged through the
+throttle: it acts from the next control period and holds until the next scheduled phase.
+`use_sim_time` is read at start-up, as on every dualarm node (node_base.GuardedNode).
 """
 
 from __future__ import annotations
