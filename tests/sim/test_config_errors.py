@@ -11,7 +11,7 @@ import pytest
 from dualarm_controller.gains import load_controller_config
 from dualarm_msgs_util.config import ConfigError
 from dualarm_sim.model import build_model, load_description
-from dualarm_sim.scenario import load_timeline
+from dualarm_sim.scenario import MAX_PHASES, load_timeline
 
 from ..conftest import CONFIG
 
@@ -77,10 +77,52 @@ def test_non_finite_numbers_are_rejected(tmp_path, value):
     assert "finite" in err.message
 
 
+@pytest.mark.parametrize("value", ["-1.0e-300", "0.009", "-0.0099"])
+def test_a_direction_gain_too_small_to_control_is_refused(tmp_path, value):
+    err = _error(tmp_path, body=f"direction:\n  arm1_joint2: {value}\n")
+    assert err.field == "phases.second.direction.arm1_joint2"
+    assert "below 0.01: the joint is practically uncontrollable" in err.message
+
+
+def test_the_smallest_direction_gain_is_taken(tmp_path):
+    timeline = load_timeline(_scenario(tmp_path, body="direction:\n  arm1_joint2: -0.01\n"),
+                             JOINTS, ARMS)
+    assert timeline.phases[1].faults.direction_gain[1] == -0.01
+
+
 def test_wrong_vector_length_is_named(tmp_path):
     err = _error(tmp_path, body="wrench:\n  arm2: {force_n: [0.0, 10.0]}\n")
     assert err.field == "phases.second.wrench.arm2.force_n"
     assert "expected 3 numbers" in err.message
+
+
+@pytest.mark.parametrize("field, value, why", [
+    ("torque_nm", "[1.0e160, 0.0, 0.0]", "beyond 1000 N*m"),
+    ("torque_nm", "[800.0, 0.0, 800.0]", "beyond 1000 N*m"),
+    ("force_n", "[0.0, 0.0, 1500.0]", "beyond 1000 N"),
+])
+def test_a_tool_wrench_beyond_its_bound_is_refused(tmp_path, field, value, why):
+    """1e160 N*m was taken: the headless study ended with inf in its metrics, the graph's
+    joints hit their stops."""
+    err = _error(tmp_path, body=f"wrench:\n  arm2: {{{field}: {value}}}\n")
+    assert err.field == f"phases.second.wrench.arm2.{field}" and why in err.message
+
+
+def test_more_phases_than_a_schedule_carries_are_refused(tmp_path):
+    """10,000 phases were taken: the headless study ran them, the graph's simulator waited
+    for a schedule it never completed."""
+    phases = "".join(f"    p{k}: {{t_start_s: {k * 0.01:.2f}, t_end_s: {k * 0.01 + 0.005:.3f}}}\n"
+                     for k in range(MAX_PHASES + 1))
+    path = tmp_path / "long.yaml"
+    path.write_text(f"scenario:\n  ros__parameters:\n    duration_s: 20.0\n    reference: "
+                    "{offset_deg: [0.0], amplitude_deg: [1.0], frequency_hz: [0.1]}\n"
+                    f"    phases:\n{textwrap.indent(phases, '  ')}")
+    with pytest.raises(ConfigError) as info:
+        load_timeline(path, JOINTS, ARMS)
+    assert info.value.source == str(path) and info.value.field == "phases"
+    assert f"a scenario has at most {MAX_PHASES}" in info.value.message
+    path.write_text(path.read_text().replace(f"    p{MAX_PHASES}: ", "    # "))
+    assert len(load_timeline(path, JOINTS, ARMS).phases) == MAX_PHASES
 
 
 def test_unknown_phase_field_is_named(tmp_path):

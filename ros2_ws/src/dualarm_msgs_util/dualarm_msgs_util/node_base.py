@@ -8,6 +8,9 @@ bug, so its traceback is logged (in full the first time for each place and excep
 type, then as throttled counts) and the node goes on with its next callback. rclpy's
 executors would instead log it and stop the node.
 
+Every dualarm node refuses a run-time change of `use_sim_time`: switching the clock of
+a running node moves its time under it.
+
 A node that finds it must not start after all (another graph on the domain) calls
 `refuse_start`: the spin ends and the node's main exits 2 with that one line, without
 the executor's traceback.
@@ -28,9 +31,10 @@ from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
-from .errors import DualarmError, RefusedInput
+from .errors import DualarmError
 from .log_throttle import Report, ThrottledReasons
 from .parameters import NODE_OPTIONS
+from .stamps import checked_stamp_ns
 from .topics import TopicSpec
 
 #: How often the counts the throttle held back are looked at (wall s): a burst that
@@ -39,17 +43,16 @@ LOG_FLUSH_PERIOD_S = 0.25
 #: The throttle key of every internal error (its place and type are in the line).
 INTERNAL_ERROR = "internal error"
 CLOCK_TOPIC = "/clock"
-NS_PER_S = 1_000_000_000
 
 
 def _checked_clock(callback: Callable[[Any], None]) -> Callable[[Any], None]:
     """rclpy's time-source callback, given only clocks a ROS time can hold."""
     def checked(msg: Any) -> None:
-        if msg.clock.sec < 0 or msg.clock.nanosec >= NS_PER_S:
-            raise RefusedInput("invalid time", f"clock sec = {msg.clock.sec}, nanosec = "
-                               f"{msg.clock.nanosec}: not a time (sec >= 0, nanosec < 1e9)")
+        checked_stamp_ns(msg.clock)  # RefusedInput for sec < 0 or nanosec >= 1e9
         callback(msg)
     return checked
+#: The parameter rclpy's TimeSource switches a node's clock with (ROS or system time).
+USE_SIM_TIME = "use_sim_time"
 
 
 class GuardedNode(Node):
@@ -75,6 +78,22 @@ class GuardedNode(Node):
             if sub.topic_name == CLOCK_TOPIC:
                 callback = _checked_clock(callback)
             sub.callback = self.guard(sub.topic_name, callback)
+        # Registered after the TimeSource's own callback, so called before it: rclpy calls
+        # the last one added first and stops at the first refusal, and the TimeSource
+        # switches the clock inside its callback, before the set is decided.
+        self.add_on_set_parameters_callback(self._refuse_clock_switch)
+
+    def _refuse_clock_switch(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a run-time change of use_sim_time: it moves the node's time under it (a
+        sim time of 23.5 s became the system's 1.7e9 s, and every phase began at once)."""
+        current = self.get_parameter(USE_SIM_TIME).value
+        for param in params:
+            if param.name == USE_SIM_TIME and param.value != current:
+                return SetParametersResult(successful=False, reason=(
+                    f"{USE_SIM_TIME} is read at start-up: switching the clock of a running "
+                    f"node moves its time under it (it is {current}; restart the node with "
+                    f"use_sim_time:={param.value})"))
+        return SetParametersResult(successful=True)
 
     # -- throttled log lines ----------------------------------------------------------------
     def note(self, key: str, message: str, count: int = 1, severity: str = "warning") -> None:

@@ -11,6 +11,8 @@ from .errors import RefusedInput
 NS_PER_S = 1_000_000_000
 #: The latest time a ROS stamp holds (s): builtin_interfaces/Time.sec is an int32.
 MAX_STAMP_S = 2**31 - 1
+#: The latest time a builtin_interfaces/Time holds: int32 seconds, nanoseconds below 1 s.
+MAX_STAMP_NS = MAX_STAMP_S * NS_PER_S + NS_PER_S - 1
 
 
 def period_ns_of(rate_hz: float) -> int:

@@ -7,6 +7,7 @@ Outside every phase the defaults hold. Joints and arms are named, never indexed.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,8 +28,18 @@ SCENARIO_TREE = "scenario"
 #: The node whose own parameters older scenario files hold the timeline in.
 SCENARIO_NODE = "scenario"
 FRICTION_DEFAULT_KEY = "default"
+#: The most phases a scenario may have. Its schedule has at most 2 * MAX_PHASES + 1
+#: messages (the defaults before the first phase, each phase, the defaults after each one
+#: no phase follows at once): at most faults.MAX_SCHEDULE_MESSAGES, which all travel in
+#: one latched message on /scenario/schedule (about 3 MB at this bound). 10,000 phases
+#: were taken, and the graph then waited for a schedule it never completed.
+MAX_PHASES = 499
 #: A tool force beyond this (N) is no disturbance a 100 N*m arm could meet: refused.
 MAX_TOOL_FORCE_N = 1000.0
+#: The same for a tool torque (N*m): it reaches each revolute joint about its unit axis
+#: one to one (the angular Jacobian's columns are the axes), so this is ten times what a
+#: 100 N*m drive can hold; unbounded, 1e160 N*m overflowed the plant to inf.
+MAX_TOOL_TORQUE_NM = 1000.0
 #: Friction the plant integrates (implicitly) and still honours. Far beyond any joint (a
 #: 1e12 N*m*s/rad joint is welded); larger values would only risk overflow.
 MAX_VISCOUS_NM_S_RAD = 1e12
@@ -36,6 +47,10 @@ MAX_COULOMB_NM = 1e12
 #: Smoothing velocity floor: 1e-12 rad/s is already an ideal Coulomb law at double
 #: precision; below it F_c / eps (the friction slope) could overflow.
 MIN_EPSILON_RAD_S = 1e-12
+#: A direction gain smaller than this in size is refused, as 0 is: the joint is then
+#: practically uncontrollable (its drive would need 100 times the torque commanded; a
+#: gain of -1e-300 passed as a valid "fault").
+MIN_DIRECTION_GAIN = 0.01
 #: A plant mass factor outside this range is no modelling error but another robot.
 MIN_MASS_SCALE = 1e-3
 MAX_MASS_SCALE = 1e3
@@ -45,7 +60,7 @@ MAX_MASS_SCALE = 1e3
 class FaultState:
     """What the plant suffers at one instant. Arrays are stacked arm1-then-arm2."""
 
-    direction_gain: np.ndarray            # Pi, per joint (-1 reversed, (0, 1] weak)
+    direction_gain: np.ndarray            # Pi, per joint (-1 reversed; 0.01 <= |Pi| <= 1)
     viscous_nm_s_rad: np.ndarray          # F_v per joint
     coulomb_nm: np.ndarray                # F_c per joint
     epsilon_rad_s: np.ndarray             # tanh smoothing velocity per joint
@@ -137,6 +152,9 @@ def timeline_from_parameters(
     defaults = apply_fault_fields(root.sub("defaults"), base, joint_names, arm_names)
 
     phases_f = root.sub("phases")
+    if len(phases_f.keys()) > MAX_PHASES:
+        raise root.error("phases", f"{len(phases_f.keys())} phases; a scenario has at most "
+                                   f"{MAX_PHASES} (its schedule must reach every node)")
     phases = []
     for name in phases_f.keys():
         pf = phases_f.sub(name)
@@ -198,6 +216,9 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
         value = d.number(joint, low=-1.0, high=1.0)
         if value == 0.0:
             raise d.error(joint, "a zero direction gain leaves the joint uncontrollable")
+        if abs(value) < MIN_DIRECTION_GAIN:
+            raise d.error(joint, f"|gain| = {abs(value):g} is below {MIN_DIRECTION_GAIN:g}: "
+                                 "the joint is practically uncontrollable")
         gain[_joint_index(d, joint, joints)] = value
 
     fr = f.sub("friction")
@@ -225,11 +246,16 @@ def apply_fault_fields(f: Fields, base: FaultState, joints: list[str],
                 raise entry.error(k, "unknown wrench field (force_n, torque_nm)")
         i = arms.index(arm)
         force = entry.numbers("force_n", [0.0, 0.0, 0.0], length=3)
-        if float(np.linalg.norm(force)) > MAX_TOOL_FORCE_N:
-            raise entry.error("force_n", f"|force| = {np.linalg.norm(force):g} N is beyond "
+        # hypot: the size of 1e160 N is 1e160, where a sum of squares overflows to inf.
+        if math.hypot(*force) > MAX_TOOL_FORCE_N:
+            raise entry.error("force_n", f"|force| = {math.hypot(*force):g} N is beyond "
                                          f"{MAX_TOOL_FORCE_N:g} N")
+        torque = entry.numbers("torque_nm", [0.0, 0.0, 0.0], length=3)
+        if math.hypot(*torque) > MAX_TOOL_TORQUE_NM:
+            raise entry.error("torque_nm", f"|torque| = {math.hypot(*torque):g} N*m is "
+                                           f"beyond {MAX_TOOL_TORQUE_NM:g} N*m")
         wrench[i, :3] = force
-        wrench[i, 3:] = entry.numbers("torque_nm", [0.0, 0.0, 0.0], length=3)
+        wrench[i, 3:] = torque
 
     m = f.sub("mass_scale")
     for arm in m.keys():

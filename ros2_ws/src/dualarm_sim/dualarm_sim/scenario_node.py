@@ -2,9 +2,12 @@
 
 The whole schedule goes out at start-up on /scenario/faults (latched), each
 message with its onset time (faults.py: ParameterEvents named as the parameters
-below), so the simulator applies every fault at exactly its step even in lockstep.
-The fault state is also this node's parameters, set by the schedule as each phase
-begins (so ``ros2 param get /scenario direction.arm1_joint1`` shows the fault in force):
+below), so the simulator applies every fault at exactly its step even in lockstep;
+and all of it in one latched message on /scenario/schedule, so that a late joiner
+gets a schedule of any length (/scenario/faults keeps the last 100 messages).
+The fault state is also this node's parameters: those of the schedule's phase in force
+at the node's current time (so ``ros2 param get /scenario direction.arm1_joint1`` shows
+the fault in force, also after a clock was moved back), each described with its range:
 
     direction.<joint>                      control-direction gain (-1 reversed)
     friction.<joint>.viscous_nm_s_rad      F_v
@@ -20,17 +23,21 @@ config/study_paper.yaml``), read once at start-up; a later change of one is refu
 
 A value set by hand (``ros2 param set``, any SetParameters client, `dualarm
 fault`) is validated with the scenario file's own rules, refused with a reason if
-bad, and otherwise sent to the simulator as a partial fault message stamped with the
-current sim time: it acts from the next control period and holds until the next
-scheduled phase.
+bad (or if the current time is one no stamp holds), and otherwise sent to the simulator
+as a partial fault message stamped with the current sim time, and logged through the
+throttle: it acts from the next control period and holds until the next scheduled phase.
+`use_sim_time` is read at start-up, as on every dualarm node (node_base.GuardedNode).
 """
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
+from rclpy.clock import JumpThreshold, TimeJump
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 
 from dualarm_msgs_util import topics
@@ -50,9 +57,29 @@ from dualarm_msgs_util.parameters import (
 )
 from dualarm_msgs_util.stamps import NS_PER_S
 
-from .faults import apply_parameters, encode, schedule_events, schedule_messages, state_parameters
+from .faults import (
+    apply_parameters,
+    encode,
+    onset_stamp_ns,
+    schedule_events,
+    schedule_message,
+    schedule_messages,
+    state_parameters,
+)
 from .model import DESCRIPTION_TREE, build_model, description_from_parameters
-from .scenario import SCENARIO_TREE, FaultState, timeline_from_parameters
+from .scenario import (
+    MAX_COULOMB_NM,
+    MAX_MASS_SCALE,
+    MAX_TOOL_FORCE_N,
+    MAX_TOOL_TORQUE_NM,
+    MAX_VISCOUS_NM_S_RAD,
+    MIN_DIRECTION_GAIN,
+    MIN_EPSILON_RAD_S,
+    MIN_MASS_SCALE,
+    SCENARIO_TREE,
+    FaultState,
+    timeline_from_parameters,
+)
 
 #: How often (sim s) the node checks whether a scheduled phase has begun.
 ANNOUNCE_PERIOD_S = 0.01
@@ -91,7 +118,8 @@ def changed_values(values: dict[str, Any], names: Sequence[str]) -> dict[str, An
 
 
 _DESCRIPTIONS = {
-    "direction": "control-direction gain Pi of {0} (-1: reversed; 0 < |Pi| <= 1)",
+    "direction": "control-direction gain Pi of {0} (-1: reversed; "
+                 f"{MIN_DIRECTION_GAIN:g} <= |Pi| <= 1)",
     "viscous_nm_s_rad": "viscous friction F_v of {0} (N*m*s/rad)",
     "coulomb_nm": "Coulomb friction F_c of {0} (N*m)",
     "epsilon_rad_s": "tanh smoothing velocity of {0}'s Coulomb friction (rad/s)",
@@ -101,10 +129,29 @@ _DESCRIPTIONS = {
 }
 
 
-def _description(name: str) -> str:
+#: The range of each fault parameter (low, high; None: unbounded), as the scenario file's
+#: rules have it (scenario.apply_fault_fields), for describe_parameters. rclpy refuses a
+#: double outside its range itself, before our check; it ignores the range of a double
+#: array, where it bounds each component and our check the wrench's size.
+_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "direction": (-1.0, 1.0),
+    "viscous_nm_s_rad": (0.0, MAX_VISCOUS_NM_S_RAD),
+    "coulomb_nm": (0.0, MAX_COULOMB_NM),
+    "epsilon_rad_s": (MIN_EPSILON_RAD_S, None),
+    "force_n": (-MAX_TOOL_FORCE_N, MAX_TOOL_FORCE_N),
+    "torque_nm": (-MAX_TOOL_TORQUE_NM, MAX_TOOL_TORQUE_NM),
+    "mass_scale": (MIN_MASS_SCALE, MAX_MASS_SCALE),
+}
+
+
+def _kind(name: str) -> str:
+    """The key of a fault parameter in _DESCRIPTIONS and _RANGES."""
     parts = name.split(".")
-    key = parts[0] if parts[0] in ("direction", "mass_scale") else parts[-1]
-    return _DESCRIPTIONS[key].format(parts[1])
+    return parts[0] if parts[0] in ("direction", "mass_scale") else parts[-1]
+
+
+def _description(name: str) -> str:
+    return _DESCRIPTIONS[_kind(name)].format(name.split(".")[1])
 
 
 class ScenarioNode(GuardedNode):
@@ -128,7 +175,8 @@ class ScenarioNode(GuardedNode):
         self._state = self.events[0][2]
         self._fault_values = self._parameters_of(self._state)
         for name, value in self._fault_values.items():
-            declare(self, name, value, _description(name))
+            low, high = _RANGES[_kind(name)]
+            declare(self, name, value, _description(name), low=low, high=high)
         self._scheduling = False
         self.check_parameters_with(self._check_faults)
         self.apply_parameters_with(self._forward_faults)
@@ -136,9 +184,23 @@ class ScenarioNode(GuardedNode):
         self.pub = self.create_publisher(ParameterEvent, topics.FAULTS.name, topics.FAULTS.qos)
         for msg in self.messages:
             self.pub.publish(msg)
-        self._announced = 1
-        self.every(ANNOUNCE_PERIOD_S, self._announce, "the phase announcement",
-                   clock=self.get_clock())
+        # All of it in one message too: /scenario/faults keeps the last 100 for late joiners.
+        self.pub_schedule = self.create_publisher(ParameterEvent, topics.SCHEDULE.name,
+                                                  topics.SCHEDULE.qos)
+        self.pub_schedule.publish(schedule_message(self.messages,
+                                                   self.get_fully_qualified_name()))
+        self._onsets_s = [onset for onset, _, _ in self.events]
+        #: The schedule event whose state the parameters show (the first at start-up).
+        self._shown = 0
+        self._announcer = self.every(ANNOUNCE_PERIOD_S, self._announce,
+                                     "the phase announcement", clock=self.get_clock())
+        # rcl's timer on a clock moved back waits for its old next call time (silent until
+        # sim time passes the old time again): a jump back is announced here, and the
+        # timer restarted from the new time.
+        self._jump_back = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=True),
+            post_callback=self.guard("the clock jump", self._on_clock_jump))
         self.get_logger().info(f"published {len(self.messages)} fault phases from "
                                f"{self.timeline.source}")
 
@@ -148,21 +210,39 @@ class ScenarioNode(GuardedNode):
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds / NS_PER_S
 
+    def _in_force(self, t_s: float) -> int:
+        """The schedule event in force at `t_s`: the last one begun by then."""
+        return max(bisect.bisect_right(self._onsets_s, t_s) - 1, 0)
+
+    def _on_clock_jump(self, _jump: TimeJump) -> None:
+        self._announcer.reset()
+        self._announce()
+
     def _announce(self) -> None:
-        """As sim time reaches each scheduled phase, show its fault state as parameters."""
+        """Show the fault state of the schedule event in force at the current time as
+        parameters. The time decides, not the order: a clock that jumps ahead shows the
+        phase it lands in (not each one passed), one that is moved back (a second /clock
+        writer) shows the phase of the new time again."""
         t = self._now_s()
-        while self._announced < len(self.events) and self.events[self._announced][0] <= t:
-            onset, phase, state = self.events[self._announced]
-            self._announced += 1
-            self._state = state
-            self._scheduling = True
-            try:
-                self.set_parameters([Parameter(n, value=v)
-                                     for n, v in self._parameters_of(state).items()])
-            finally:
-                self._scheduling = False
-            what = f"phase '{phase}'" if phase else "the defaults (no phase)"
-            self.get_logger().info(f"{what} from t = {onset:g} s")
+        shown = self._in_force(t)
+        if shown == self._shown:
+            return
+        back = shown < self._shown
+        self._shown = shown
+        onset, phase, state = self.events[shown]
+        self._state = state
+        self._scheduling = True
+        try:
+            self.set_parameters([Parameter(n, value=v)
+                                 for n, v in self._parameters_of(state).items()])
+        finally:
+            self._scheduling = False
+        what = f"phase '{phase}'" if phase else "the defaults (no phase)"
+        if back:
+            self.note("sim time went back", f"sim time went back to t = {t:.3f} s: {what} "
+                      f"(from t = {onset:g} s) is in force again")
+        else:
+            self.note("phase announced", f"{what} from t = {onset:g} s", severity="info")
 
     def _check_faults(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse a change of a tree read at start-up; validate fault parameters with the
@@ -179,6 +259,13 @@ class ScenarioNode(GuardedNode):
                              self.joints, self.arms, PARAMETER_SOURCE)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if not self._scheduling:
+            try:  # here, not where it is sent: a value taken must go out
+                onset_stamp_ns(max(self._now_s(), 0.0))
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=(
+                    f"{PARAMETER_SOURCE}: {changed[0].name}: a fault set by hand acts from "
+                    f"the current time, which no fault message can carry: {exc}"))
         return SetParametersResult(successful=True)
 
     def _forward_faults(self, params: list[Parameter]) -> None:
@@ -194,8 +281,9 @@ class ScenarioNode(GuardedNode):
         onset = max(self._now_s(), 0.0)
         self.pub.publish(encode(onset, sent, complete=False,
                                 source=self.get_fully_qualified_name()))
-        self.get_logger().info(f"fault set by hand at t = {onset:.3f} s: "
-                               + ", ".join(f"{n} = {values[n]}" for n in names))
+        # Through the throttle: a client setting faults in a loop must not flood the log.
+        self.note("fault set by hand", f"fault set by hand at t = {onset:.3f} s: "
+                  + ", ".join(f"{n} = {values[n]}" for n in names), severity="info")
 
 
 def main(args: Sequence[str] | None = None) -> None:

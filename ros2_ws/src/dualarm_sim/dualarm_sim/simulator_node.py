@@ -6,7 +6,8 @@ led to the state, after saturation: the command, or the safe torque while it is 
 force) each control period, and the simulator's truth (true q, dq, acceleration and
 direction gain) on /simulator/ground_truth for analysis. Takes named effort commands on
 /effort_commands and ros2_control commands on /<arm>_effort_controller/commands,
-and fault messages on /scenario/faults.
+and fault messages on /scenario/faults and the whole schedule on /scenario/schedule (the
+same messages, each taken once by its index).
 
 Modes: `lockstep` advances one period only when the command answering the current
 state (same stamp) has arrived; `realtime` runs a drift-free wall-clock loop (each
@@ -23,7 +24,7 @@ from parameter files (`--ros-args --params-file config/dualarm.yaml --params-fil
 config/controller.yaml [--params-file config/study_paper.yaml]`); the trees are read
 once at start-up and a later change of one is refused.
 
-Every repeated warning (rejected commands by reason, bad fault messages, realtime
+Every repeated warning (rejected commands and bad fault messages by reason, realtime
 overruns, entering and leaving the safe action) goes through ThrottledReasons: at
 most one line per reason per second, each with its counts.
 """
@@ -64,8 +65,9 @@ from dualarm_msgs_util.parameters import (
     read_tree,
     refuse_tree_changes,
 )
-from dualarm_msgs_util.stamps import NS_PER_S, checked_stamp_ns, period_ns_of
+from dualarm_msgs_util.stamps import MAX_STAMP_S, NS_PER_S, checked_stamp_ns, period_ns_of
 
+from .faults import FaultMessage, decode_schedule
 from .faults import decode as decode_fault
 from .model import DESCRIPTION_TREE, Description, build_model, description_from_parameters
 from .pacing import DeadlinePacer
@@ -106,10 +108,14 @@ MAX_COMMAND_AGE_LIMIT_S = 10.0
 #: stability check at rate_hz refuses unstable ones well below.
 MAX_DRIVE_GAIN = 1e6
 MAX_DECEL_RAD_S2 = 1e6
-#: builtin_interfaces/Time holds whole seconds in an int32.
-MAX_SIM_TIME_S = float(2**31 - 1)
 #: Readers or writers of a topic a graph of ours could have.
 MAX_ENDPOINTS = 1000
+#: Dropped fault messages go to /study/events at most this often (wall s), each event with
+#: the counts since the last: a flood must not flood the latched events either.
+DROPPED_EVENT_PERIOD_S = 1.0
+#: Why a valid fault message was dropped (event reasons: fixed texts, not the input's).
+PUSHED_OUT = "pushed out by a fault message due sooner (the pending ones are full)"
+NOT_KEPT = "the pending fault messages are full and all due no later than it"
 #: Parameters that may change while the node runs; every other one is read-only.
 _TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
             "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
@@ -137,6 +143,11 @@ class SimulatorNode(GuardedNode):
         self.overruns = 0
         self._plant_faulted = False  # the last period was a plant fault (state kept)
         self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
+        #: Valid fault messages the simulator did not keep (MAX_PENDING_FAULTS others wait).
+        self.faults_dropped = 0
+        self._drops_unreported = 0
+        self._drop_reason = ""
+        self._drops_event_wall = -math.inf
         self._last_publish_wall = 0.0
         self.finished = False
         self._started_wall = time.monotonic()
@@ -151,6 +162,7 @@ class SimulatorNode(GuardedNode):
         self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
         # The simulator owns sim time: its own loops run on the steady wall clock.
         self.every(GRAPH_CHECK_PERIOD_S, self._check_graph, "the graph check")
+        self.every(DROPPED_EVENT_PERIOD_S, self._report_drops, "the dropped-fault report")
         if self.lockstep:
             self.every(min(p["republish_period_s"], LOCKSTEP_WATCH_S), self._lockstep_watch,
                        "the lockstep watch")
@@ -204,7 +216,7 @@ class SimulatorNode(GuardedNode):
                                              high=MAX_ENDPOINTS),
             "stop_after_s": declare(self, "stop_after_s", 0.0,
                                     "stop stepping at this sim time (0: never)", low=0.0,
-                                    high=MAX_SIM_TIME_S),
+                                    high=float(MAX_STAMP_S)),
             "republish_period_s": declare(self, "republish_period_s", 0.5,
                                           "lockstep: re-send an unanswered state after this "
                                           "long (wall s)", low=1e-3, high=MAX_WAIT_S),
@@ -275,6 +287,7 @@ class SimulatorNode(GuardedNode):
                 self.subscribe(Float64MultiArray, topics.ros2_control_topic(arm),
                                lambda msg, a=arm: self._on_arm_command(a, msg))
         self.subscribe(ParameterEvent, topics.FAULTS, self._on_fault)
+        self.subscribe(ParameterEvent, topics.SCHEDULE, self._on_schedule)
 
     def _check_graph(self) -> None:
         """Another simulator or controller on this domain: refuse to start if we are the
@@ -395,13 +408,44 @@ class SimulatorNode(GuardedNode):
         try:
             fault = decode_fault(msg, core.faults_before, core.joint_names, core.arm_names)
         except ConfigError as exc:
-            self.note("rejected fault message", f"rejected fault message: {exc}")
+            # One key per kind of refusal (faults.REFUSAL_KINDS): one reason must not hide
+            # the others, and the sender chooses no key.
+            kind = getattr(exc, "kind", "value")
+            self.note(f"rejected fault message ({kind})", f"rejected fault message: {exc}")
             return
+        if self._take(fault):
+            self._scheduled(fault)
+
+    def _on_schedule(self, msg: ParameterEvent) -> None:
+        """Schedule every message of a one-message schedule (/scenario/schedule) that did
+        not come on /scenario/faults already; a bad one is refused whole, changing nothing."""
+        core = self.core
         try:
-            core.add_fault(fault)
-        except FaultRejected as exc:
-            self.note("fault schedule full", f"rejected fault message: {exc}")
+            faults = decode_schedule(msg, core.joint_names, core.arm_names)
+        except ConfigError as exc:
+            kind = getattr(exc, "kind", "value")
+            self.note(f"rejected schedule message ({kind})", f"rejected schedule message: {exc}")
             return
+        taken = sum(self._take(fault) for fault in faults)
+        self.note("schedule taken", f"schedule of {len(faults)} messages from '{msg.node}': "
+                  f"{taken} not known before", severity="info")
+
+    def _take(self, fault: FaultMessage) -> bool:
+        """Schedule a valid fault message (reporting what is dropped); False if it was a
+        schedule message already known or was not kept."""
+        core = self.core
+        if core.knows(fault):
+            return False  # a schedule message already taken (re-sent, or on both topics)
+        try:
+            evicted = core.add_fault(fault)
+        except FaultRejected as exc:
+            self._dropped(fault, NOT_KEPT, str(exc))
+            return False
+        if evicted is not None:
+            self._dropped(evicted, PUSHED_OUT, f"{PUSHED_OUT}, at t = {fault.onset_s:g} s")
+        return True
+
+    def _scheduled(self, fault: FaultMessage) -> None:
         if fault.index is None:
             what = f"fault from '{fault.source}'"
         else:
@@ -412,6 +456,27 @@ class SimulatorNode(GuardedNode):
         else:
             # One reason for all: `node` is the sender's to choose, a key per name would grow.
             self.note("fault scheduled (partial)", line, severity="info")
+
+    def _dropped(self, message: FaultMessage, reason: str, detail: str) -> None:
+        """A valid fault message not kept: a throttled warning, and /study/events."""
+        self.faults_dropped += 1
+        self._drops_unreported += 1
+        self._drop_reason = reason
+        self.note("fault message dropped", f"dropped the fault message from "
+                  f"'{message.source}' due at t = {message.onset_s:g} s: {detail}")
+        self._report_drops()
+
+    def _report_drops(self) -> None:
+        """The drops since the last "faults_dropped" event, at most once per
+        DROPPED_EVENT_PERIOD_S (in the bag: the latched events keep the last 100)."""
+        now = time.monotonic()
+        if not self._drops_unreported or now - self._drops_event_wall < DROPPED_EVENT_PERIOD_S:
+            return
+        self.pub_events.publish(String(data=topics.study_event_json(
+            "faults_dropped", self.core.t_s, count=self._drops_unreported,
+            total=self.faults_dropped, reason=self._drop_reason)))
+        self._drops_unreported = 0
+        self._drops_event_wall = now
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:
