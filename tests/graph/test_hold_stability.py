@@ -37,9 +37,13 @@ def test_a_stable_hold_or_another_policy_starts_at_a_low_rate(ros_domain):
     node = SimulatorNode(cli_args=files, parameter_overrides=overrides(
         {"rate_hz": 10.0, "hold_kp_nm_rad": 4.0, "hold_kd_nm_s_rad": 1.0}))
     node.destroy_node()
-    # ... and brake ignores the hold gains.
+    # ... and brake ignores the hold gains, but needs a damping the rate keeps stable:
+    # D T < 2 m (1 N*m*s/rad: 0.1 < 0.22; the default 5 N*m*s/rad gives 0.5, unstable).
     SimulatorNode(cli_args=files, parameter_overrides=overrides(
-        {"rate_hz": 10.0, "safe_action": "brake"})).destroy_node()
+        {"rate_hz": 10.0, "safe_action": "brake", "safe_damping_nm_s_rad": 1.0})).destroy_node()
+    with pytest.raises(NodeConfigError, match="brake .* unstable"):
+        SimulatorNode(cli_args=files, parameter_overrides=overrides(
+            {"rate_hz": 10.0, "safe_action": "brake"}))
     with pytest.raises(NodeConfigError, match="rate_hz = 10"):
         SimulatorNode(cli_args=files, parameter_overrides=overrides({"rate_hz": 10.0}))
 

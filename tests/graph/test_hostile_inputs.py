@@ -120,7 +120,7 @@ def test_huge_commands_are_refused_from_their_length_alone(plant_arms):
     from dualarm_sim.simulator import SimulatorCore
 
     core = SimulatorCore(MultiArmPlant(plant_arms), 10_000_000, 5.0, np.zeros(6))
-    with pytest.raises(CommandRejected, match="1000000 joint names"):
+    with pytest.raises(CommandRejected, match="1000000 joint names"):  # before any is read
         core.offer_command(Unreadable([0] * 10**6), Unreadable([0.0] * 10**6), 0)
     with pytest.raises(CommandRejected, match="1000000 values for 3 joints"):
         core.offer_arm_command(JOINTS[:3], Unreadable([0.0] * 10**6))

@@ -102,8 +102,13 @@ def test_the_defaults_hold_at_100_hz_and_not_at_10_hz(plant_arms):
     # Gains too soft to hold: a position error decays slower than 1/s.
     with pytest.raises(ValueError, match="hold_kp_nm_rad = 0.01"):
         check_hold_stability(SafeSettings(hold_kp_nm_rad=0.01), 100.0, m)
-    # Only a hold uses the gains: brake and zero are never refused for them.
-    assert check_hold_stability(SafeSettings(safe_action="brake"), 10.0, m) > 1.0
+    # Only a hold uses the gains: brake and zero are never refused for them ...
+    assert check_hold_stability(SafeSettings(safe_action="zero"), 10.0, m) > 1.0
+    assert check_hold_stability(SafeSettings(safe_action="brake", safe_damping_nm_s_rad=1.0),
+                                10.0, m) > 1.0
+    # ... but a brake needs D T < 2 m: the default 5 N*m*s/rad is unstable at 10 Hz.
+    with pytest.raises(ValueError, match="brake .* unstable"):
+        check_hold_stability(SafeSettings(safe_action="brake"), 10.0, m)
 
 
 def test_the_eigenvalue_bound_is_below_every_diagonal_entry(plant_arms):

@@ -17,8 +17,8 @@ import numpy as np
 from . import stamps
 from .errors import RefusedInput
 
-#: A JointState that may carry joints besides the expected ones (`allow_extra`) names at
-#: most this many: a message naming a million joints is refused before it is read.
+#: A JointState naming more joints than this is refused before a name is read (a
+#: message naming a million joints would cost its reader tens of milliseconds).
 MAX_NAMES = 1024
 
 
@@ -72,10 +72,9 @@ def joint_state_to_arrays(
     """
     stamp = msg.header.stamp
     count = len(msg.name)
-    if count > (MAX_NAMES if allow_extra else len(joint_names)):
+    if count > MAX_NAMES:
         raise JointNameError(f"JointState names {count} joints, expected "
-                             f"{len(joint_names)}" + (f" (at most {MAX_NAMES})"
-                                                      if allow_extra else ""), "length")
+                             f"{len(joint_names)} (at most {MAX_NAMES} are read)", "length")
     try:
         t_ns = stamps.checked_stamp_ns(stamp)
     except RefusedInput as exc:

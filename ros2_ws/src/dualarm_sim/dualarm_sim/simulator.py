@@ -52,6 +52,9 @@ from .sensors import make_sensor
 DEFAULT_MAX_COMMAND_AGE_S = 0.05
 #: A refusal lists at most this many joint names (a command may name thousands).
 MAX_LISTED_NAMES = 6
+#: A command naming more joints than this is refused from its length alone, before a
+#: name is read (a million names cost the realtime loop 50 ms to look up).
+MAX_COMMAND_NAMES = 1024
 #: Fault messages other than the scenario's schedule waiting for their onset, at most: a
 #: flood of valid messages with future onsets grew the schedule (and the cost of each new
 #: message) without bound. The ones due soonest are kept, so a flood due far ahead cannot
@@ -156,7 +159,7 @@ class SimulatorCore:
         if len(names) != len(efforts):
             raise CommandRejected("length", f"{len(names)} joint names but {len(efforts)} "
                                             f"efforts")
-        if len(names) > len(self.joint_names):
+        if len(names) > MAX_COMMAND_NAMES:
             raise CommandRejected("length", f"{len(names)} joint names for "
                                             f"{len(self.joint_names)} joints")
         values = np.asarray(efforts, dtype=float).reshape(-1)
