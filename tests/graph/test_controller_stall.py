@@ -29,7 +29,7 @@ from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import spin_until
+from dualarm_msgs_util.node_main import spin_until, supervised_env
 from dualarm_msgs_util.stamps import NS_PER_S, stamp_ns
 from dualarm_study.graph_study import spawn_nodes, stop_processes
 from dualarm_study.spec import load_spec
@@ -109,16 +109,19 @@ def _graph(tmp_path: Path, domain_id: int, mode: str):
     return spec, dict(procs), procs
 
 
-def _restart_controller(procs: dict[str, subprocess.Popen], tmp_path: Path,
+def _restart_controller(procs: dict[str, subprocess.Popen],
+                        listed: list[tuple[str, subprocess.Popen]], tmp_path: Path,
                         domain_id: int) -> subprocess.Popen:
-    """SIGKILL the controller and start it again as spawn_nodes did."""
+    """SIGKILL the controller and start it again as spawn_nodes did (supervised by this
+    process, and in `listed` so that the test's end stops it)."""
     old = procs["controller"]
     old.kill()
     old.wait()
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    env = supervised_env({**os.environ, "ROS_DOMAIN_ID": str(domain_id)})
     with (tmp_path / "controller-restarted.log").open("w") as log:
         new = subprocess.Popen(old.args, env=env, stdout=log, stderr=subprocess.STDOUT)
     procs["controller"] = new
+    listed.append(("controller", new))
     return new
 
 
@@ -155,7 +158,7 @@ def test_realtime_controller_survives_a_3_s_stop_and_a_kill(tmp_path, ros_domain
         assert not [e for e in watch.events if '"joint_limit"' in e], watch.events
 
         killed_wall = time.monotonic()
-        _restart_controller(procs, tmp_path, ros_domain)
+        _restart_controller(procs, listed, tmp_path, ros_domain)
         assert spin_until(executor, lambda: watch.taken_since(killed_wall, spec_period(spec))
                           is not None, 30.0), _logs(tmp_path)
         first = min(wall for _, wall in watch.commands.values() if wall >= killed_wall)
@@ -184,7 +187,7 @@ def test_a_controller_restarted_after_kill_is_taken_within_2_s(tmp_path, ros_dom
         assert spin_until(executor, lambda: watch.sim_time_s >= 1.0, STARTUP_TIMEOUT_S), (
             _logs(tmp_path))
         killed_wall = time.monotonic()
-        _restart_controller(procs, tmp_path, ros_domain)
+        _restart_controller(procs, listed, tmp_path, ros_domain)
         stopped_at = watch.sim_time_s
         assert spin_until(executor, lambda: watch.taken_since(killed_wall, spec_period(spec))
                           is not None and watch.sim_time_s > stopped_at + 0.5, 30.0), (
