@@ -85,7 +85,8 @@ def test_a_second_simulator_refuses_to_start_and_names_the_other(tmp_path, execu
     assert done.returncode == 2, done.stderr
     assert "another graph is on this domain" in done.stderr
     assert "/other_simulator" in done.stderr
-    assert "Traceback" not in done.stderr
+    # One line: the refusal ends the spin, not an exception the executor logs as FATAL.
+    assert "Traceback" not in done.stderr and "FATAL" not in done.stderr, done.stderr
 
 
 def test_a_running_simulator_ignores_commands_while_another_graph_writes(
