@@ -269,6 +269,23 @@ def test_up_ends_at_duration_with_status_0(tmp_path, domain_id, mode) -> None:
     assert "reached --duration 1.5 s" in done.stderr
 
 
+def test_up_stopped_by_sigterm_exits_143_with_its_nodes_stopped(tmp_path, domain_id) -> None:
+    """It exited 0 after a signal, so a script could not tell a stop from a clean end."""
+    console_script = Path(sys.executable).with_name("dualarm")
+    env = {**os.environ, "ROS_LOG_DIR": str(tmp_path)}
+    proc = subprocess.Popen([str(console_script), "up", "--mode", "realtime", "--domain-id",
+                             str(domain_id)], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert "Ctrl-C stops them" in proc.stderr.readline()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(60) == 128 + signal.SIGTERM
+        assert "stopped by SIGTERM" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 @pytest.mark.parametrize("value", ["-5", "nan", "inf", "soon"])
 def test_up_refuses_a_bad_duration(value) -> None:
     console_script = Path(sys.executable).with_name("dualarm")

@@ -14,6 +14,7 @@ from pathlib import Path
 from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from dualarm_msgs_util.node_main import SIGNAL_EXIT_BASE
 from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 FAULT_MATCH_TIMEOUT_S = 10.0
@@ -141,9 +142,11 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "
           f"{domain}; Ctrl-C stops them", file=sys.stderr)
     stopping = {"now": False}
+    stopped_by: list[int] = []
 
-    def stop(*_: object) -> None:
+    def stop(signum: int, _frame: object = None) -> None:
         stopping["now"] = True
+        stopped_by.append(signum)
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
@@ -171,6 +174,10 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
         if node is not None:
             node.destroy_node()
             rclpy.try_shutdown()
+    if stopped_by:  # a shell's status for a signal: 130 after Ctrl-C, 143 after SIGTERM
+        print(f"dualarm up: stopped by {signal.Signals(stopped_by[0]).name}; the node "
+              "processes are stopped", file=sys.stderr)
+        return SIGNAL_EXIT_BASE + stopped_by[0]
     return status
 
 
