@@ -12,8 +12,8 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-PACKAGES := ros2_ws/src/dualarm_msgs_util ros2_ws/src/dualarm_sim ros2_ws/src/dualarm_controller \
-	ros2_ws/src/dualarm_study
+PACKAGES := ros2_ws/src/dualarm_msgs_util ros2_ws/src/dualarm_description ros2_ws/src/dualarm_sim \
+	ros2_ws/src/dualarm_controller ros2_ws/src/dualarm_study
 SETUPS := $(foreach p,$(PACKAGES),$(p)/setup.py)
 
 ifeq ($(ROS_DISTRO),jazzy)

@@ -23,7 +23,7 @@ from multiprocessing import Pool
 import numpy as np
 
 from dualarm_controller.laws import ProposedLaw
-from dualarm_sim.model import build_model
+from dualarm_description.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study.analysis.metrics import RECOVERY_BAND_DEG, longest_saturation_s
 from dualarm_study.closed_loop import run_study

@@ -38,8 +38,8 @@ def measure(law: str, scenario: str | None) -> dict:
     baseline from before dualarm_study.spec runs it too."""
     from dualarm_controller.gains import load_controller_config
     from dualarm_controller.laws import make_law
+    from dualarm_description.model import build_model, load_description
     from dualarm_msgs_util.config import DEFAULT_SCENARIO_FILE
-    from dualarm_sim.model import build_model, load_description
     from dualarm_sim.plant import MultiArmPlant
     from dualarm_sim.scenario import load_timeline
 

@@ -13,10 +13,10 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
+from dualarm_description.model import build_model, load_description
 from dualarm_msgs_util.dds import participant_defaults
 from dualarm_msgs_util.domains import TEST_DOMAINS, release_domain_id
 from dualarm_msgs_util.domains import claim_domain_id as claim
-from dualarm_sim.model import build_model, load_description
 
 # Every test's DDS traffic stays on this machine, whatever the caller's environment
 # says; set before any rclpy.init in this process and inherited by node processes.

@@ -103,7 +103,7 @@ def test_weak_toy_actuator_found_without_a_sign_change():
 
 def test_paper_mode_is_the_literal_nussbaum_law(description):
     """`paper` uses exactly NussbaumGain: on the toy where it works, zeta moves and N < 0."""
-    from dualarm_sim.model import build_model
+    from dualarm_description.model import build_model
 
     arms = build_model(description)
     cfg = load_controller_config(None, arms.n_arms, arms.n_joints)

@@ -9,11 +9,12 @@ import pytest
 
 from dualarm_controller.direction import sensor_event_covariance
 from dualarm_controller.drives import CommandHistory, DriveSpec, StatePredictor, drive_spec
+from dualarm_description.datasheet import JointSensorSpec, SensorConfig
+from dualarm_description.model import build_model
 from dualarm_msgs_util.config import ConfigError
-from dualarm_sim.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import healthy_faults
-from dualarm_sim.sensors import JointSensorSpec, SensorConfig, SensorModel
+from dualarm_sim.sensors import SensorModel
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.runner import law_metrics
 from dualarm_study.spec import load_spec

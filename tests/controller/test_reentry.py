@@ -15,9 +15,9 @@ import pytest
 from dualarm_controller.controller import ControllerCore
 from dualarm_controller.laws import make_law
 from dualarm_controller.reentry import ReentryBlend, ReentryConfig
+from dualarm_description.model import build_model
 from dualarm_msgs_util.errors import RefusedInput
 from dualarm_msgs_util.stamps import period_ns_of
-from dualarm_sim.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, SimulatorCore
 from dualarm_study.spec import load_spec

@@ -8,10 +8,24 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 SRC = REPO / "ros2_ws" / "src"
-#: Our packages, each depending only on those before it: messages and node plumbing,
+#: Our packages, lowest first: messages and node plumbing, the robot both sides know
+#: (description, model, datasheet, reference, and the share of URDFs and configuration),
 #: the plant and its nodes, the laws and their node, the studies (CLI, sweeps, analysis).
-PACKAGES = ["dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "dualarm_study"]
-SHARE_PKG = "dualarm_sim"
+PACKAGES = ["dualarm_msgs_util", "dualarm_description", "dualarm_sim", "dualarm_controller",
+            "dualarm_study"]
+#: What each package may import of ours: the simulator and the controller build on the
+#: same two lower packages and never on each other, so either installs without the other.
+MAY_IMPORT = {
+    "dualarm_msgs_util": set(),
+    "dualarm_description": {"dualarm_msgs_util"},
+    "dualarm_sim": {"dualarm_msgs_util", "dualarm_description"},
+    "dualarm_controller": {"dualarm_msgs_util", "dualarm_description"},
+    "dualarm_study": {"dualarm_msgs_util", "dualarm_description", "dualarm_sim",
+                      "dualarm_controller"},
+}
+#: The package whose share holds urdf/ and config/; LAUNCH_PKG's holds launch/.
+SHARE_PKG = "dualarm_description"
+LAUNCH_PKG = "dualarm_sim"
 
 
 def setup_tree(pkg: str) -> ast.Module:
@@ -32,9 +46,8 @@ def console_scripts(pkg: str) -> dict[str, str]:
 def share_files(pkg: str) -> set[str]:
     """Paths below share/ that the package must install."""
     out = {f"ament_index/resource_index/packages/{pkg}", f"{pkg}/package.xml"}
-    if pkg == SHARE_PKG:
-        for folder in ("launch", "urdf", "config"):
-            root = SRC / pkg / folder
-            out |= {f"{pkg}/{p.relative_to(SRC / pkg)}" for p in root.rglob("*")
-                    if p.is_file() and "__pycache__" not in p.parts}
+    for folder in {SHARE_PKG: ("urdf", "config"), LAUNCH_PKG: ("launch",)}.get(pkg, ()):
+        root = SRC / pkg / folder
+        out |= {f"{pkg}/{p.relative_to(SRC / pkg)}" for p in root.rglob("*")
+                if p.is_file() and "__pycache__" not in p.parts}
     return out

@@ -147,7 +147,7 @@ def test_ros2_run_simulator_publishes_joint_states(colcon_install, domain_id, ex
     install, env = colcon_install
     monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
     exe = Path(get_package_prefix("dualarm_sim")) / "lib" / "dualarm_sim" / "simulator"
-    share = Path(get_package_share_directory("dualarm_sim")) / "config"
+    share = Path(get_package_share_directory(SHARE_PKG)) / "config"
     env = {k: v for k, v in env.items() if k != "DUALARM_SHARE"}
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.pop("ROS_STATIC_PEERS", None)

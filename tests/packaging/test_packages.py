@@ -28,9 +28,19 @@ import pytest
 
 from dualarm_msgs_util import config as da_config
 
-from .layout import PACKAGES, REPO, SHARE_PKG, SRC, console_scripts, setup_tree, share_files
+from .layout import (
+    LAUNCH_PKG,
+    MAY_IMPORT,
+    PACKAGES,
+    REPO,
+    SHARE_PKG,
+    SRC,
+    console_scripts,
+    setup_tree,
+    share_files,
+)
 
-LAUNCH_DIR = SRC / SHARE_PKG / "launch"
+LAUNCH_DIR = SRC / LAUNCH_PKG / "launch"
 REQUIREMENTS = REPO / "requirements.txt"
 #: What a third-party import needs: (pip distribution for install_requires, rosdep key
 #: for package.xml). None: no such thing. ROS packages (rclpy, *_msgs, *_interfaces and
@@ -50,7 +60,8 @@ THIRD_PARTY: dict[str, tuple[str | None, str | None]] = {
     "launch_ros": (None, "launch_ros"),
 }
 #: Distributions a package reads without importing them (install_requires only).
-DATA_REQUIRES = {"dualarm_sim": {"example-robot-data"}}  # the UR5 URDFs, via importlib.metadata
+#: (example-robot-data: the UR5 URDFs, found through importlib.metadata.)
+DATA_REQUIRES = {"dualarm_description": {"example-robot-data"}}
 #: Modules that import message packages by name (topics.message_class): the
 #: `pkg/msg/Type` strings in them count as imports of `pkg`.
 DYNAMIC_MSG_IMPORTS = {"dualarm_msgs_util": ["dualarm_msgs_util/topics.py"]}
@@ -87,12 +98,13 @@ def test_wheel_has_entry_points_and_data_files(pkg: str, tmp_path: Path) -> None
     (wheel,) = (tmp_path / "dist").glob(f"{pkg}-*.whl")
     with zipfile.ZipFile(wheel) as zf:
         names = set(zf.namelist())
-        ep_name = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
         eps = configparser.ConfigParser()
-        eps.read_string(zf.read(ep_name).decode())
+        for ep_name in (n for n in names if n.endswith(".dist-info/entry_points.txt")):
+            eps.read_string(zf.read(ep_name).decode())
     data = {n.split(".data/data/share/", 1)[1] for n in names if ".data/data/share/" in n}
     assert share_files(pkg) <= data
-    assert dict(eps["console_scripts"]) == console_scripts(pkg)
+    scripts = dict(eps["console_scripts"]) if eps.has_section("console_scripts") else {}
+    assert scripts == console_scripts(pkg)
     assert any(n.startswith(f"{pkg}/") and n.endswith("__init__.py") for n in names)
 
 
@@ -121,7 +133,7 @@ def test_editable_build_works_from_the_source_folder(tmp_path: Path) -> None:
     """`make` installs with `pip install -e` (PEP 660; built here from a copy so the source
     tree stays untouched). setuptools' editable wheels carry no data_files: there
     share_root() finds the source checkout instead, which test_share_root_* covers."""
-    src = copy_package(SHARE_PKG, tmp_path)
+    src = copy_package(LAUNCH_PKG, tmp_path)
     code = ("import sys; from setuptools import build_meta as b; "
             "print(b.build_editable(sys.argv[1]))")
     run([sys.executable, "-c", code, str(tmp_path / "ed")], src)
@@ -258,11 +270,12 @@ def test_package_xml_names_what_the_package_imports(pkg: str) -> None:
 
 @pytest.mark.parametrize("pkg", PACKAGES)
 def test_package_imports_only_the_layers_below_it(pkg: str) -> None:
-    """No package reaches up: the controller never imports the studies, the plant never
-    the laws, so each one builds, installs and is tested without those above it."""
-    below = set(PACKAGES[:PACKAGES.index(pkg)])
+    """No package reaches up or sideways: the controller never imports the simulator nor
+    the simulator the controller (both build on the description and the message
+    plumbing), and neither the studies, so each builds, installs and is tested without
+    those above it."""
     ours = imported_modules(pkg) & set(PACKAGES)
-    assert ours <= below, f"{pkg} imports {sorted(ours - below)}, a package above it"
+    assert ours <= MAY_IMPORT[pkg], f"{pkg} imports {sorted(ours - MAY_IMPORT[pkg])}"
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from dualarm_controller.gains import load_controller_config
+from dualarm_description.model import build_model, load_description
 from dualarm_msgs_util.config import ConfigError
-from dualarm_sim.model import build_model, load_description
 from dualarm_sim.scenario import MAX_PHASES, load_timeline
 
 from ..conftest import CONFIG

@@ -52,7 +52,7 @@ def test_plant_acceleration_includes_friction_and_direction(plant_arms):
 
 def _free_arms(description):
     """The plant model without joint limits: stops take energy away by design."""
-    from dualarm_sim.model import build_model
+    from dualarm_description.model import build_model
 
     return build_model(dataclasses.replace(description, position_limits="ignore",
                                            velocity_limits="ignore"), plant=True)
@@ -106,7 +106,7 @@ def test_external_wrench_maps_through_the_tool_jacobian(plant_arms):
 
 
 def test_mass_scaling_scales_arm_two_only(description):
-    from dualarm_sim.model import build_model
+    from dualarm_description.model import build_model
 
     nominal = build_model(description)
     plant = build_model(description, plant=True)

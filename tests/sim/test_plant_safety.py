@@ -10,8 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from dualarm_description.model import build_model, description_from_parameters, load_description
 from dualarm_msgs_util.config import ConfigError, Fields, node_parameters
-from dualarm_sim.model import build_model, description_from_parameters, load_description
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import apply_fault_fields, healthy_faults
 from dualarm_study.experiment import HeadlessRunner

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dualarm_sim.model import build_model
+from dualarm_description.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.safe_action import (
     HOLD_KD_NM_S_RAD,

@@ -10,16 +10,11 @@ import pytest
 import yaml
 
 from dualarm_controller.laws import ComputedTorqueLaw
+from dualarm_description.datasheet import JointSensorSpec, SensorConfig
+from dualarm_description.model import build_model, load_description
 from dualarm_msgs_util.config import ConfigError
-from dualarm_sim.model import build_model, load_description
 from dualarm_sim.plant import MultiArmPlant
-from dualarm_sim.sensors import (
-    IdealSensor,
-    JointSensorSpec,
-    SensorConfig,
-    SensorModel,
-    make_sensor,
-)
+from dualarm_sim.sensors import IdealSensor, SensorModel, make_sensor
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.runner import law_metrics

@@ -15,8 +15,8 @@ setup(
     # What the package imports, by distribution name; versions are pinned once, in the
     # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
     install_requires=[
-        "dualarm_msgs_util", "dualarm_sim", "rclpy", "rcl_interfaces", "sensor_msgs", "std_msgs",
-        "numpy", "pin",
+        "dualarm_msgs_util", "dualarm_description", "rclpy", "rcl_interfaces", "sensor_msgs",
+        "std_msgs", "numpy", "pin",
     ],
     zip_safe=True,
     description=(

@@ -10,9 +10,9 @@
   <!-- What the package imports (code and launch files), as rosdep keys
        (tests/packaging checks both lists). pip-only dependencies (no rosdep key;
        versions pinned in the repository's requirements.txt, installed with pip, see
-       README "ROS 2 Jazzy"): pin (Pinocchio 4, imported as pinocchio),
-       example-robot-data (UR5 models) -->
+       README "ROS 2 Jazzy"): pin (Pinocchio 4, imported as pinocchio) -->
   <exec_depend>dualarm_msgs_util</exec_depend>
+  <exec_depend>dualarm_description</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

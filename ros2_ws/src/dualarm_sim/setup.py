@@ -10,8 +10,7 @@ PACKAGE = "dualarm_sim"
 def share_tree(folder: str) -> list[tuple[str, list[str]]]:
     """data_files entries installing `folder` (subfolders kept) under share/<pkg>/.
 
-    `urdf` and `config` here are symlinks to the repository-level folders, so colcon
-    (which builds from this folder), `pip wheel` and `pip install -e` all see them.
+    The launch files; the URDFs and configuration are dualarm_description's share.
     """
     entries = []
     for root, _dirs, files in sorted(os.walk(folder, followlinks=True)):
@@ -29,15 +28,12 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         *share_tree("launch"),
-        *share_tree("urdf"),
-        *share_tree("config"),
     ],
-    # What the package imports, by distribution name (plus example-robot-data, whose
-    # UR5 URDFs config/dualarm_ur5.yaml names); versions are pinned once, in the
+    # What the package imports, by distribution name; versions are pinned once, in the
     # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
     install_requires=[
-        "dualarm_msgs_util", "rclpy", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs",
-        "std_msgs", "numpy", "pin", "example-robot-data",
+        "dualarm_msgs_util", "dualarm_description", "rclpy", "rcl_interfaces",
+        "rosgraph_msgs", "sensor_msgs", "std_msgs", "numpy", "pin",
     ],
     zip_safe=True,
     description="Pinocchio dual-arm plant, simulator and scenario nodes.",

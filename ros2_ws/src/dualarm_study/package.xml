@@ -12,6 +12,7 @@
        requirements.txt, installed with pip, see README "ROS 2 Jazzy"): pin (Pinocchio 4,
        imported as pinocchio), distributed (Dask, for the cluster option of `dualarm sweep`) -->
   <exec_depend>dualarm_msgs_util</exec_depend>
+  <exec_depend>dualarm_description</exec_depend>
   <exec_depend>dualarm_sim</exec_depend>
   <exec_depend>dualarm_controller</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -15,8 +15,9 @@ setup(
     # What the package imports, by distribution name; versions are pinned once, in the
     # repository's requirements.txt (PyPI's ROS 2 wheels there: ros-jazzy-<name>).
     install_requires=[
-        "dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "rclpy", "rcl_interfaces",
-        "rosgraph_msgs", "sensor_msgs", "std_msgs", "numpy", "pin", "matplotlib",
+        "dualarm_msgs_util", "dualarm_description", "dualarm_sim", "dualarm_controller",
+        "rclpy", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "std_msgs", "numpy", "pin",
+        "matplotlib",
         # `dualarm sweep --cluster` only (imported there): Dask's scheduler client.
         "distributed",
     ],

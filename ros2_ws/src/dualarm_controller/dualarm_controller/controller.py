@@ -38,9 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_description.reference import Reference
 from dualarm_msgs_util.errors import RefusedInput
 from dualarm_msgs_util.stamps import ns_to_s
-from dualarm_sim.scenario import Reference
 
 from .laws import ControlLaw
 from .reentry import ReentryBlend, ReentryConfig

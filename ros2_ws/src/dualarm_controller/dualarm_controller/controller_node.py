@@ -26,6 +26,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from dualarm_description.model import DESCRIPTION_TREE, build_model, description_from_parameters
+from dualarm_description.reference import SCENARIO_TREE, reference_from_parameters
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
@@ -47,8 +49,6 @@ from dualarm_msgs_util.parameters import (
     refuse_tree_changes,
 )
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
-from dualarm_sim.model import DESCRIPTION_TREE, build_model, description_from_parameters
-from dualarm_sim.scenario import SCENARIO_TREE, timeline_from_parameters
 
 from .controller import ControllerCore
 from .gains import CONFIG_TREES, GAINS_TREE, controller_config_from_parameters
@@ -104,11 +104,11 @@ class ControllerNode(GuardedNode):
         chosen.update((k, p[k]) for k in _CHOICES if p[k])
         config = controller_config_from_parameters(chosen, source, arms.n_arms, arms.n_joints)
         config = dataclasses.replace(config, rate_hz=p["rate_hz"])
-        timeline = timeline_from_parameters(
+        reference = reference_from_parameters(
             read_tree(self, SCENARIO_TREE, given_by(DEFAULT_SCENARIO_FILE)), source,
             arms.joint_names, description.arm_names)
         self.law = make_law(config.law, arms, config.gains, config.dt_s)
-        self.core = ControllerCore(self.law, timeline.reference, period_ns_of(config.rate_hz),
+        self.core = ControllerCore(self.law, reference, period_ns_of(config.rate_hz),
                                    config.reentry)
         self.joint_names = arms.joint_names
         self.arm_joints = {

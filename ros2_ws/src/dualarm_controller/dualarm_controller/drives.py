@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_description.datasheet import SensorConfig
 from dualarm_msgs_util.config import ConfigError
-from dualarm_sim.sensors import SensorConfig
 
 from . import linalg
 

@@ -22,7 +22,7 @@ from functools import partial
 import numpy as np
 import pinocchio as pin
 
-from dualarm_sim.model import MultiArmModel
+from dualarm_description.model import MultiArmModel
 
 from . import linalg
 from .direction import DirectionEstimator, Reading, SentCommand

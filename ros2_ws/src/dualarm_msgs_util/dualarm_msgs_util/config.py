@@ -35,7 +35,7 @@ class ConfigError(DualarmError, ValueError):
         super().__init__(f"{where}: {message}")
 
 
-SHARE_PACKAGE = "dualarm_sim"
+SHARE_PACKAGE = "dualarm_description"
 
 
 def _is_share(folder: Path) -> bool:
@@ -43,8 +43,9 @@ def _is_share(folder: Path) -> bool:
 
 
 def _installed_shares() -> list[Path]:
-    """Where an install put dualarm_sim's share: ament_index first (colcon), then the
-    data folder of a pip install (`<prefix>/share/dualarm_sim`, from setup.py data_files)."""
+    """Where an install put dualarm_description's share: ament_index first (colcon), then
+    the data folder of a pip install (`<prefix>/share/dualarm_description`, from setup.py
+    data_files)."""
     found: list[Path] = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -60,7 +61,7 @@ def _installed_shares() -> list[Path]:
 def share_root() -> Path:
     """Folder holding `config/` and `urdf/`, so relative paths work from any directory.
 
-    Order: $DUALARM_SHARE; the source checkout this module lives in; dualarm_sim's
+    Order: $DUALARM_SHARE; the source checkout this module lives in; dualarm_description's
     ament_index share (colcon install); the installed data of a pip wheel.
     """
     env = os.environ.get(SHARE_ENV)

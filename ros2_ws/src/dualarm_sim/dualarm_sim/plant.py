@@ -34,7 +34,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .model import MultiArmModel
+from dualarm_description.model import MultiArmModel
+
 from .scenario import FaultState
 
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

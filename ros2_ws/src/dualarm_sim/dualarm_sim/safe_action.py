@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .model import MultiArmModel
+from dualarm_description.model import MultiArmModel
 
 SAFE_ACTIONS = ("hold", "brake", "zero")
 DEFAULT_SAFE_ACTION = "hold"

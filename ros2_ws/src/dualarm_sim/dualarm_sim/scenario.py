@@ -15,16 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from dualarm_description.reference import SCENARIO_TREE, Reference, reference_from_fields
 from dualarm_msgs_util.config import (
     ConfigError,
     Fields,
     node_parameters,
-    per_joint,
     resolve_path,
 )
 
-#: The parameter tree of the timeline (`scenario.*`, under `/**` of a scenario file).
-SCENARIO_TREE = "scenario"
 #: The node whose own parameters older scenario files hold the timeline in.
 SCENARIO_NODE = "scenario"
 FRICTION_DEFAULT_KEY = "default"
@@ -74,25 +72,6 @@ class Phase:
     t_start_s: float
     t_end_s: float
     faults: FaultState
-
-
-@dataclass(frozen=True)
-class Reference:
-    """q_d = offset + amplitude sin(2 pi f t) per joint, the same for every arm."""
-
-    offset_rad: np.ndarray
-    amplitude_rad: np.ndarray
-    omega_rad_s: np.ndarray
-    n_arms: int
-
-    def evaluate(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(q_d rad, dq_d rad/s, ddq_d rad/s^2), stacked for all arms."""
-        wt = self.omega_rad_s * t_s
-        s, c = np.sin(wt), np.cos(wt)
-        q = self.offset_rad + self.amplitude_rad * s
-        dq = self.amplitude_rad * self.omega_rad_s * c
-        ddq = -self.amplitude_rad * self.omega_rad_s**2 * s
-        return q, dq, ddq
 
 
 @dataclass(frozen=True)
@@ -147,7 +126,7 @@ def timeline_from_parameters(
         raise ConfigError(source, "", "joint names do not split evenly over the arms")
     n = len(joint_names) // n_arms
     duration = root.number("duration_s", strictly_positive=True)
-    reference = _reference(root.sub("reference", required=True), n, n_arms)
+    reference = reference_from_fields(root.sub("reference", required=True), n, n_arms)
     base = healthy_faults(len(joint_names), n_arms)
     defaults = apply_fault_fields(root.sub("defaults"), base, joint_names, arm_names)
 
@@ -176,19 +155,6 @@ def timeline_from_parameters(
             raise ConfigError(source, f"phases.{cur.name}.t_start_s",
                               f"overlaps phase '{prev.name}' (ends at {prev.t_end_s:g} s)")
     return Timeline(tuple(phases), defaults, duration, reference, source)
-
-
-def _reference(f: Fields, n: int, n_arms: int) -> Reference:
-    def vec(key: str) -> np.ndarray:
-        values = f.numbers(key, allowed_lengths=(1, n) if n > 1 else (1,))
-        return np.array(per_joint(values, n_arms, n, f.source, f.field(key)))
-
-    return Reference(
-        offset_rad=np.deg2rad(vec("offset_deg")),
-        amplitude_rad=np.deg2rad(vec("amplitude_deg")),
-        omega_rad_s=2.0 * np.pi * vec("frequency_hz"),
-        n_arms=n_arms,
-    )
 
 
 def healthy_faults(nv: int, n_arms: int) -> FaultState:

@@ -40,6 +40,7 @@ from rclpy.clock import JumpThreshold, TimeJump
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 
+from dualarm_description.model import DESCRIPTION_TREE, build_model, description_from_parameters
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import (
     DEFAULT_DESCRIPTION_FILE,
@@ -66,7 +67,6 @@ from .faults import (
     schedule_messages,
     state_parameters,
 )
-from .model import DESCRIPTION_TREE, build_model, description_from_parameters
 from .scenario import (
     MAX_COULOMB_NM,
     MAX_MASS_SCALE,

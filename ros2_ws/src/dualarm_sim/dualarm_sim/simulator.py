@@ -36,11 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualarm_description.model import MultiArmModel, build_model
 from dualarm_msgs_util.errors import RefusedInput
 from dualarm_msgs_util.stamps import ns_to_s
 
 from .faults import FaultMessage
-from .model import MultiArmModel, build_model
 from .plant import MultiArmPlant
 from .safe_action import SafeAction, SafeSettings
 from .scenario import FaultState, healthy_faults

@@ -43,6 +43,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from dualarm_description.model import (
+    DESCRIPTION_TREE,
+    Description,
+    build_model,
+    description_from_parameters,
+)
+from dualarm_description.reference import SCENARIO_TREE, reference_from_parameters
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
@@ -69,7 +76,6 @@ from dualarm_msgs_util.stamps import MAX_STAMP_S, NS_PER_S, checked_stamp_ns, pe
 
 from .faults import FaultMessage, decode_schedule
 from .faults import decode as decode_fault
-from .model import DESCRIPTION_TREE, Description, build_model, description_from_parameters
 from .pacing import DeadlinePacer
 from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
 from .safe_action import (
@@ -83,7 +89,6 @@ from .safe_action import (
     check_hold_stability,
     smallest_joint_inertia_kgm2,
 )
-from .scenario import SCENARIO_TREE, timeline_from_parameters
 from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, FaultRejected, SimulatorCore
 
 MODES = ("lockstep", "realtime")
@@ -247,9 +252,8 @@ class SimulatorNode(GuardedNode):
         q0 = np.zeros(arms.nv)
         scenario = read_tree(self, SCENARIO_TREE)
         if scenario is not None:
-            timeline = timeline_from_parameters(scenario, source, arms.joint_names,
-                                                description.arm_names)
-            q0 = timeline.reference.evaluate(0.0)[0]
+            q0 = reference_from_parameters(scenario, source, arms.joint_names,
+                                           description.arm_names).evaluate(0.0)[0]
         # The hold gains act once per period: refuse a rate they cannot hold the plant at.
         self._hold_inertia_kgm2 = smallest_joint_inertia_kgm2(arms, q0)
         try:

@@ -10,8 +10,8 @@ The description (`description.*` under `/**`) goes to every node, the scenario
 simulator (its start pose), the controller file to the controller (its `controller:`
 gains) and the simulator: the control rate is named once, as `rate_hz` under `/**`
 of the controller file, so the two cannot disagree. The URDF paths of the description
-are resolved against the working directory, then against dualarm_sim's share folder
-(where colcon installs `config/` and `urdf/`), so the defaults below work from any
+are resolved against the working directory, then against dualarm_description's share
+folder (where colcon installs `config/` and `urdf/`), so the defaults below work from any
 directory. Only executables declared in the packages' setup.py entry points are
 started (tests/packaging checks this).
 """
@@ -26,7 +26,7 @@ from launch_ros.substitutions import FindPackageShare
 
 from dualarm_sim.plant import DEFAULT_SUBSTEP_S
 
-SHARE = FindPackageShare("dualarm_sim")
+SHARE = FindPackageShare("dualarm_description")
 
 ARGUMENTS = [
     ("law", "proposed", "control law: proposed, ssmc or ctc"),

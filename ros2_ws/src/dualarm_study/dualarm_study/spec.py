@@ -24,6 +24,15 @@ from dualarm_controller.gains import (
     controller_tree,
 )
 from dualarm_controller.laws import LAWS
+from dualarm_description.model import (
+    DESCRIPTION_TREE,
+    Description,
+    MultiArmModel,
+    build_model,
+    check_mass_matrix,
+    description_from_parameters,
+    description_tree,
+)
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
@@ -34,15 +43,6 @@ from dualarm_msgs_util.config import (
     resolve_path,
 )
 from dualarm_sim.faults import schedule_phases
-from dualarm_sim.model import (
-    DESCRIPTION_TREE,
-    Description,
-    MultiArmModel,
-    build_model,
-    check_mass_matrix,
-    description_from_parameters,
-    description_tree,
-)
 from dualarm_sim.scenario import SCENARIO_TREE, Timeline, scenario_tree, timeline_from_parameters
 
 from .analysis.metrics import PhaseSpan, phase_spans

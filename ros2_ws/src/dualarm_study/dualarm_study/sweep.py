@@ -35,6 +35,7 @@ import numpy as np
 
 from dualarm_controller.gains import ControllerConfig
 from dualarm_controller.laws import LAWS
+from dualarm_description.model import Description
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
@@ -45,7 +46,6 @@ from dualarm_msgs_util.config import (
     parameter_file_text,
     resolve_path,
 )
-from dualarm_sim.model import Description
 from dualarm_sim.scenario import (
     MAX_MASS_SCALE,
     MAX_TOOL_FORCE_N,

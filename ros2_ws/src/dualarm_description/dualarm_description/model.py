@@ -26,7 +26,7 @@ from dualarm_msgs_util.config import (
     resolve_path,
 )
 
-from .sensors import SensorConfig, sensors_from_fields
+from .datasheet import SensorConfig, sensors_from_fields
 
 #: The parameter tree every node reads the description from (`description.*`).
 DESCRIPTION_TREE = "description"
