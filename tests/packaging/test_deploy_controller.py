@@ -48,8 +48,12 @@ def _controller_venv(folder: Path) -> Path:
     for name in BOOTSTRAP_PTH:
         if (ours / name).exists():
             shutil.copy(ours / name, target / name)
+    # Built from copies (symlinks followed, as an sdist would): the build leaves the
+    # source folders as they are.
+    copies = [shutil.copytree(SRC / p, folder.parent / "src" / p, ignore=shutil.ignore_patterns(
+        "*.egg-info", "build", "__pycache__")) for p in DEPLOYED]
     subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q",
-                    "--no-deps", "--no-build-isolation", *(str(SRC / p) for p in DEPLOYED)],
+                    "--no-deps", "--no-build-isolation", *map(str, copies)],
                    check=True, capture_output=True, text=True, timeout=300)
     return python
 

@@ -5,7 +5,7 @@ command some periods late (actuation delay a), and may report a velocity that is
 backward difference of its encoder position (half a period old, and its change spans
 two periods of torque). These are datasheet facts of the drive, like the nominal
 model's masses: the controller reads them from the description's `sensors` block
-(dualarm_sim/sensors.py) - delays, velocity source, encoder resolution and the noise
+(dualarm_description/datasheet.py) - delays, velocity source, encoder resolution and the noise
 levels a datasheet states - never its seed or noise realisation, and never the plant's
 state. docs/sensors.md explains what each law does with them.
 
