@@ -61,7 +61,7 @@ def study_source_bag(_study_logs: dict):
     headless run, without the topics in `drop`."""
     from dualarm_msgs_util.bag import study_log_messages, write_messages
     from dualarm_msgs_util.stamps import period_ns_of
-    from dualarm_sim.faults import schedule_messages
+    from dualarm_sim.fault_messages import schedule_messages
     from dualarm_study.experiment import HeadlessRunner
     from dualarm_study.spec import load_spec
 

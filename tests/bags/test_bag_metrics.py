@@ -17,7 +17,7 @@ from dualarm_msgs_util.bag import (
     write_study_log_bag,
 )
 from dualarm_msgs_util.stamps import period_ns_of
-from dualarm_sim.faults import schedule_message, schedule_messages
+from dualarm_sim.fault_messages import schedule_message, schedule_messages
 from dualarm_study.analysis.from_bag import load_run
 from dualarm_study.analysis.metrics import run_metrics
 from dualarm_study.cli import main as dualarm

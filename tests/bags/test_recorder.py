@@ -18,7 +18,7 @@ from rosbags.rosbag2 import Reader
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import Recorder, read_bag, typestore
 from dualarm_msgs_util.node_main import spin_until
-from dualarm_sim.faults import encode
+from dualarm_sim.fault_messages import encode
 
 from .conftest import cdr, clock, joint_state, wait_for_acks
 

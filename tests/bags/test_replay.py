@@ -17,7 +17,7 @@ from dualarm_msgs_util.bag import Recorder, decode, read_bag, write_messages
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError
-from dualarm_sim.faults import encode
+from dualarm_sim.fault_messages import encode
 from dualarm_study.graph_study import params_file_args
 
 from ..conftest import STUDY_FILES

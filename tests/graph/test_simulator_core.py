@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 
 from dualarm_msgs_util.config import ConfigError
-from dualarm_sim.faults import (
-    MAX_SCHEDULE_MESSAGES,
-    FaultMessage,
-    decode,
-    encode,
-    schedule_messages,
-)
+from dualarm_sim.fault_messages import encode, schedule_messages
+from dualarm_sim.faults import MAX_SCHEDULE_MESSAGES, FaultMessage, decode
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.safe_action import SafeSettings
 from dualarm_sim.scenario import healthy_faults, load_timeline

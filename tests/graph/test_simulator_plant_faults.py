@@ -18,7 +18,7 @@ from std_msgs.msg import String
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
-from dualarm_sim.faults import encode
+from dualarm_sim.fault_messages import encode
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_sim.simulator_node import SimulatorNode

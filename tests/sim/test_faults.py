@@ -15,6 +15,8 @@ from dualarm_msgs_util.bag import decode as decode_cdr
 from dualarm_msgs_util.bag import rosbags_message, typestore
 from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, stamp_ns
+from dualarm_sim import faults
+from dualarm_sim.fault_messages import encode, schedule_message, schedule_messages
 from dualarm_sim.faults import (
     MAX_SCHEDULE_MESSAGES,
     ONSET_NS,
@@ -22,10 +24,7 @@ from dualarm_sim.faults import (
     FaultMessageError,
     decode,
     decode_schedule,
-    encode,
     schedule_events,
-    schedule_message,
-    schedule_messages,
     schedule_phase,
     schedule_phases,
     schedule_phases_of,
@@ -297,3 +296,11 @@ def test_a_huge_schedule_message_is_refused_before_it_is_read():
     with pytest.raises(FaultMessageError, match="100000 parameters; a schedule names at most"):
         decode_schedule(ParameterEvent(new_parameters=params), JOINTS, ARMS)
     assert time.perf_counter() - started < 0.01
+
+
+def test_the_pure_codec_knows_rcl_interfaces_parameter_types():
+    """faults.py decodes without ROS, so it writes ParameterType's values out: they must be
+    rcl_interfaces' own."""
+    names = [n for n in dir(ParameterType) if n.startswith("PARAMETER_")]
+    assert names and all(getattr(faults.ParameterType, n) == getattr(ParameterType, n)
+                         for n in names)

@@ -3,7 +3,8 @@ the timeline) and for graph runs and bags (from the messages the scenario node s
 
 from __future__ import annotations
 
-from dualarm_sim.faults import schedule_messages, schedule_phases
+from dualarm_sim.fault_messages import schedule_messages
+from dualarm_sim.faults import schedule_phases
 from dualarm_sim.scenario import load_timeline
 from dualarm_study.analysis.assemble import RunAssembler
 from dualarm_study.analysis.metrics import PhaseSpan, phase_spans

@@ -44,13 +44,13 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.base import Nodetype
 
 from . import topics as tp
+from .bag_options import DEFAULT_STORAGE
 from .stamps import NS_PER_S
 from .topics import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Jazzy's rosbag2 metadata version (offered_qos_profiles as a YAML sequence).
 METADATA_VERSION = 9
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-DEFAULT_STORAGE = "mcap"
 #: RMW_DURATION_INFINITE as Jazzy writes it for default deadline/lifespan/lease.
 _INFINITE = RbTime(9223372036, 854775807)
 _CDR_HEADER_BYTES = 4

@@ -25,9 +25,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
-from .bag import DEFAULT_STORAGE, STORAGES, Recorder, topic_spec
+from .bag import Recorder, topic_spec
+from .bag_options import add_record_arguments
 from .config import DEFAULT_DESCRIPTION_FILE, ConfigError, node_parameters, resolve_path
-from .domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from .domains import domain_id_or_env
 from .node_main import (
     ignore_stop_signals,
     init_rclpy,
@@ -65,21 +66,6 @@ def selected_topics(names: Sequence[str] | None, arms: Sequence[str]) -> list[tp
     if names:
         return [topic_spec(n, arms) for n in names]
     return list(tp.GRAPH_TOPICS) + [tp.ros2_control_topic(a) for a in arms]
-
-
-def add_record_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--topics", nargs="+", metavar="TOPIC",
-                        help="topics to record (default: the graph's topics and every arm's "
-                             "/<arm>_effort_controller/commands)")
-    parser.add_argument("--storage", choices=sorted(STORAGES), default=DEFAULT_STORAGE,
-                        help="bag storage (default mcap, as Jazzy)")
-    parser.add_argument("--out", help="new bag folder (default bags/<timestamp>)")
-    parser.add_argument("--domain-id", type=domain_id_arg,
-                        help=f"ROS domain id 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID)")
-    parser.add_argument("--duration", type=float, metavar="S",
-                        help="stop after S seconds of wall time (default: until SIGINT/SIGTERM)")
-    parser.add_argument("--description", help="dual-arm description naming the arms "
-                                               f"(default {DEFAULT_DESCRIPTION_FILE})")
 
 
 def _drain(node: Node, stop_ns: int, limit_s: float = DRAIN_LIMIT_S) -> None:

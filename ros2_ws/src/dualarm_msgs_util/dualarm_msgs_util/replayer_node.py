@@ -29,15 +29,14 @@ from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
 from .bag import BagContents, read_bag, stamp_reader, topic_spec
-from .domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from .bag_options import DEFAULT_TIMEOUT_S, add_replay_arguments
+from .domains import domain_id_or_env
 from .node_main import init_rclpy, run_tool, spin_until, stop_on_signals
 from .stamps import NS_PER_S
 from .topics import HistoryPolicy, QoSProfile
 
 NODE_NAME = "replayer"
 SPIN_S = 0.05
-DEFAULT_TIMEOUT_S = 10.0
-DEFAULT_WAIT_S = 5.0
 #: How long to wait for the last samples to be acknowledged before leaving.
 FLUSH_TIMEOUT_S = 5.0
 #: Within one stamp: /clock first, /joint_states last (it is what a controller answers).
@@ -183,38 +182,6 @@ class Replayer:
         self.unacknowledged = [name for name, pub in self.publishers.items()
                                if not _flush(pub, max(0.0, deadline - time.monotonic()))]
         return self.unacknowledged
-
-
-def parse_rate(text: str) -> float:
-    """--rate: a factor >= 0; 0 and inf mean as fast as possible."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or inf, got {text!r}") from None
-    if value < 0 or math.isnan(value):
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
-def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("bag", help="bag folder (or its .mcap/.db3 file)")
-    parser.add_argument("--topics", nargs="+", metavar="TOPIC",
-                        help="topics to publish (default: all; --lockstep: /clock and "
-                             "/joint_states)")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--rate", type=parse_rate, default=1.0,
-                      help="time scale (default 1.0; 0 or inf: as fast as possible)")
-    mode.add_argument("--lockstep", action="store_true",
-                      help="one /clock + /joint_states pair at a time, waiting for the "
-                           "/effort_commands answering it")
-    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
-                        help=f"lockstep: wait this long for each answer "
-                             f"(default {DEFAULT_TIMEOUT_S:g} s)")
-    parser.add_argument("--wait", type=float, default=DEFAULT_WAIT_S, metavar="S",
-                        help="wait this long for subscribers before starting "
-                             f"(default {DEFAULT_WAIT_S:g} s)")
-    parser.add_argument("--domain-id", type=domain_id_arg,
-                        help=f"ROS domain id 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID)")
 
 
 def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:

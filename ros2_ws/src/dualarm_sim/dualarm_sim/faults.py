@@ -5,9 +5,13 @@ schedule) travels in `new_parameters` and replaces the state in force, starting 
 fault; a partial one (a value set by hand) in `changed_parameters` changes only what it
 names. Schedule messages also carry `schedule.phase`, `schedule.index` and
 `schedule.count`; the whole schedule also travels as one message on /scenario/schedule
-(schedule_message), for late joiners. Every message is validated on receipt with the
-scenario file's rules, sizes first; a refusal (FaultMessageError) names the field and
-says which of a fixed set of kinds it is.
+(fault_messages.schedule_message), for late joiners. Every message is validated on
+receipt with the scenario file's rules, sizes first; a refusal (FaultMessageError) names
+the field and says which of a fixed set of kinds it is.
+
+Pure: decoding reads any object shaped like a ParameterEvent (rclpy's, or rosbags' from a
+bag), so the plant, the timeline and the analysis run without ROS installed; the
+messages are built at the node boundary (fault_messages.py).
 """
 
 from __future__ import annotations
@@ -17,12 +21,28 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
-
 from dualarm_msgs_util.config import ConfigError, Fields, unflatten
-from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, ns_to_s, set_stamp, stamp_ns
+from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, ns_to_s, stamp_ns
 
 from .scenario import MAX_PHASES, FaultState, Timeline, apply_fault_fields, healthy_faults
+
+
+class ParameterType:
+    """The values of rcl_interfaces/msg/ParameterType (fixed by the message definition), so
+    that the decoding here reads rclpy and rosbags messages alike without ROS installed;
+    fault_messages.py builds the messages at the node boundary."""
+
+    PARAMETER_NOT_SET = 0
+    PARAMETER_BOOL = 1
+    PARAMETER_INTEGER = 2
+    PARAMETER_DOUBLE = 3
+    PARAMETER_STRING = 4
+    PARAMETER_BYTE_ARRAY = 5
+    PARAMETER_BOOL_ARRAY = 6
+    PARAMETER_INTEGER_ARRAY = 7
+    PARAMETER_DOUBLE_ARRAY = 8
+    PARAMETER_STRING_ARRAY = 9
+
 
 SOURCE = "/scenario/faults"
 #: The whole schedule in one message (schedule_message), for late joiners.
@@ -192,44 +212,6 @@ def _plain(value: Any) -> Any:
     return value if isinstance(value, (str, int, float)) else list(value)
 
 
-def _parameter(name: str, value: Any) -> Parameter:
-    kind = value_type(name)
-    v = ParameterValue(type=kind)
-    if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
-        v.double_array_value = [float(x) for x in value]
-    elif kind == ParameterType.PARAMETER_DOUBLE:
-        v.double_value = float(value)
-    elif kind == ParameterType.PARAMETER_INTEGER:
-        v.integer_value = int(value)
-    else:
-        v.string_value = str(value)
-    return Parameter(name=name, value=v)
-
-
-def encode(onset_s: float, values: Mapping[str, Any], *, complete: bool, source: str,
-           phase: str = "", index: int | None = None,
-           count: int | None = None) -> ParameterEvent:
-    """One fault message: `values` (parameter name -> value) in force from `onset_s`.
-
-    Raises:
-        ValueError: the onset is not a time a ROS stamp holds.
-        ConfigError: a name is no fault parameter.
-    """
-    onset_ns = onset_stamp_ns(onset_s)
-    params = [_parameter(n, v) for n, v in values.items()]
-    if phase:
-        params.append(_parameter(PHASE, phase))
-    if index is not None:
-        params += [_parameter(INDEX, index), _parameter(COUNT, count if count is not None else 0)]
-    msg = ParameterEvent(node=source)
-    set_stamp(msg.stamp, onset_ns)
-    if complete:
-        msg.new_parameters = params
-    else:
-        msg.changed_parameters = params
-    return msg
-
-
 def onset_stamp_ns(onset_s: float) -> int:
     """The stamp (ns) of a fault onset: every time a builtin_interfaces/Time holds.
 
@@ -256,29 +238,6 @@ def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
     if len(events) > 1 and events[1][0] == 0.0:
         events.pop(0)
     return events
-
-
-def schedule_messages(timeline: Timeline, joints: Sequence[str], arms: Sequence[str],
-                      source: str = "/scenario") -> list[ParameterEvent]:
-    """The scenario node's schedule as fault messages, one per schedule event."""
-    events = schedule_events(timeline)
-    return [encode(t, state_parameters(s, joints, arms), complete=True, source=source,
-                   phase=name, index=i, count=len(events))
-            for i, (t, name, s) in enumerate(events)]
-
-
-def schedule_message(messages: Sequence[ParameterEvent],
-                     source: str = "/scenario") -> ParameterEvent:
-    """The whole schedule (schedule_messages) as one message for /scenario/schedule: each
-    message's parameters renamed "<index>.<name>", its stamp as "<index>.onset_ns". A
-    depth-1 latched topic then gives a late joiner all of it, however long (on
-    /scenario/faults the latched history keeps the last messages only)."""
-    params: list[Parameter] = []
-    for i, msg in enumerate(messages):
-        params += [Parameter(name=f"{i}.{p.name}", value=p.value) for p in msg.new_parameters]
-        params.append(Parameter(name=f"{i}.{ONSET_NS}", value=ParameterValue(
-            type=ParameterType.PARAMETER_INTEGER, integer_value=stamp_ns(msg.stamp))))
-    return ParameterEvent(node=source, new_parameters=params)
 
 
 def _schedule_error(exc: FaultMessageError, index: int) -> FaultMessageError:
@@ -383,14 +342,14 @@ def schedule_phases(timeline: Timeline, joints: Sequence[str],
             for i, (t, name, s) in enumerate(events)]
 
 
-def _onset_s(msg: ParameterEvent) -> float:
+def _onset_s(msg: Any) -> float:
     if msg.stamp.sec < 0 or msg.stamp.nanosec >= NS_PER_S:
         raise FaultMessageError("stamp", "stamp", f"expected a sim time >= 0, got sec = "
                           f"{msg.stamp.sec}, nanosec = {msg.stamp.nanosec}")
     return ns_to_s(stamp_ns(msg.stamp))
 
 
-def _values(params: Sequence[Parameter]) -> dict[str, Any]:
+def _values(params: Sequence[Any]) -> dict[str, Any]:
     """Name -> value of a message's parameters, each of the type its name asks for; an
     array's length is checked before it is read."""
     out: dict[str, Any] = {}
@@ -409,7 +368,7 @@ def _values(params: Sequence[Parameter]) -> dict[str, Any]:
     return out
 
 
-def _parts(msg: ParameterEvent, limit: int | None = None
+def _parts(msg: Any, limit: int | None = None
            ) -> tuple[bool, dict[str, Any], dict[str, Any]]:
     """(complete, fault values, schedule fields) of a message, types and shape checked;
     more than `limit` parameters are refused before any is read."""
@@ -443,7 +402,7 @@ def _parts(msg: ParameterEvent, limit: int | None = None
     return complete, values, schedule
 
 
-def decode(msg: ParameterEvent, current: FaultState | Callable[[float], FaultState],
+def decode(msg: Any, current: FaultState | Callable[[float], FaultState],
            joints: Sequence[str], arms: Sequence[str]) -> FaultMessage:
     """Validate a fault message; FaultMessageError names the offending field and says
     which kind of refusal it is. Sizes are checked first: a huge message costs

@@ -13,15 +13,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dualarm_msgs_util.recorder_node import add_record_arguments, run_record
-from dualarm_msgs_util.replayer_node import add_replay_arguments, run_replay
+from dualarm_msgs_util.bag_options import add_record_arguments, add_replay_arguments
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
+    from dualarm_msgs_util.recorder_node import run_record
+
     return run_record(args)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
+    from dualarm_msgs_util.replayer_node import run_replay
+
     return run_replay(args)
 
 

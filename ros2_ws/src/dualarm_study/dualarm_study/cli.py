@@ -53,7 +53,6 @@ def _progress_printer(stream=sys.stderr):
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from .experiment import HeadlessRunner
-    from .graph_study import GraphRunner
     from .runner import run_laws
     from .spec import check_laws, load_spec
 
@@ -69,7 +68,12 @@ def _cmd_study(args: argparse.Namespace) -> int:
     print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
     spec = load_spec(args.scenario, args.description, args.config, gain_set=args.gain_set,
                      direction_mode=args.direction_mode)
-    runner = HeadlessRunner() if args.headless else GraphRunner(out, domain_id=domain_id)
+    if args.headless:  # no middleware: rclpy is not even imported
+        runner = HeadlessRunner()
+    else:
+        from .graph_study import GraphRunner
+
+        runner = GraphRunner(out, domain_id=domain_id)
     try:
         metrics = run_laws(spec, controllers, runner, out,
                            progress=None if args.quiet else _progress_printer())

@@ -14,7 +14,6 @@ from pathlib import Path
 from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
-from dualarm_msgs_util.node_main import SIGNAL_EXIT_BASE
 from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 FAULT_MATCH_TIMEOUT_S = 10.0
@@ -134,7 +133,7 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
     """Watch the node processes until Ctrl-C, --duration or one of them ends; stop them."""
     import rclpy
 
-    from dualarm_msgs_util.node_main import take_all
+    from dualarm_msgs_util.node_main import SIGNAL_EXIT_BASE, take_all
 
     from .graph_study import stop_processes
 
