@@ -18,6 +18,7 @@ the executor's traceback.
 
 from __future__ import annotations
 
+import functools
 import traceback
 from collections import Counter
 from collections.abc import Callable
@@ -58,8 +59,31 @@ USE_SIM_TIME = "use_sim_time"
 class GuardedNode(Node):
     """rclpy Node with a per-reason log throttle and guarded callbacks."""
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """A node whose constructor raises (bad parameters) is destroyed before the error
+        leaves it. Left to the garbage collector, its finalisation could come after a new
+        node of the same name had started, and took that node's /rosout publisher (named
+        by the node) with it: its log lines never arrived."""
+        super().__init_subclass__(**kwargs)
+        build = cls.__dict__.get("__init__")
+        if build is None:
+            return
+
+        @functools.wraps(build)
+        def init(self: GuardedNode, *args: Any, **kw: Any) -> None:
+            try:
+                build(self, *args, **kw)
+            except BaseException:
+                if getattr(self, "_rclpy_node_built", False):  # once, if nested subclasses
+                    self._rclpy_node_built = False
+                    self.destroy_node()
+                raise
+
+        cls.__init__ = init  # type: ignore[method-assign]
+
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **NODE_OPTIONS, **kwargs)
+        self._rclpy_node_built = True
         self.reasons = ThrottledReasons()
         #: Refused inputs by throttle key (topic and reason).
         self.refused: Counter[str] = Counter()
