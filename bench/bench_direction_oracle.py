@@ -27,14 +27,10 @@ from dualarm_description.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study.analysis.metrics import RECOVERY_BAND_DEG, longest_saturation_s
 from dualarm_study.closed_loop import run_study
-from dualarm_study.sweep import (
-    SweepConfig,
-    case_timeline,
-    draw_cases,
-    load_sweep_config,
-    recovery_in_band,
-    robot_of,
-)
+from dualarm_study.sweep.cases import case_timeline, draw_cases
+from dualarm_study.sweep.config import SweepConfig, load_sweep_config
+from dualarm_study.sweep.robots import robot_of
+from dualarm_study.sweep.scoring import recovery_in_band
 
 
 class PiOracleLaw(ProposedLaw):

@@ -26,22 +26,32 @@ from pathlib import Path
 
 import numpy as np
 
-from dualarm_study import sweep
+from dualarm_study.sweep.cases import draw_cases
+from dualarm_study.sweep.config import load_sweep_config
+from dualarm_study.sweep.engines import check_laws, run_sweep
+from dualarm_study.sweep.scoring import longest_saturation, summary
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("dualarm_msgs_util", "dualarm_sim", "dualarm_controller", "dualarm_study")
 
-#: Run in the other commit's tree: its sweep module if it has one (dualarm_study's, or
-#: dualarm_controller's before the studies had their own package), else its bench script
-#: (before issue 13 the sweep lived only there). Prints the robust summary as JSON.
+#: Run in the other commit's tree: its sweep package if it has one (split by concern), else
+#: its sweep module (dualarm_study's, or dualarm_controller's before the studies had their
+#: own package), else its bench script (before issue 13 the sweep lived only there).
+#: Prints the robust summary as JSON.
 OLD_SWEEP = r"""
-import importlib.util, json, os, sys, time
+import importlib.util, json, os, sys, time, types
 import numpy as np
 import dualarm_sim
 assert dualarm_sim.__file__.startswith(os.getcwd()), dualarm_sim.__file__
 n, seed, jobs = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 s = None
-if os.path.exists("ros2_ws/src/dualarm_study/dualarm_study/sweep.py"):
+if os.path.isdir("ros2_ws/src/dualarm_study/dualarm_study/sweep"):
+    from dualarm_study.sweep import cases, config, engines, scoring
+    s = types.SimpleNamespace(load_sweep_config=config.load_sweep_config,
+                              draw_cases=cases.draw_cases, run_sweep=engines.run_sweep,
+                              summary=scoring.summary,
+                              longest_saturation=scoring.longest_saturation)
+elif os.path.exists("ros2_ws/src/dualarm_study/dualarm_study/sweep.py"):
     from dualarm_study import sweep as s
 elif os.path.exists("ros2_ws/src/dualarm_controller/dualarm_controller/sweep.py"):
     from dualarm_controller import sweep as s
@@ -118,9 +128,9 @@ def main() -> None:
                         help="first time this commit's sweep on the same cases")
     parser.add_argument("--verbose", action="store_true", help="print every failing case")
     args = parser.parse_args()
-    config = sweep.load_sweep_config()
-    cases = sweep.draw_cases(args.cases, args.seed, config)
-    laws = sweep.check_laws(args.laws.split(","))
+    config = load_sweep_config()
+    cases = draw_cases(args.cases, args.seed, config)
+    laws = check_laws(args.laws.split(","))
     print(f"{args.cases} cases, seed {args.seed}, {config.duration_s:g} s each, "
           f"{args.jobs} jobs, controller 100 Hz")
     header = ("| run | cases | passed | diverged | false switches | worst recovery (s) "
@@ -136,9 +146,9 @@ def main() -> None:
     for mode in args.modes.split(","):
         for law in laws:
             started = time.perf_counter()
-            results = sweep.run_sweep(cases, [law], config, mode, args.jobs)[law]["results"]
-            s = sweep.summary(results, time.perf_counter() - started)
-            s["longest_saturation_s"] = sweep.longest_saturation(results)
+            results = run_sweep(cases, [law], config, mode, args.jobs)[law]["results"]
+            s = summary(results, time.perf_counter() - started)
+            s["longest_saturation_s"] = longest_saturation(results)
             print(row(f"{law} {mode}", s), flush=True)
             if before is not None and law == "proposed" and mode == "robust":
                 differ = {k: (before[k], s[k]) for k in s

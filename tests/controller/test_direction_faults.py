@@ -18,13 +18,16 @@ from dualarm_controller.direction import (
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
-from dualarm_study import sweep
 from dualarm_study.analysis.metrics import direction_switches
+from dualarm_study.sweep.cases import draw_cases
+from dualarm_study.sweep.config import SweepConfig, load_sweep_config
+from dualarm_study.sweep.engines import run_sweep
+from dualarm_study.sweep.scoring import evaluate, passes, summary
 
 
 @pytest.fixture(scope="module")
-def sweep_config() -> sweep.SweepConfig:
-    return sweep.load_sweep_config()
+def sweep_config() -> SweepConfig:
+    return load_sweep_config()
 
 
 def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
@@ -136,8 +139,8 @@ def test_seeded_sweep_of_reversals_recovers_within_goals(sweep_config):
     cumulative, half with 5-30 N tool forces and half with +-50 % mass errors."""
     config = dataclasses.replace(sweep_config, fault_gain_choices=(-1.0,))
     goals = config.goals
-    for case in sweep.draw_cases(12, 11, config):
-        r = sweep.evaluate(case, config=config)
+    for case in draw_cases(12, 11, config):
+        r = evaluate(case, config=config)
         assert r["diverged_at_s"] is None, case
         assert r["saturation_max_s"] <= goals.saturation_s, case
         for ev in r["events"]:
@@ -177,8 +180,8 @@ WEAK_CASES = [
 
 @pytest.mark.parametrize("case", WEAK_CASES, ids=lambda c: f"case{c['id']}")
 def test_former_weak_actuator_misses_now_meet_the_goals(case, sweep_config):
-    r = sweep.evaluate(case, config=sweep_config)
-    assert r["passed"] and sweep.passes(r, sweep_config.goals), r["events"]
+    r = evaluate(case, config=sweep_config)
+    assert r["passed"] and passes(r, sweep_config.goals), r["events"]
 
 
 @pytest.mark.parametrize("force", [[0.0, 0.0, 30.0], [30.0, 0.0, 0.0], [0.0, 30.0, 0.0],
@@ -187,7 +190,7 @@ def test_former_weak_actuator_misses_now_meet_the_goals(case, sweep_config):
 def test_no_false_switch_under_forces_and_mass_errors(force, mass, sweep_config):
     case = {"id": 0, "kind": "none", "mass": mass, "t1": 4.0, "t2": 6.0, "s1": {}, "s2": {},
             "wrench": {"arm": 0, "force_n": force, "t_s": 1.0}}
-    r = sweep.evaluate(case, config=sweep_config)
+    r = evaluate(case, config=sweep_config)
     assert r["diverged_at_s"] is None and r["false_switches"] == 0
 
 
@@ -195,9 +198,9 @@ def test_no_false_switch_under_forces_and_mass_errors(force, mass, sweep_config)
 def test_large_sweep_including_weak_actuators(sweep_config):
     """200 cases with gains in {-1, -0.3, +0.3}: never lost, no false switch, goals met
     in >= 98 % (docs/direction-faults.md lists the misses)."""
-    cases = sweep.draw_cases(200, 7, sweep_config)
-    results = sweep.run_sweep(cases, ["proposed"], sweep_config, jobs=2)["proposed"]["results"]
-    s = sweep.summary(results)
+    cases = draw_cases(200, 7, sweep_config)
+    results = run_sweep(cases, ["proposed"], sweep_config, jobs=2)["proposed"]["results"]
+    s = summary(results)
     assert s["diverged"] == 0
     assert s["false_switches"] == 0
     assert s["passed"] >= 0.98 * s["cases"]  # 198 / 200 measured (173 at first)

@@ -11,7 +11,7 @@ pinned run: the issue-13 speed work kept every bit on one machine):
   differenced velocity, one period of delay each way) plus small noise (1e-4 rad,
   5e-3 rad/s) so that every noise path of the estimator runs: a SHA-256 of the
   per-sample applied direction gain (`nussbaum_gain`) and of the torque command;
-- twelve cases of `dualarm sweep` (seed 7): the per-case results of `sweep.evaluate`,
+- twelve cases of `dualarm sweep` (seed 7): the per-case results of `sweep.scoring.evaluate`,
   exactly, and the SHA-256 of the torque and gain of each case's run.
 
 A change of any bit of any sample fails. The runs go in a child process with one
@@ -35,10 +35,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualarm_study import sweep
 from dualarm_study.analysis.metrics import RunSamples
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.spec import load_spec
+from dualarm_study.sweep.cases import case_timeline, draw_cases
+from dualarm_study.sweep.config import load_sweep_config
+from dualarm_study.sweep.scoring import evaluate, run_timeline
 
 from ..conftest import CONFIG, REPO
 from ..sim.sensor_descriptions import sensor_description
@@ -168,9 +170,9 @@ def paper_log(law: str, description: Path | None) -> RunSamples:
 
 
 def case_result(result: dict) -> tuple[tuple, tuple]:
-    """What `sweep.evaluate` reports of a case, less its wall time: per event (recovery
-    (s), peak (deg), band (deg)); then (divergence, longest saturation, false switches,
-    the verdict)."""
+    """What `sweep.scoring.evaluate` reports of a case, less its wall time: per event
+    (recovery (s), peak (deg), band (deg)); then (divergence, longest saturation, false
+    switches, the verdict)."""
     events = tuple((ev["recovery_s"], ev["peak_deg"], ev["band_deg"]) for ev in result["events"])
     return events, (result["diverged_at_s"], result["saturation_max_s"],
                     result["false_switches"], result["passed"])
@@ -178,10 +180,10 @@ def case_result(result: dict) -> tuple[tuple, tuple]:
 
 def sweep_case(index: int) -> tuple[tuple, tuple, str, str]:
     """The case's evaluated result and the digests of its run (direction faults on)."""
-    config = sweep.load_sweep_config()
-    case = sweep.draw_cases(SWEEP_CASES, SWEEP_SEED, config)[index]
-    log = sweep.run_timeline(sweep.case_timeline(case, config), config, "proposed", "robust")
-    return *case_result(sweep.evaluate(case, config=config)), *log_digests(log)
+    config = load_sweep_config()
+    case = draw_cases(SWEEP_CASES, SWEEP_SEED, config)[index]
+    log = run_timeline(case_timeline(case, config), config, "proposed", "robust")
+    return *case_result(evaluate(case, config=config)), *log_digests(log)
 
 
 def current_pins() -> dict:

@@ -19,8 +19,9 @@ from dualarm_msgs_util.node_main import NodeConfigError, spin_until
 from dualarm_msgs_util.parameters import NODE_OPTIONS, READ_AT_START
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study import sweep
 from dualarm_study.graph_study import params_file_args
+from dualarm_study.sweep.cases import case_parameters, draw_cases, write_case_scenario
+from dualarm_study.sweep.config import load_sweep_config
 
 from ..conftest import CONFIG, ROBOT_FILES, STUDY_FILES
 
@@ -112,13 +113,13 @@ def test_a_tree_parameter_set_at_run_time_is_refused_and_nothing_changes(
 def test_a_sweep_case_file_starts_the_scenario_node(ros_domain, tmp_path):
     """`dualarm sweep --case K` writes a parameter file rcl takes, also for a case without
     direction faults (an empty mapping is no parameter)."""
-    config = sweep.load_sweep_config()
-    cases = sweep.draw_cases(12, 7, config)
+    config = load_sweep_config()
+    cases = draw_cases(12, 7, config)
     case = next(c for c in cases if c["kind"] == "none")
-    path = sweep.write_case_scenario(case, config, tmp_path / "case.yaml", 7)
+    path = write_case_scenario(case, config, tmp_path / "case.yaml", 7)
     node = ScenarioNode(cli_args=params_file_args(DESCRIPTION, path))
     try:
         assert node.timeline.duration_s == config.duration_s
-        assert len(node.timeline.phases) == len(sweep.case_parameters(case, config)["phases"])
+        assert len(node.timeline.phases) == len(case_parameters(case, config)["phases"])
     finally:
         node.destroy_node()

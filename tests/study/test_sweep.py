@@ -12,10 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualarm_study import sweep
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.graph_study import run_in_process
 from dualarm_study.spec import load_spec
+from dualarm_study.sweep.cases import (
+    case_timeline,
+    draw_cases,
+    force_n,
+    mass_error,
+    write_case_scenario,
+)
+from dualarm_study.sweep.config import SweepConfig, load_sweep_config
+from dualarm_study.sweep.engines import run_sweep
+from dualarm_study.sweep.outputs import FIGURES
+from dualarm_study.sweep.scoring import SUMMARY_KEYS, evaluate, run_timeline
 
 from ..conftest import CONFIG, assert_one_line_error, dualarm
 
@@ -43,20 +53,20 @@ def _comparable(results: list[dict]) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def short_config(tmp_path_factory) -> sweep.SweepConfig:
-    return sweep.load_sweep_config(_sweep_file(tmp_path_factory.mktemp("sweep")))
+def short_config(tmp_path_factory) -> SweepConfig:
+    return load_sweep_config(_sweep_file(tmp_path_factory.mktemp("sweep")))
 
 
 def test_the_shipped_ranges_are_the_issue_s(tmp_path):
     """1-3 joints; gains -1, -0.3, +0.3; restored, swapped, cumulative and none; forces
     up to 30 N; masses +-50 %; 12 s cases."""
-    c = sweep.load_sweep_config()
+    c = load_sweep_config()
     assert set(c.joint_count_choices) == {1, 2, 3}
     assert set(c.fault_gain_choices) == {-1.0, -0.3, 0.3}
     assert set(c.kind_choices) == {"restore", "swap", "cumulative", "none"}
     assert c.force_magnitude_n[1] == 30.0 and c.mass_scale == (0.5, 1.5)
     assert c.duration_s == 12.0
-    cases = sweep.draw_cases(200, 7, c)
+    cases = draw_cases(200, 7, c)
     assert {case["kind"] for case in cases} == set(c.kind_choices)
     for case in cases:
         for gains in (case["s1"], case["s2"]):
@@ -66,16 +76,16 @@ def test_the_shipped_ranges_are_the_issue_s(tmp_path):
             assert case["s1"].keys() <= case["s2"].keys()
         else:
             assert len(case["s2"]) <= 3
-        assert sweep.force_n(case) <= 30.0 + 1e-9 and sweep.mass_error(case) <= 0.5
+        assert force_n(case) <= 30.0 + 1e-9 and mass_error(case) <= 0.5
         assert 0.0 < case["t1"] < case["t2"] < c.duration_s
-    assert sweep.draw_cases(200, 7, c) == cases, "a seed draws the same cases"
-    assert sweep.draw_cases(20, 8, c) != cases[:20]
+    assert draw_cases(200, 7, c) == cases, "a seed draws the same cases"
+    assert draw_cases(20, 8, c) != cases[:20]
 
 
 def test_same_results_with_one_or_two_jobs(short_config):
-    cases = sweep.draw_cases(4, 3, short_config)
-    one = sweep.run_sweep(cases, ["proposed"], short_config, jobs=1)
-    two = sweep.run_sweep(cases, ["proposed"], short_config, jobs=2)
+    cases = draw_cases(4, 3, short_config)
+    one = run_sweep(cases, ["proposed"], short_config, jobs=1)
+    two = run_sweep(cases, ["proposed"], short_config, jobs=2)
     assert [r["case"]["id"] for r in two["proposed"]["results"]] == [0, 1, 2, 3]
     assert _comparable(one["proposed"]["results"]) == _comparable(two["proposed"]["results"])
 
@@ -83,13 +93,13 @@ def test_same_results_with_one_or_two_jobs(short_config):
 def test_cluster_run_equals_the_local_run(short_config):
     """A Dask LocalCluster on loopback, two worker processes: the same results."""
     distributed = pytest.importorskip("distributed")
-    cases = sweep.draw_cases(3, 5, short_config)
-    local = sweep.run_sweep(cases, ["ssmc"], short_config, jobs=1)
+    cases = draw_cases(3, 5, short_config)
+    local = run_sweep(cases, ["ssmc"], short_config, jobs=1)
     with distributed.LocalCluster(host="127.0.0.1", n_workers=2, threads_per_worker=1,
                                   processes=True, dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         seen: list[int] = []
-        remote = sweep.run_sweep(cases, ["ssmc"], short_config,
+        remote = run_sweep(cases, ["ssmc"], short_config,
                                  cluster=cluster.scheduler_address,
                                  progress=lambda law, done, total: seen.append(done))
     assert seen == [1, 2, 3]
@@ -106,7 +116,7 @@ def test_sweep_writes_json_csv_report_and_figures(tmp_path):
     data = json.loads((out / "sweep.json").read_text())
     assert set(data) == {"proposed", "ssmc", "meta"}
     for law in ("proposed", "ssmc"):
-        assert tuple(data[law]) == sweep.SUMMARY_KEYS
+        assert tuple(data[law]) == SUMMARY_KEYS
         assert data[law]["cases"] == 3 and data[law]["wall_time_s"] > 0.0
     assert data["meta"]["seed"] == 4 and data["meta"]["config"] == str(config)
     with (out / "cases.csv").open() as fh:
@@ -120,7 +130,7 @@ def test_sweep_writes_json_csv_report_and_figures(tmp_path):
         assert math.isclose(max(peaks), data[law]["worst_peak_deg"])
     report = (out / "report.md").read_text()
     assert "| proposed | 3 |" in report and "| ssmc | 3 |" in report
-    for name in sweep.FIGURES:
+    for name in FIGURES:
         assert (out / name).read_bytes()[:4] == b"\x89PNG", name
     assert str(out / "sweep.json") in result.stdout
 
@@ -131,9 +141,9 @@ def test_case_file_is_rerun_by_dualarm_study_headless(tmp_path, short_config):
     result = dualarm("sweep", "--seed", "9", "--cases", "5", "--case", "2", "--config",
                       str(config), "--out", str(scenario))
     assert result.returncode == 0, result.stderr
-    case = sweep.draw_cases(5, 9, short_config)[2]
+    case = draw_cases(5, 9, short_config)[2]
     assert f"kind {case['kind']}" in scenario.read_text()
-    expected = sweep.evaluate(case, "proposed", config=short_config)
+    expected = evaluate(case, "proposed", config=short_config)
     out = tmp_path / "study"
     result = dualarm("study", "--headless", "--controllers", "proposed", "--scenario",
                       str(scenario), "--out", str(out), "--quiet")
@@ -149,12 +159,12 @@ def test_case_file_is_rerun_by_dualarm_study_headless(tmp_path, short_config):
 def test_case_file_is_rerun_over_the_graph(tmp_path, short_config, domain_id):
     """The lockstep graph (simulator, controller, scenario nodes over DDS) runs the case
     file and reproduces the sweep's own headless run."""
-    case = sweep.draw_cases(2, 6, short_config)[1]
-    scenario = sweep.write_case_scenario(case, short_config, tmp_path / "case.yaml")
+    case = draw_cases(2, 6, short_config)[1]
+    scenario = write_case_scenario(case, short_config, tmp_path / "case.yaml")
     spec = load_spec(scenario)
     collector = run_in_process(spec, "proposed", domain_id)
     graph = collector.assembler.samples()
-    log = sweep.run_timeline(sweep.case_timeline(case, short_config), short_config,
+    log = run_timeline(case_timeline(case, short_config), short_config,
                              "proposed", "robust")
     assert len(graph.t_s) == len(log.t_s) == 400
     np.testing.assert_allclose(graph.q_rad, log.q_rad, rtol=0, atol=1e-12)

@@ -1,4 +1,4 @@
-"""`dualarm sweep`: randomised direction-fault studies (sweep.py), local or on a cluster.
+"""`dualarm sweep`: randomised direction-fault studies (sweep/), local or on a cluster.
 
     dualarm sweep [--cases N] [--seed S] [--laws proposed,ssmc] [--jobs J]
                   [--config FILE] [--out DIR] [--cluster ADDRESS]
@@ -70,7 +70,8 @@ def progress_bar(stream: TextIO = sys.stderr):
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from . import sweep
+    from .sweep.command import case_to_file, sweep_to_folder
+    from .sweep.engines import check_laws
 
     if args.cases < 1:
         raise ValueError(f"--cases must be at least 1, got {args.cases}")
@@ -79,18 +80,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     if args.case is not None:
-        path = sweep.case_to_file(args.case, args.cases, args.seed,
-                                  args.out or f"sweep_case{args.case}.yaml", args.config)
+        path = case_to_file(args.case, args.cases, args.seed,
+                            args.out or f"sweep_case{args.case}.yaml", args.config)
         print(f"case {args.case} (seed {args.seed}) -> {path}\n"
               f"rerun: dualarm study --scenario {path} [--headless]")
         return 0
-    laws = sweep.check_laws(x.strip() for x in args.laws.split(",") if x.strip())
+    laws = check_laws(x.strip() for x in args.laws.split(",") if x.strip())
     out = args.out or f"runs/sweep-{time.strftime('%Y%m%d-%H%M%S')}"
     where = f"on {args.cluster}" if args.cluster else f"{args.jobs} job(s)"
     print(f"dualarm sweep: {args.cases} cases x {', '.join(laws)}, seed {args.seed}, "
           f"{where} -> {out}", file=sys.stderr)
-    result = sweep.sweep_to_folder(args.cases, args.seed, laws, out, args.config, args.jobs,
-                                   args.cluster, progress=progress_bar())
+    result = sweep_to_folder(args.cases, args.seed, laws, out, args.config, args.jobs,
+                             args.cluster, progress=progress_bar())
     for law in laws:
         s = result[law]
         print(f"{law}: {s['passed']}/{s['cases']} passed, {s['diverged']} diverged, "
