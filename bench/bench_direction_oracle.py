@@ -27,7 +27,7 @@ from dualarm_description.model import build_model
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study.analysis.metrics import RECOVERY_BAND_DEG, longest_saturation_s
 from dualarm_study.closed_loop import run_study
-from dualarm_study.sweep.cases import case_timeline, draw_cases
+from dualarm_study.sweep.cases import SweepCase, case_timeline, draw_cases
 from dualarm_study.sweep.config import SweepConfig, load_sweep_config
 from dualarm_study.sweep.robots import robot_of
 from dualarm_study.sweep.scoring import recovery_in_band
@@ -87,7 +87,7 @@ class PiOracleLaw(ProposedLaw):
         return np.maximum(self.gains.k, boost * np.diag(m))
 
 
-def evaluate(args: tuple[dict, int, SweepConfig]) -> dict:
+def evaluate(args: tuple[SweepCase, int, SweepConfig]) -> dict:
     """Peak, recovery and saturation of one case under the oracle (bands as the sweep's,
     without the fault-free reference run: 1 deg, so large forces may read as misses)."""
     case, delay, config = args
@@ -98,7 +98,7 @@ def evaluate(args: tuple[dict, int, SweepConfig]) -> dict:
     log = run_study(plant, law, case_timeline(case, config), cfg.rate_hz)
     t, e = log.t_s, np.rad2deg(log.e_rad)
     events = []
-    for onset, end in ((case["t1"], case["t2"]), (case["t2"], config.duration_s)):
+    for onset, end in case.event_windows(config.duration_s):
         window = (t >= onset) & (t < end)
         events.append({"peak_deg": float(np.max(np.abs(e[window]))) if window.any() else None,
                        "recovery_s": recovery_in_band(t, e, onset, end, RECOVERY_BAND_DEG)})
@@ -116,7 +116,7 @@ def main() -> None:
     args = parser.parse_args()
     config = load_sweep_config(args.config)
     goals = config.goals
-    cases = [c for c in draw_cases(args.cases, args.seed, config) if c["kind"] != "none"]
+    cases = [c for c in draw_cases(args.cases, args.seed, config) if c.has_direction_faults]
     print(f"{len(cases)} direction-fault cases of {args.cases}, seed {args.seed}: "
           "oracle told Pi k periods late")
     print(f"| delay (periods) | peak < {goals.peak_deg:g} deg | saturation <= "

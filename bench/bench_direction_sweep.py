@@ -24,8 +24,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from dualarm_study.sweep.cases import draw_cases
 from dualarm_study.sweep.config import load_sweep_config
 from dualarm_study.sweep.engines import check_laws, run_sweep
@@ -111,8 +109,9 @@ def print_failures(results: list[dict]) -> None:
     for r in results:
         if not r["passed"]:
             c = r["case"]
-            print("  FAIL", c["id"], c["kind"], c["s1"], c["s2"], c["mass"],
-                  c["wrench"] and round(float(np.linalg.norm(c["wrench"]["force_n"])), 1),
+            print("  FAIL", c.index, c.kind, dict(c.first_direction_gains),
+                  dict(c.second_direction_gains), c.mass_scales,
+                  c.tool_force and round(c.force_magnitude_n, 1),
                   [(ev["recovery_s"], ev["peak_deg"] and round(ev["peak_deg"], 2))
                    for ev in r["events"]], r["saturation_max_s"], r["false_switches"])
 

@@ -19,7 +19,7 @@ from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain
 from dualarm_study.analysis.metrics import direction_switches
-from dualarm_study.sweep.cases import draw_cases
+from dualarm_study.sweep.cases import SweepCase, ToolForce, draw_cases
 from dualarm_study.sweep.config import SweepConfig, load_sweep_config
 from dualarm_study.sweep.engines import run_sweep
 from dualarm_study.sweep.scoring import evaluate, passes, summary
@@ -153,43 +153,57 @@ def test_seeded_sweep_of_reversals_recovers_within_goals(sweep_config):
 # (docs/direction-faults.md).
 WEAK_CASES = [
     # elbow weakened to +0.3, no force, no mass error: its command only ramps
-    {"id": 22, "kind": "swap", "mass": None, "wrench": None, "t1": 3.374, "t2": 6.527,
-     "s1": {"arm2_joint3": 0.3}, "s2": {"arm1_joint2": -0.3}},
+    SweepCase(index=22, kind="swap", mass_scales=None, tool_force=None,
+              first_fault_s=3.374, second_fault_s=6.527,
+              first_direction_gains={"arm2_joint3": 0.3},
+              second_direction_gains={"arm1_joint2": -0.3}),
     # weak reversed elbow (-0.3) restored to +1 under a 21.5 N force, mass x1.42
-    {"id": 13, "kind": "restore", "mass": [1.415, 1.340], "t1": 4.923, "t2": 8.121,
-     "wrench": {"arm": 0, "force_n": [-7.578, 13.979, -14.444], "t_s": 1.113},
-     "s1": {"arm2_joint1": -1.0, "arm1_joint3": -0.3}, "s2": {}},
+    SweepCase(index=13, kind="restore", mass_scales=(1.415, 1.340),
+              tool_force=ToolForce(arm_index=0, force_n=(-7.578, 13.979, -14.444),
+                                   onset_s=1.113),
+              first_fault_s=4.923, second_fault_s=8.121,
+              first_direction_gains={"arm2_joint1": -1.0, "arm1_joint3": -0.3},
+              second_direction_gains={}),
     # weak reversal of a shoulder at mass x0.64: the coupling once flipped the elbow
-    {"id": 89, "kind": "restore", "mass": [0.637, 1.491], "t1": 3.944, "t2": 7.333,
-     "wrench": {"arm": 0, "force_n": [-6.292, -6.199, -1.900], "t_s": 0.673},
-     "s1": {"arm1_joint2": -0.3}, "s2": {}},
+    SweepCase(index=89, kind="restore", mass_scales=(0.637, 1.491),
+              tool_force=ToolForce(arm_index=0, force_n=(-6.292, -6.199, -1.900),
+                                   onset_s=0.673),
+              first_fault_s=3.944, second_fault_s=7.333,
+              first_direction_gains={"arm1_joint2": -0.3}, second_direction_gains={}),
     # weak reversed elbow restored (-0.3 -> +1) under 24 N, masses x1.19 / x1.34: the
     # first wrong sample is larger than any 30 N force could make (5.0 deg before
     # the one-sample decision, 2.7 now)
-    {"id": 37, "kind": "restore", "mass": [1.192, 1.335], "t1": 3.031, "t2": 6.968,
-     "wrench": {"arm": 0, "force_n": [9.535, 21.418, -6.118], "t_s": 1.956},
-     "s1": {"arm2_joint3": -1.0, "arm1_joint3": -0.3}, "s2": {}},
+    SweepCase(index=37, kind="restore", mass_scales=(1.192, 1.335),
+              tool_force=ToolForce(arm_index=0, force_n=(9.535, 21.418, -6.118),
+                                   onset_s=1.956),
+              first_fault_s=3.031, second_fault_s=6.968,
+              first_direction_gains={"arm2_joint3": -1.0, "arm1_joint3": -0.3},
+              second_direction_gains={}),
     # seed 8: three joints reversed at once at mass x0.56; the neighbours' switch
     # steps flipped the healthy elbow of arm 1 twice (before the weighted tracking
     # and the significance rule for sign changes)
-    {"id": 84, "kind": "swap", "mass": [0.559, 0.873], "wrench": None,
-     "t1": 4.103, "t2": 7.571, "s1": {"arm2_joint3": -1.0},
-     "s2": {"arm1_joint2": -1.0, "arm1_joint1": -1.0, "arm2_joint1": -1.0}},
+    SweepCase(index=84, kind="swap", mass_scales=(0.559, 0.873), tool_force=None,
+              first_fault_s=4.103, second_fault_s=7.571,
+              first_direction_gains={"arm2_joint3": -1.0},
+              second_direction_gains={"arm1_joint2": -1.0, "arm1_joint1": -1.0,
+                                      "arm2_joint1": -1.0}),
 ]
 
 
-@pytest.mark.parametrize("case", WEAK_CASES, ids=lambda c: f"case{c['id']}")
+@pytest.mark.parametrize("case", WEAK_CASES, ids=lambda c: f"case{c.index}")
 def test_former_weak_actuator_misses_now_meet_the_goals(case, sweep_config):
     r = evaluate(case, config=sweep_config)
     assert r["passed"] and passes(r, sweep_config.goals), r["events"]
 
 
-@pytest.mark.parametrize("force", [[0.0, 0.0, 30.0], [30.0, 0.0, 0.0], [0.0, 30.0, 0.0],
-                                   [0.0, 0.0, -30.0]])
-@pytest.mark.parametrize("mass", [None, [0.5, 1.5], [1.5, 0.5]])
+@pytest.mark.parametrize("force", [(0.0, 0.0, 30.0), (30.0, 0.0, 0.0), (0.0, 30.0, 0.0),
+                                   (0.0, 0.0, -30.0)])
+@pytest.mark.parametrize("mass", [None, (0.5, 1.5), (1.5, 0.5)])
 def test_no_false_switch_under_forces_and_mass_errors(force, mass, sweep_config):
-    case = {"id": 0, "kind": "none", "mass": mass, "t1": 4.0, "t2": 6.0, "s1": {}, "s2": {},
-            "wrench": {"arm": 0, "force_n": force, "t_s": 1.0}}
+    case = SweepCase(index=0, kind="none", mass_scales=mass,
+                     tool_force=ToolForce(arm_index=0, force_n=force, onset_s=1.0),
+                     first_fault_s=4.0, second_fault_s=6.0, first_direction_gains={},
+                     second_direction_gains={})
     r = evaluate(case, config=sweep_config)
     assert r["diverged_at_s"] is None and r["false_switches"] == 0
 

@@ -115,7 +115,7 @@ def test_a_sweep_case_file_starts_the_scenario_node(ros_domain, tmp_path):
     direction faults (an empty mapping is no parameter)."""
     config = load_sweep_config()
     cases = draw_cases(12, 7, config)
-    case = next(c for c in cases if c["kind"] == "none")
+    case = next(c for c in cases if c.kind == "none")
     path = write_case_scenario(case, config, tmp_path / "case.yaml", 7)
     node = ScenarioNode(cli_args=params_file_args(DESCRIPTION, path))
     try:

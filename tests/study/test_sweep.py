@@ -18,8 +18,6 @@ from dualarm_study.spec import load_spec
 from dualarm_study.sweep.cases import (
     case_timeline,
     draw_cases,
-    force_n,
-    mass_error,
     write_case_scenario,
 )
 from dualarm_study.sweep.config import SweepConfig, load_sweep_config
@@ -67,17 +65,17 @@ def test_the_shipped_ranges_are_the_issue_s(tmp_path):
     assert c.force_magnitude_n[1] == 30.0 and c.mass_scale == (0.5, 1.5)
     assert c.duration_s == 12.0
     cases = draw_cases(200, 7, c)
-    assert {case["kind"] for case in cases} == set(c.kind_choices)
+    assert {case.kind for case in cases} == set(c.kind_choices)
     for case in cases:
-        for gains in (case["s1"], case["s2"]):
+        for gains in (case.first_direction_gains, case.second_direction_gains):
             assert set(gains.values()) <= {-1.0, -0.3, 0.3}
-        assert len(case["s1"]) <= 3, "one event hits 1 to 3 joints"
-        if case["kind"] == "cumulative":
-            assert case["s1"].keys() <= case["s2"].keys()
+        assert len(case.first_direction_gains) <= 3, "one event hits 1 to 3 joints"
+        if case.kind == "cumulative":
+            assert case.first_direction_gains.keys() <= case.second_direction_gains.keys()
         else:
-            assert len(case["s2"]) <= 3
-        assert force_n(case) <= 30.0 + 1e-9 and mass_error(case) <= 0.5
-        assert 0.0 < case["t1"] < case["t2"] < c.duration_s
+            assert len(case.second_direction_gains) <= 3
+        assert case.force_magnitude_n <= 30.0 + 1e-9 and case.mass_error <= 0.5
+        assert 0.0 < case.first_fault_s < case.second_fault_s < c.duration_s
     assert draw_cases(200, 7, c) == cases, "a seed draws the same cases"
     assert draw_cases(20, 8, c) != cases[:20]
 
@@ -86,7 +84,7 @@ def test_same_results_with_one_or_two_jobs(short_config):
     cases = draw_cases(4, 3, short_config)
     one = run_sweep(cases, ["proposed"], short_config, jobs=1)
     two = run_sweep(cases, ["proposed"], short_config, jobs=2)
-    assert [r["case"]["id"] for r in two["proposed"]["results"]] == [0, 1, 2, 3]
+    assert [r["case"].index for r in two["proposed"]["results"]] == [0, 1, 2, 3]
     assert _comparable(one["proposed"]["results"]) == _comparable(two["proposed"]["results"])
 
 
@@ -142,7 +140,7 @@ def test_case_file_is_rerun_by_dualarm_study_headless(tmp_path, short_config):
                       str(config), "--out", str(scenario))
     assert result.returncode == 0, result.stderr
     case = draw_cases(5, 9, short_config)[2]
-    assert f"kind {case['kind']}" in scenario.read_text()
+    assert f"kind {case.kind}" in scenario.read_text()
     expected = evaluate(case, "proposed", config=short_config)
     out = tmp_path / "study"
     result = dualarm("study", "--headless", "--controllers", "proposed", "--scenario",
@@ -151,7 +149,8 @@ def test_case_file_is_rerun_by_dualarm_study_headless(tmp_path, short_config):
     phases = json.loads((out / "metrics.json").read_text())["proposed"]["phases"]
     for event, name in zip(expected["events"], ("fault1", "fault2"), strict=True):
         phase = next(p for p in phases if p["name"].endswith(name))
-        assert phase["t_start"] == pytest.approx(case["t1" if name == "fault1" else "t2"])
+        assert phase["t_start"] == pytest.approx(
+            case.first_fault_s if name == "fault1" else case.second_fault_s)
         peak = max(max(arm) for arm in phase["max_abs_error_deg"])
         assert peak == pytest.approx(event["peak_deg"], rel=1e-9)
 

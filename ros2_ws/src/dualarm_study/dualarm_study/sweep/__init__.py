@@ -1,12 +1,13 @@
 """Randomised direction-fault sweeps: draw cases, run each headless, score, report.
 
-A case (plain data, so it pickles to worker processes and cluster workers and prints
-in a report) is a run of the paper's reference with friction, optionally plant mass
-errors and a tool force, then two direction events at t1 and t2 (config/sweep.yaml
-says what is drawn). Per event it scores recovery (every |e| inside the band for the hold time; the
-band is 1 deg, or the case's own fault-free run's worst error plus a margin when a large
-force keeps even that out of 1 deg), peak |e|, the longest saturation, and false switches
-(sign changes on joints whose actuator was never reversed).
+A case (cases.SweepCase, a frozen record, so it pickles to worker processes and cluster
+workers and prints in a report) is a run of the paper's reference with friction,
+optionally plant mass errors and a tool force, then two direction events
+(config/sweep.yaml says what is drawn). Per event it scores recovery (every |e| inside
+the band for the hold time; the band is 1 deg, or the case's own fault-free run's worst
+error plus a margin when a large force keeps even that out of 1 deg), peak |e|, the
+longest saturation, and false switches (sign changes on joints whose actuator was never
+reversed).
 
 Cases are drawn up front from one seed and every run is deterministic, so a sweep
 gives the same results with any number of processes, or on a cluster.

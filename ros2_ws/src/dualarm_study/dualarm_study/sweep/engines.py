@@ -9,13 +9,14 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 
 from dualarm_controller.laws import LAWS
 
+from .cases import SweepCase
 from .config import SweepConfig
 from .scoring import evaluate
 
 DIRECTION_MODES = ("robust", "paper")
 
 
-def run_task(task: tuple[dict, str, str, SweepConfig]) -> dict:
+def run_task(task: tuple[SweepCase, str, str, SweepConfig]) -> dict:
     """One (case, law, mode) in whatever process runs it: pool worker or cluster worker."""
     case, law, mode, config = task
     return evaluate(case, law, mode, config)
@@ -52,7 +53,7 @@ def _cluster_results(tasks: list[tuple], client) -> Iterator[dict]:
                                "worker needs dualarm installed and the sweep's files") from exc
 
 
-def run_sweep(cases: Sequence[dict], laws: Sequence[str], config: SweepConfig,
+def run_sweep(cases: Sequence[SweepCase], laws: Sequence[str], config: SweepConfig,
               mode: str = "robust", jobs: int = 1, cluster: str | None = None,
               progress: Progress | None = None) -> dict[str, dict]:
     """Every case with every law, one law after the other (so each law has its own wall
@@ -82,7 +83,7 @@ def run_sweep(cases: Sequence[dict], laws: Sequence[str], config: SweepConfig,
                 results.append(result)
                 if progress is not None:
                     progress(law, len(results), len(tasks))
-            results.sort(key=lambda r: r["case"]["id"])
+            results.sort(key=lambda r: r["case"].index)
             out[law] = {"results": results, "wall_time_s": time.perf_counter() - started}
         if pool is not None:
             pool.close()

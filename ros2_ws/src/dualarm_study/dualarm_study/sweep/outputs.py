@@ -8,12 +8,14 @@ import json
 import os
 import platform
 import time
+from collections.abc import Mapping
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .cases import force_n, mass_error
+from .cases import SweepCase
 from .config import SweepConfig
 from .scoring import longest_saturation, summary
 
@@ -31,17 +33,20 @@ def case_rows(sweep: dict[str, dict]) -> list[dict]:
     rows = []
     for law, entry in sweep.items():
         for r in entry["results"]:
-            c = r["case"]
-            w = c["wrench"]
+            c: SweepCase = r["case"]
+            w = c.tool_force
             row = {
-                "case": c["id"], "law": law, "mode": r["mode"], "kind": c["kind"],
-                "first_fault_s": round(c["t1"], 6), "second_fault_s": round(c["t2"], 6),
-                "first_joints": _joints(c["s1"]), "second_joints": _joints(c["s2"]),
-                "mass_scales": "" if not c["mass"] else ";".join(f"{m:.6g}" for m in c["mass"]),
-                "mass_error": mass_error(c),
-                "force_n": force_n(c),
-                "force_arm": "" if not w else w["arm"] + 1,
-                "force_onset_s": "" if not w else round(w["t_s"], 6),
+                "case": c.index, "law": law, "mode": r["mode"], "kind": c.kind,
+                "first_fault_s": round(c.first_fault_s, 6),
+                "second_fault_s": round(c.second_fault_s, 6),
+                "first_joints": _joints(c.first_direction_gains),
+                "second_joints": _joints(c.second_direction_gains),
+                "mass_scales": ("" if not c.mass_scales
+                                else ";".join(f"{m:.6g}" for m in c.mass_scales)),
+                "mass_error": c.mass_error,
+                "force_n": c.force_magnitude_n,
+                "force_arm": "" if not w else w.arm_index + 1,
+                "force_onset_s": "" if not w else round(w.onset_s, 6),
                 "diverged_at_s": "" if r["diverged_at_s"] is None else r["diverged_at_s"],
                 "false_switches": r["false_switches"],
                 "saturation_max_s": r["saturation_max_s"],
@@ -56,7 +61,7 @@ def case_rows(sweep: dict[str, dict]) -> list[dict]:
     return rows
 
 
-def _joints(gains: dict[str, float]) -> str:
+def _joints(gains: Mapping[str, float]) -> str:
     return ";".join(f"{j}={g:g}" for j, g in gains.items())
 
 
@@ -101,12 +106,13 @@ def markdown(sweep: dict[str, dict], meta: dict) -> str:
                       "| peak (deg) | diverged at (s) | false switches |",
                       "|---|---|---|---|---|---|---|---|---|---|"]
         for r in failed:
-            c = r["case"]
+            c: SweepCase = r["case"]
             rec = " / ".join(_fmt(ev["recovery_s"], 2) for ev in r["events"])
             peak = " / ".join(_fmt(ev["peak_deg"], 2) for ev in r["events"])
-            mass = "" if not c["mass"] else " / ".join(f"x{m:.2f}" for m in c["mass"])
-            lines.append(f"| {c['id']} | {c['kind']} | {_joints(c['s1'])} | "
-                         f"{_joints(c['s2'])} | {mass} | {force_n(c):.1f} | {rec} | {peak} | "
+            mass = "" if not c.mass_scales else " / ".join(f"x{m:.2f}" for m in c.mass_scales)
+            lines.append(f"| {c.index} | {c.kind} | {_joints(c.first_direction_gains)} | "
+                         f"{_joints(c.second_direction_gains)} | {mass} | "
+                         f"{c.force_magnitude_n:.1f} | {rec} | {peak} | "
                          f"{_fmt(r['diverged_at_s'], 2)} | {r['false_switches']} |")
         if failed:
             lines += ["", f"Rerun one: `dualarm sweep --seed {meta['seed']} --case K --out "
@@ -156,8 +162,10 @@ def write_figures(sweep: dict[str, dict], out_dir: Path) -> list[Path]:
             ax.hist(d, bins=bins, alpha=0.6, label=f"{law} ({len(d)} events{extra})")
         paths.append(_finish_figure(fig, ax, label, "fault events", out_dir / name))
 
-    for name, x_of, label in (("peak_vs_force.png", force_n, "tool force (N)"),
-                              ("peak_vs_mass.png", mass_error, "mass error |scale - 1|")):
+    for name, x_of, label in (("peak_vs_force.png", attrgetter("force_magnitude_n"),
+                               "tool force (N)"),
+                              ("peak_vs_mass.png", attrgetter("mass_error"),
+                               "mass error |scale - 1|")):
         fig, ax = plt.subplots(figsize=(6.4, 3.8))
         for law in laws:
             xs, ys = [], []

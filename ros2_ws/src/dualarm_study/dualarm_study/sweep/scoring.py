@@ -18,7 +18,7 @@ from ..analysis.metrics import (
     longest_saturation_s,
 )
 from ..experiment import HeadlessRunner
-from .cases import case_timeline
+from .cases import NO_DIRECTION_FAULT, SweepCase, case_timeline
 from .config import Goals, SweepConfig, load_sweep_config
 from .robots import robot_of
 
@@ -56,7 +56,7 @@ def recovery_in_band(t_s: np.ndarray, e_deg: np.ndarray, onset_s: float, end_s: 
     return None
 
 
-def evaluate(case: dict, law: str = "proposed", mode: str = "robust",
+def evaluate(case: SweepCase, law: str = "proposed", mode: str = "robust",
              config: SweepConfig | None = None) -> dict:
     """Run one case with one law; per event recovery (s) and peak (deg), the longest
     saturation and false switches."""
@@ -64,14 +64,14 @@ def evaluate(case: dict, law: str = "proposed", mode: str = "robust",
     started = time.perf_counter()
     run = run_timeline(case_timeline(case, config), config, law, mode)
     ref = None
-    if case["wrench"] or case["mass"]:
+    if case.tool_force is not None or case.mass_scales is not None:
         # A case without direction faults is its own fault-free run.
-        ref = run if not (case["s1"] or case["s2"]) else run_timeline(
+        ref = run if not case.has_direction_faults else run_timeline(
             case_timeline(case, config, with_direction=False), config, law, mode)
     t, e = run.t_s, np.rad2deg(run.e_rad)
     events = []
-    for onset, end in ((case["t1"], case["t2"]), (case["t2"], config.duration_s)):
-        changed = case["kind"] != "none"
+    for onset, end in case.event_windows(config.duration_s):
+        changed = case.kind != NO_DIRECTION_FAULT
         if run.diverged_at_s is not None and run.diverged_at_s < end:
             events.append({"recovery_s": None, "peak_deg": None, "changed": changed})
             continue
