@@ -10,10 +10,11 @@ import pinocchio as pin
 import pytest
 
 from dualarm_controller.laws import make_law
-from dualarm_msgs_util.bag import study_log_messages, write_messages
+from dualarm_msgs_util.bag import write_messages
 from dualarm_msgs_util.stamps import period_ns_of
 from dualarm_sim.fault_messages import schedule_messages
 from dualarm_sim.plant import MultiArmPlant
+from dualarm_study.analysis.bag_export import study_log_messages
 from dualarm_study.analysis.from_bag import report_from_bags
 from dualarm_study.closed_loop import run_study
 from dualarm_study.runner import law_metrics

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import fcntl
 import functools
-import json
 import os
 import sqlite3
 import struct
@@ -278,6 +277,22 @@ def add_topic(writer: Writer, spec: tp.TopicSpec) -> Any:
     return writer.add_connection(spec.name, spec.ros_type, typestore=typestore(),
                                  serialization_format="cdr",
                                  offered_qos_profiles=[rosbags_qos(spec.qos)])
+
+
+def write_messages(path: str | os.PathLike[str],
+                   messages: Iterable[tuple[tp.TopicSpec, int, bytes]],
+                   storage: str = DEFAULT_STORAGE) -> Path:
+    """Write (spec, timestamp_ns, cdr bytes) triples to a new bag; returns its folder."""
+    writer = open_writer(path, storage)
+    conns: dict[str, Any] = {}
+    try:
+        for spec, t_ns, data in messages:
+            if spec.name not in conns:
+                conns[spec.name] = add_topic(writer, spec)
+            writer.write(conns[spec.name], int(t_ns), data)
+    finally:
+        writer.close()
+    return Path(path)
 
 
 def stamp_reader(ros_type: str) -> Callable[[bytes], int] | None:
@@ -545,22 +560,15 @@ def decode(data: bytes, ros_type: str) -> Any:
     return typestore().deserialize_cdr(data, ros_type)
 
 
-# ------------------------------------------------------------------ study logs as bags
+def bag_counts(contents: BagContents) -> Mapping[str, int]:
+    """Messages per topic actually read back."""
+    counts: dict[str, int] = dict.fromkeys(contents.topics, 0)
+    for name, _, _ in contents.messages:
+        counts[name] += 1
+    return counts
 
 
-def _joint_state(names: Sequence[str], stamp_ns: int, position: Any = (), velocity: Any = (),
-                 effort: Any = ()) -> bytes:
-    store = typestore()
-    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
-    time_t = store.types["builtin_interfaces/msg/Time"]
-    header = store.types["std_msgs/msg/Header"](stamp=time_t(sec=sec, nanosec=nsec),
-                                                frame_id="")
-    msg = store.types["sensor_msgs/msg/JointState"](
-        header=header, name=list(names),
-        position=np.asarray(position, dtype=np.float64).reshape(-1),
-        velocity=np.asarray(velocity, dtype=np.float64).reshape(-1),
-        effort=np.asarray(effort, dtype=np.float64).reshape(-1))
-    return bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+# ------------------------------------------------------------------ rclpy messages in rosbags
 
 
 #: numpy dtypes of rosbags' primitive sequences, where the ROS name is no numpy name.
@@ -593,125 +601,3 @@ def rosbags_message(msg: Any, ros_type: str) -> Any:
         else:
             values[name] = np.asarray(value, dtype=element[0]).reshape(-1)
     return store.types[ros_type](**values)
-
-
-def _string(text: str) -> bytes:
-    store = typestore()
-    return bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data=text),
-                                     "std_msgs/msg/String"))
-
-
-def _clock(stamp_ns: int) -> bytes:
-    store = typestore()
-    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
-    msg = store.types["rosgraph_msgs/msg/Clock"](
-        clock=store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec))
-    return bytes(store.serialize_cdr(msg, "rosgraph_msgs/msg/Clock"))
-
-
-def controller_info_json(law: str, joints: Sequence[str], n_arms: int, rate_hz: float,
-                         gain_set: str = "", signals: Sequence[str] = ()) -> str:
-    """The `/controller/info` JSON the controller node latches (see topics.CONTROLLER_INFO)."""
-    return json.dumps({"law": law, "joints": list(joints), "n_arms": int(n_arms),
-                       "gain_set": gain_set, "rate_hz": float(rate_hz),
-                       "signals": list(signals)}, separators=(",", ":"))
-
-
-def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
-                       duration_s: float | None = None,
-                       gain_set: str = "") -> list[tuple[tp.TopicSpec, int, bytes]]:
-    """The graph's messages for a headless run (dualarm_study's RunSamples), as the nodes
-    publish them.
-
-    Per control step k at stamp t_k = k * period_ns: /clock, /joint_states (q, dq,
-    effort = the command held from step k-1, zeros at k = 0, as the simulator reports
-    it), /effort_commands (the command answering t_k), /controller/internals (the law's
-    internals plus q_d), /simulator/ground_truth (true_accel = true disturbance +
-    nominal_accel, direction_gain). Up front: the fault schedule (`fault_messages`, the
-    rclpy ParameterEvents of dualarm_sim.faults.schedule_messages), /controller/info and
-    a /study/events "started" event carrying `duration_s` (the scenario's length, so
-    phases after a divergence keep their planned end); a diverged run ends with a
-    "diverged" event, a plant fault with a "plant_fault" event, and joint-limit hits are
-    "joint_limit" events.
-    """
-    joints = list(log.joint_names)
-    nv = len(joints)
-    steps = len(log.t_s)
-    internals = dict(log.internals)
-    internals["q_d"] = log.q_d_rad
-    nominal = internals.get("nominal_accel")
-    out: list[tuple[tp.TopicSpec, int, bytes]] = [
-        (tp.FAULTS, 0, bytes(typestore().serialize_cdr(
-            rosbags_message(msg, tp.FAULTS.ros_type), tp.FAULTS.ros_type)))
-        for msg in fault_messages]
-    out.append((tp.CONTROLLER_INFO, 0, _string(controller_info_json(
-        log.law, joints, log.n_arms, NS_PER_S / period_ns, gain_set, list(internals)))))
-    if duration_s is not None:
-        out.append((tp.STUDY_EVENTS, 0, _string(tp.study_event_json("started", 0.0,
-                                                                 duration_s=duration_s))))
-    held = np.zeros(nv)
-    for k in range(steps):
-        t_ns = k * period_ns
-        out.append((tp.CLOCK, t_ns, _clock(t_ns)))
-        out.append((tp.JOINT_STATES, t_ns, _joint_state(joints, t_ns, log.q_rad[k],
-                                                        log.dq_rad_s[k], held)))
-        names, values = tp.pack_signals({s: v[k] for s, v in internals.items()}, joints)
-        out.append((tp.CONTROLLER_INTERNALS, t_ns, _joint_state(names, t_ns, values)))
-        out.append((tp.EFFORT_COMMANDS, t_ns, _joint_state(joints, t_ns,
-                                                           effort=log.torque_nm[k])))
-        truth = {"direction_gain": log.direction_gain[k]}
-        if nominal is not None:
-            truth["true_accel"] = log.true_disturbance[k] + nominal[k]
-        names, values = tp.pack_signals(truth, joints)
-        out.append((tp.GROUND_TRUTH, t_ns, _joint_state(names, t_ns, values)))
-        held = log.torque_nm[k]
-    if log.diverged_at_s is not None:
-        t_ns = int(round(log.diverged_at_s * NS_PER_S))
-        out.append((tp.STUDY_EVENTS, t_ns, _string(tp.study_event_json(
-            "diverged", log.diverged_at_s, reason=log.divergence_reason or "diverged"))))
-    if log.plant_fault is not None:
-        t_s = log.plant_fault["t_s"]
-        out.append((tp.STUDY_EVENTS, int(round(t_s * NS_PER_S)), _string(tp.study_event_json(
-            "plant_fault", t_s, reason=log.plant_fault["reason"] or "plant fault"))))
-    # The simulator announces limit hits as they come; here the run's totals, at its end.
-    end_ns = (steps - 1) * period_ns if steps else 0
-    for kind, joints_hit in (log.joint_limit_hits or {}).items():
-        for joint, count in joints_hit.items():
-            if count:
-                out.append((tp.STUDY_EVENTS, end_ns, _string(tp.study_event_json(
-                    "joint_limit", end_ns / NS_PER_S, joint=joint, kind=kind,
-                    count=int(count)))))
-    return out
-
-
-def write_messages(path: str | os.PathLike[str],
-                   messages: Iterable[tuple[tp.TopicSpec, int, bytes]],
-                   storage: str = DEFAULT_STORAGE) -> Path:
-    """Write (spec, timestamp_ns, cdr bytes) triples to a new bag; returns its folder."""
-    writer = open_writer(path, storage)
-    conns: dict[str, Any] = {}
-    try:
-        for spec, t_ns, data in messages:
-            if spec.name not in conns:
-                conns[spec.name] = add_topic(writer, spec)
-            writer.write(conns[spec.name], int(t_ns), data)
-    finally:
-        writer.close()
-    return Path(path)
-
-
-def write_study_log_bag(path: str | os.PathLike[str], log: Any,
-                        fault_messages: Sequence[Any], period_ns: int,
-                        duration_s: float | None = None, storage: str = DEFAULT_STORAGE,
-                        gain_set: str = "") -> Path:
-    """A bag of a headless run exactly as a recorder on the node graph would write it."""
-    return write_messages(path, study_log_messages(log, fault_messages, period_ns, duration_s,
-                                                   gain_set), storage)
-
-
-def bag_counts(contents: BagContents) -> Mapping[str, int]:
-    """Messages per topic actually read back."""
-    counts: dict[str, int] = dict.fromkeys(contents.topics, 0)
-    for name, _, _ in contents.messages:
-        counts[name] += 1
-    return counts
