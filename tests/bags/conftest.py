@@ -61,7 +61,6 @@ def study_source_bag(_study_logs: dict):
     headless run, without the topics in `drop`."""
     from dualarm_msgs_util.bag import write_messages
     from dualarm_msgs_util.stamps import period_ns_of
-    from dualarm_sim.fault_messages import schedule_messages
     from dualarm_study.analysis.bag_export import study_log_messages
     from dualarm_study.experiment import HeadlessRunner
     from dualarm_study.spec import load_spec
@@ -71,9 +70,7 @@ def study_source_bag(_study_logs: dict):
         if law not in _study_logs:
             _study_logs[law] = HeadlessRunner().run(spec, law)
         period_ns = period_ns_of(spec.rate_hz)
-        faults = schedule_messages(spec.timeline, spec.model.joint_names,
-                                   spec.description.arm_names)
-        msgs = study_log_messages(_study_logs[law], faults, period_ns, spec.duration_s)
+        msgs = study_log_messages(_study_logs[law], spec)
         return write_messages(path, [m for m in msgs
                                      if m[1] < steps * period_ns and m[0] not in drop])
 

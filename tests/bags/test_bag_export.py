@@ -11,8 +11,6 @@ import pytest
 
 from dualarm_controller.laws import make_law
 from dualarm_msgs_util.bag import write_messages
-from dualarm_msgs_util.stamps import period_ns_of
-from dualarm_sim.fault_messages import schedule_messages
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study.analysis.bag_export import study_log_messages
 from dualarm_study.analysis.from_bag import report_from_bags
@@ -42,9 +40,7 @@ def test_a_bag_of_a_faulted_headless_run_reports_the_fault_and_the_limit_hits(tm
     headless = law_metrics(log, spec)
     assert headless["plant_fault"] is not None
 
-    faults = schedule_messages(spec.timeline, spec.model.joint_names, spec.description.arm_names)
-    bag = write_messages(tmp_path / "bag", study_log_messages(
-        log, faults, period_ns_of(config.rate_hz), spec.duration_s))
+    bag = write_messages(tmp_path / "bag", study_log_messages(log, spec))
     from_bag = report_from_bags([bag], tmp_path / "report", figures=False)["proposed"]
     assert from_bag["plant_fault"] == pytest.approx(headless["plant_fault"])
     assert from_bag["joint_limit_hits"]["position"]["arm1_joint2"] == 3

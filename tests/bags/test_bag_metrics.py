@@ -10,7 +10,6 @@ import pytest
 
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import rosbags_message, typestore, write_messages
-from dualarm_msgs_util.stamps import period_ns_of
 from dualarm_sim.fault_messages import schedule_message, schedule_messages
 from dualarm_study.analysis.bag_export import study_log_messages, write_study_log_bag
 from dualarm_study.analysis.from_bag import load_run
@@ -27,14 +26,11 @@ MIN_COLOURS = 16
 def study_bags(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """Per law: the headless run, its spec and the bag written from it."""
     spec = load_spec()
-    faults = schedule_messages(spec.timeline, spec.model.joint_names,
-                               spec.description.arm_names)
     out = {}
     root = tmp_path_factory.mktemp("study_bags")
     for law in LAWS:
         run = HeadlessRunner().run(spec, law)
-        path = write_study_log_bag(root / law, run, faults, period_ns_of(spec.rate_hz),
-                                   spec.duration_s, gain_set=spec.controller.gain_set)
+        path = write_study_log_bag(root / law, run, spec)
         out[law] = (run, spec, path)
     return out
 
@@ -102,7 +98,6 @@ def test_the_phases_come_from_the_one_message_schedule_alone(study_bags: dict, t
                                                spec.description.arm_names))
     data = bytes(typestore().serialize_cdr(rosbags_message(whole, tp.SCHEDULE.ros_type),
                                            tp.SCHEDULE.ros_type))
-    messages = [(tp.SCHEDULE, 0, data), *study_log_messages(
-        run, [], period_ns_of(spec.rate_hz), spec.duration_s)]
+    messages = [(tp.SCHEDULE, 0, data), *study_log_messages(run, spec, fault_messages=[])]
     bag = write_messages(tmp_path / "bag", messages)
     assert load_run(bag).phases == list(spec.phases)

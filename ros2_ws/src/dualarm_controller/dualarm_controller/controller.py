@@ -54,6 +54,10 @@ PERIOD_TOLERANCE = 0.01
 #: grows as dq^2) and the law's products stop being meaningful numbers.
 MAX_PLAUSIBLE_POSITION_RAD = 1e4
 MAX_PLAUSIBLE_VELOCITY_RAD_S = 1e4
+#: The signal the core adds to the law's internals: the study's reference position.
+REFERENCE_SIGNAL = "q_d"
+
+
 @dataclass(frozen=True)
 class ControlOutput:
     stamp_ns: int
@@ -140,7 +144,7 @@ class ControllerCore:
         q_d, dq_d, ddq_d = self.blend.apply(t_s, reference)
         torque = self.law.compute(q, dq, q_d, dq_d, ddq_d)
         signals = {name: np.array(self.law.internals[name]) for name in self.law.internal_names}
-        signals["q_d"] = reference[0]
+        signals[REFERENCE_SIGNAL] = reference[0]
         self.last = ControlOutput(stamp_ns, torque, signals, off_period_ns=off_period,
                                   resynced=resync)
         return self.last

@@ -52,6 +52,7 @@ from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 
 from .controller import ControllerCore
 from .gains import CONFIG_TREES, GAINS_TREE, controller_config_from_parameters
+from .info import controller_info
 from .laws import LAWS, make_law
 
 #: Readers of a topic a graph of ours could have (the range of min_command_subscribers).
@@ -135,11 +136,7 @@ class ControllerNode(GuardedNode):
                                                 topics.STUDY_EVENTS.qos)
         self.pub_info = self.create_publisher(String, topics.CONTROLLER_INFO.name,
                                               topics.CONTROLLER_INFO.qos)
-        self.pub_info.publish(String(data=json.dumps({
-            "law": config.law, "gain_set": config.gain_set, "rate_hz": config.rate_hz,
-            "joints": self.joint_names, "n_arms": arms.n_arms,
-            "arms": description.arm_names,
-            "signals": list(self.law.internal_names) + ["q_d"]})))
+        self.pub_info.publish(String(data=json.dumps(controller_info(config, arms))))
         self._index = {n: i for i, n in enumerate(self.joint_names)}
         self._state_sub = self.subscribe(JointState, topics.JOINT_STATES, self._on_state)
         self.get_logger().info(f"law '{config.law}' (gains '{config.gain_set}') on "

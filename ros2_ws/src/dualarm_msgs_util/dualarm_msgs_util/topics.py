@@ -79,7 +79,8 @@ GROUND_TRUTH = TopicSpec(
 
 CONTROLLER_INFO = TopicSpec(
     "/controller/info", "std_msgs/msg/String", QOS_FAULTS,
-    'latched JSON {"law", "joints", "n_arms", "gain_set", "rate_hz", "signals"}')
+    'latched JSON {"law", "gain_set", "rate_hz", "joints", "n_arms", "arms", "signals"} '
+    "(dualarm_controller.info.controller_info)")
 STUDY_EVENTS = TopicSpec(
     "/study/events", "std_msgs/msg/String", QOS_FAULTS,
     'JSON events, e.g. {"event": "diverged", "t_s": 20.42, "reason": "..."} or '

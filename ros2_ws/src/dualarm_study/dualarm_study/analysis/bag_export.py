@@ -16,10 +16,16 @@ from typing import Any
 
 import numpy as np
 
+from dualarm_controller.controller import REFERENCE_SIGNAL
+from dualarm_controller.info import controller_info
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import rosbags_message, typestore, write_messages
 from dualarm_msgs_util.bag_options import DEFAULT_STORAGE
-from dualarm_msgs_util.stamps import NS_PER_S
+from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
+from dualarm_sim.fault_messages import schedule_messages
+
+from ..spec import StudySpec
+from .metrics import RunSamples
 
 
 def _joint_state(names: Sequence[str], stamp_ns: int, position: Any = (), velocity: Any = (),
@@ -51,46 +57,43 @@ def _clock(stamp_ns: int) -> bytes:
     return bytes(store.serialize_cdr(msg, "rosgraph_msgs/msg/Clock"))
 
 
-def controller_info_json(law: str, joints: Sequence[str], n_arms: int, rate_hz: float,
-                         gain_set: str = "", signals: Sequence[str] = ()) -> str:
-    """The `/controller/info` JSON the controller node latches (see topics.CONTROLLER_INFO)."""
-    return json.dumps({"law": law, "joints": list(joints), "n_arms": int(n_arms),
-                       "gain_set": gain_set, "rate_hz": float(rate_hz),
-                       "signals": list(signals)}, separators=(",", ":"))
+def study_log_messages(log: RunSamples, spec: StudySpec,
+                       fault_messages: Sequence[Any] | None = None
+                       ) -> list[tuple[tp.TopicSpec, int, bytes]]:
+    """The graph's messages for a headless run of `spec` (HeadlessRunner.run(spec,
+    log.law)), as the nodes publish them.
 
-
-def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
-                       duration_s: float | None = None,
-                       gain_set: str = "") -> list[tuple[tp.TopicSpec, int, bytes]]:
-    """The graph's messages for a headless run (dualarm_study's RunSamples), as the nodes
-    publish them.
-
-    Per control step k at stamp t_k = k * period_ns: /clock, /joint_states (q, dq,
-    effort = the command held from step k-1, zeros at k = 0, as the simulator reports
-    it), /effort_commands (the command answering t_k), /controller/internals (the law's
-    internals plus q_d), /simulator/ground_truth (true_accel = true disturbance +
-    nominal_accel, direction_gain). Up front: the fault schedule (`fault_messages`, the
-    rclpy ParameterEvents of dualarm_sim.faults.schedule_messages), /controller/info and
-    a /study/events "started" event carrying `duration_s` (the scenario's length, so
-    phases after a divergence keep their planned end); a diverged run ends with a
-    "diverged" event, a plant fault with a "plant_fault" event, and joint-limit hits are
-    "joint_limit" events.
+    Per control step k at stamp t_k = k * period (the law's rate): /clock, /joint_states
+    (q, dq, effort = the command held from step k-1, zeros at k = 0, as the simulator
+    reports it), /effort_commands (the command answering t_k), /controller/internals (the
+    law's internals plus q_d), /simulator/ground_truth (true_accel = true disturbance +
+    nominal_accel, direction_gain). Up front: the fault schedule (`fault_messages`, rclpy
+    ParameterEvents; by default the spec's timeline as
+    dualarm_sim.fault_messages.schedule_messages), /controller/info as the controller
+    node latches it (dualarm_controller.info) and a /study/events "started" event
+    carrying the scenario's length (so phases after a divergence keep their planned end);
+    a diverged run ends with a "diverged" event, a plant fault with a "plant_fault" event,
+    and joint-limit hits are "joint_limit" events.
     """
+    config = spec.law_config(log.law)
+    period_ns = period_ns_of(config.rate_hz)
+    if fault_messages is None:
+        fault_messages = schedule_messages(spec.timeline, spec.model.joint_names,
+                                           spec.description.arm_names)
     joints = list(log.joint_names)
     nv = len(joints)
     steps = len(log.t_s)
     internals = dict(log.internals)
-    internals["q_d"] = log.q_d_rad
+    internals[REFERENCE_SIGNAL] = log.q_d_rad
     nominal = internals.get("nominal_accel")
     out: list[tuple[tp.TopicSpec, int, bytes]] = [
         (tp.FAULTS, 0, bytes(typestore().serialize_cdr(
             rosbags_message(msg, tp.FAULTS.ros_type), tp.FAULTS.ros_type)))
         for msg in fault_messages]
-    out.append((tp.CONTROLLER_INFO, 0, _string(controller_info_json(
-        log.law, joints, log.n_arms, NS_PER_S / period_ns, gain_set, list(internals)))))
-    if duration_s is not None:
-        out.append((tp.STUDY_EVENTS, 0, _string(tp.study_event_json("started", 0.0,
-                                                                 duration_s=duration_s))))
+    out.append((tp.CONTROLLER_INFO, 0, _string(json.dumps(controller_info(config,
+                                                                          spec.model)))))
+    out.append((tp.STUDY_EVENTS, 0, _string(tp.study_event_json("started", 0.0,
+                                                             duration_s=spec.duration_s))))
     held = np.zeros(nv)
     for k in range(steps):
         t_ns = k * period_ns
@@ -126,10 +129,8 @@ def study_log_messages(log: Any, fault_messages: Sequence[Any], period_ns: int,
     return out
 
 
-def write_study_log_bag(path: str | os.PathLike[str], log: Any,
-                        fault_messages: Sequence[Any], period_ns: int,
-                        duration_s: float | None = None, storage: str = DEFAULT_STORAGE,
-                        gain_set: str = "") -> Path:
-    """A bag of a headless run exactly as a recorder on the node graph would write it."""
-    return write_messages(path, study_log_messages(log, fault_messages, period_ns, duration_s,
-                                                   gain_set), storage)
+def write_study_log_bag(path: str | os.PathLike[str], log: RunSamples, spec: StudySpec,
+                        storage: str = DEFAULT_STORAGE) -> Path:
+    """A bag of a headless run of `spec` exactly as a recorder on the node graph would
+    write it."""
+    return write_messages(path, study_log_messages(log, spec), storage)
