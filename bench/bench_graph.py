@@ -47,15 +47,9 @@ from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import NS_PER_S as NS
-from dualarm_study.graph_study import (
-    NODE_PROCESSES,
-    GraphStudyError,
-    lockstep_parameters,
-    run_in_process,
-    run_multi_process,
-    spawn_nodes,
-    stop_processes,
-)
+from dualarm_study.graph_collector import GraphStudyError
+from dualarm_study.graph_study import lockstep_parameters, run_in_process, run_multi_process
+from dualarm_study.node_processes import NODE_PROCESSES, spawn_nodes, stop_processes
 from dualarm_study.spec import load_spec
 
 RSS_GOAL_MB = 130.0

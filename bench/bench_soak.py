@@ -37,11 +37,8 @@ from bench_graph import _meta, private_domain, status_mb  # noqa: E402
 from dualarm_msgs_util import topics  # noqa: E402
 from dualarm_msgs_util.dds import localhost_discovery  # noqa: E402
 from dualarm_msgs_util.stamps import NS_PER_S as NS
-from dualarm_study.graph_study import (  # noqa: E402
-    lockstep_parameters,
-    spawn_nodes,
-    stop_processes,
-)
+from dualarm_study.graph_study import lockstep_parameters  # noqa: E402
+from dualarm_study.node_processes import spawn_nodes, stop_processes  # noqa: E402
 from dualarm_study.spec import load_spec  # noqa: E402
 
 RSS_GROWTH_GOAL_MB = 5.0

@@ -26,7 +26,7 @@ participant_defaults()
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
-#: The shipped parameter files a node is started with (graph_study.params_file_args):
+#: The shipped parameter files a node is started with (node_processes.params_file_args):
 #: the robot (description, and the controller file with the one rate_hz), and the study.
 ROBOT_FILES = (CONFIG / "dualarm.yaml", CONFIG / "controller.yaml")
 STUDY_FILES = (*ROBOT_FILES, CONFIG / "study_paper.yaml")

@@ -15,7 +15,7 @@ from dualarm_controller.info import controller_info
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_study.analysis.from_bag import load_run, report_from_bags
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 from dualarm_study.spec import load_spec
 
 from ..conftest import STUDY_FILES

@@ -18,7 +18,7 @@ from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arr
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError
 from dualarm_sim.fault_messages import encode
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 
 from ..conftest import STUDY_FILES
 from .conftest import cdr, clock, joint_state

@@ -22,7 +22,7 @@ from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import period_ns_of
 from dualarm_sim.scenario import load_timeline
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 
 from ..conftest import CONFIG, ROBOT_FILES, STUDY_FILES
 

@@ -31,7 +31,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until, supervised_env
 from dualarm_msgs_util.stamps import NS_PER_S, stamp_ns
-from dualarm_study.graph_study import spawn_nodes, stop_processes
+from dualarm_study.node_processes import spawn_nodes, stop_processes
 from dualarm_study.spec import load_spec
 
 from .scenarios import paper_first_phase

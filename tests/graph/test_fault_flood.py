@@ -18,7 +18,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.simulator import MAX_PENDING_FAULTS
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 
 from ..conftest import ROBOT_FILES
 from .probe import Probe

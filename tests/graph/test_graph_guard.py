@@ -18,7 +18,7 @@ from dualarm_msgs_util import graph_guard, topics
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim import simulator_node
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import ROBOT_FILES
 

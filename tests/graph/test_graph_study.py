@@ -67,11 +67,12 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
     the lockstep loop) used to lose samples to keep-last-100 history, and the run then
     waited for parts that never came. Now every sample arrives and the run completes."""
     from dualarm_study import graph_study
+    from dualarm_study.graph_collector import StudyCollector
 
     take = graph_study.take_all
     collectors: list = []
     paused: list[int] = []
-    real_init = graph_study.StudyCollector.__init__
+    real_init = StudyCollector.__init__
 
     def remember(self, *args, **kwargs):
         real_init(self, *args, **kwargs)
@@ -83,7 +84,7 @@ def test_a_collector_that_falls_behind_loses_nothing(tmp_path, domain_id, monkey
             time.sleep(1.0)
         return take(nodes)
 
-    monkeypatch.setattr(graph_study.StudyCollector, "__init__", remember)
+    monkeypatch.setattr(StudyCollector, "__init__", remember)
     monkeypatch.setattr(graph_study, "take_all", slow_take)
     scenario = short_scenario(tmp_path, duration_s=6.0)
     collector = run_multi_process(load_spec(scenario), "ssmc", domain_id,

@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 
 from dualarm_msgs_util.node_main import NodeConfigError
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import ROBOT_FILES
 

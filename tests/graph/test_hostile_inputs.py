@@ -18,7 +18,7 @@ from dualarm_msgs_util.joint_io import JointNameError, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.simulator import CommandRejected
 from dualarm_sim.simulator_node import MAX_COMMAND_AGE_LIMIT_S, SimulatorNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import STUDY_FILES
 from .probe import JOINTS, Probe

@@ -17,7 +17,8 @@ from dualarm_sim.faults import schedule_events
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.analysis.assemble import RunAssembler
-from dualarm_study.graph_study import lockstep_parameters, params_file_args, run_in_process
+from dualarm_study.graph_study import lockstep_parameters, run_in_process
+from dualarm_study.node_processes import params_file_args
 from dualarm_study.spec import load_spec
 
 from .probe import JOINTS

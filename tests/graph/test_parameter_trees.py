@@ -19,7 +19,7 @@ from dualarm_msgs_util.node_main import NodeConfigError, spin_until
 from dualarm_msgs_util.parameters import NODE_OPTIONS, READ_AT_START
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 from dualarm_study.sweep.cases import case_parameters, draw_cases, write_case_scenario
 from dualarm_study.sweep.config import load_sweep_config
 

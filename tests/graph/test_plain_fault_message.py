@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 
 from ..conftest import ROBOT_FILES
 from .plain_fault_publisher import PlainFaultPublisher

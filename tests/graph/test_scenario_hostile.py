@@ -23,7 +23,7 @@ from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, set_stamp, stamp_ns
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import STUDY_FILES
 from .probe import QOS_ROSOUT

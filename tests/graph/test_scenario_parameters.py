@@ -16,7 +16,8 @@ from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import lockstep_parameters, params_file_args
+from dualarm_study.graph_study import lockstep_parameters
+from dualarm_study.node_processes import params_file_args
 from dualarm_study.spec import load_spec
 
 from .scenarios import short_scenario

@@ -24,7 +24,7 @@ from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import NodeConfigError, spin_until
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import REPO, ROBOT_FILES, STUDY_FILES
 from .probe import JOINTS, Probe

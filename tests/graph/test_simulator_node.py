@@ -25,7 +25,7 @@ from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.graph_cli import SimulatorStopWatch
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import REPO, ROBOT_FILES, STUDY_FILES
 from .probe import JOINTS, Probe

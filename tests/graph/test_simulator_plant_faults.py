@@ -22,7 +22,7 @@ from dualarm_sim.fault_messages import encode
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.simulator import SimulatorCore
 from dualarm_sim.simulator_node import SimulatorNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import STUDY_FILES
 

@@ -23,7 +23,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.faults import decode
 from dualarm_sim.scenario_node import ScenarioNode
-from dualarm_study.graph_study import overrides, params_file_args
+from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import CONFIG, REPO, assert_one_line_error, dualarm, dualarm_in_process
 

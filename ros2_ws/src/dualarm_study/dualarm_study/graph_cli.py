@@ -109,7 +109,7 @@ def _watch_node(domain_id: int | None):
 def _cmd_up(args: argparse.Namespace) -> int:
     from dualarm_msgs_util.graph_guard import check_domain_free
 
-    from .graph_study import spawn_nodes
+    from .node_processes import spawn_nodes
     from .spec import check_laws, load_spec
 
     args.domain_id = domain_id_or_env(args.domain_id)
@@ -135,7 +135,7 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
 
     from dualarm_msgs_util.node_main import SIGNAL_EXIT_BASE, take_all
 
-    from .graph_study import stop_processes
+    from .node_processes import stop_processes
 
     domain = args.domain_id if args.domain_id is not None else 0
     print(f"dualarm up: {', '.join(n for n, _ in procs)} running in {args.mode} mode on domain "

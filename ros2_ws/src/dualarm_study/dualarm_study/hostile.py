@@ -274,7 +274,7 @@ class FuzzGraph:
 
     def __init__(self, folder: Path, domain_id: int, mode: str, seed: int,
                  duration_s: float = 600.0) -> None:
-        from .graph_study import spawn_nodes
+        from .node_processes import spawn_nodes
         from .spec import load_spec
 
         self.folder = Path(folder)
@@ -323,7 +323,7 @@ class FuzzGraph:
         self.close()
 
     def close(self) -> None:
-        from .graph_study import stop_processes
+        from .node_processes import stop_processes
 
         stop_processes(self.procs)
         self.executor.remove_node(self.node)
