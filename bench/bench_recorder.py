@@ -5,8 +5,8 @@
 
 1. Throughput: a publisher in this process sends JointStates of 6 joints (ready CDR
    bytes, rclpy's raw publish, the contract's QoS) as fast as the recorder takes them
-   (at most 500 ahead); the recorder (dualarm_msgs_util.bag.Recorder on an rclpy node),
-   spun by an executor on a background thread, writes them to a bag. Messages/s from
+   (at most 500 ahead); the recorder (dualarm_msgs_util.bag_recorder.Recorder on an rclpy
+   node), spun by an executor on a background thread, writes them to a bag. Messages/s from
    the first publish until the last is written.
 2. Overhead (issue 4 goal: <= 5 % slower): the lockstep study as `dualarm study` runs it
    (dualarm_study.graph_study.run_multi_process: one process per node, collector in
@@ -51,7 +51,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import Recorder
+from dualarm_msgs_util.bag_recorder import Recorder
 from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import NS_PER_S

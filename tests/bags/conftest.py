@@ -59,7 +59,7 @@ def _study_logs() -> dict:
 def study_source_bag(_study_logs: dict):
     """make(law, path, steps, drop=()): a bag of the first `steps` control steps of a
     headless run, without the topics in `drop`."""
-    from dualarm_msgs_util.bag import write_messages
+    from dualarm_msgs_util.bag_writer import write_messages
     from dualarm_msgs_util.stamps import period_ns_of
     from dualarm_study.analysis.bag_export import study_log_messages
     from dualarm_study.experiment import HeadlessRunner

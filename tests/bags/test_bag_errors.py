@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import BagError, read_bag, write_messages
+from dualarm_msgs_util.bag import BagError, read_bag
+from dualarm_msgs_util.bag_writer import write_messages
 from dualarm_study.cli import main as dualarm
 
 from .conftest import cdr, clock, joint_state

@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from dualarm_controller.laws import make_law
-from dualarm_msgs_util.bag import write_messages
+from dualarm_msgs_util.bag_writer import write_messages
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_study.analysis.bag_export import study_log_messages
 from dualarm_study.analysis.from_bag import report_from_bags

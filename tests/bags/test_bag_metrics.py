@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import rosbags_message, typestore, write_messages
+from dualarm_msgs_util.bag import rosbags_message, typestore
+from dualarm_msgs_util.bag_writer import write_messages
 from dualarm_sim.fault_messages import schedule_message, schedule_messages
 from dualarm_study.analysis.bag_export import study_log_messages, write_study_log_bag
 from dualarm_study.analysis.from_bag import load_run

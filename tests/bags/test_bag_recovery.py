@@ -14,8 +14,9 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import BagError, add_topic, open_writer, read_bag, write_messages
+from dualarm_msgs_util.bag import BagError, read_bag
 from dualarm_msgs_util.bag_recovery import recover_bag
+from dualarm_msgs_util.bag_writer import add_topic, open_writer, write_messages
 from dualarm_study.cli import main as dualarm
 
 from .conftest import cdr, clock, joint_state
@@ -38,7 +39,7 @@ def _step(i: int) -> list[tuple[tp.TopicSpec, int, bytes]]:
 
 def _killed_copy(tmp_path: Path, storage: str) -> tuple[Path, list[int]]:
     """A bag as a writer killed mid-recording leaves it, and the byte size of the storage
-    file after each flush. Written like bag.Recorder: topics flushed first, then a flush
+    file after each flush. Written like bag_recorder.Recorder: topics flushed first, then a flush
     every STEPS_PER_FLUSH steps; UNFLUSHED_STEPS more are written but never flushed."""
     live = tmp_path / "live"
     writer = open_writer(live, storage)

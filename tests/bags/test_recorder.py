@@ -16,7 +16,8 @@ from rclpy.qos import HistoryPolicy
 from rosbags.rosbag2 import Reader
 
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import Recorder, read_bag, typestore
+from dualarm_msgs_util.bag import read_bag, typestore
+from dualarm_msgs_util.bag_recorder import Recorder
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_sim.fault_messages import encode
 

@@ -13,7 +13,9 @@ from sensor_msgs.msg import JointState
 
 from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import Recorder, decode, read_bag, write_messages
+from dualarm_msgs_util.bag import decode, read_bag
+from dualarm_msgs_util.bag_recorder import Recorder
+from dualarm_msgs_util.bag_writer import write_messages
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError

@@ -13,7 +13,7 @@ import math
 from .config import DEFAULT_DESCRIPTION_FILE
 from .domains import MAX_DOMAIN_ID, domain_id_arg
 
-#: Bag storages, by the name --storage takes (rosbags' plugins in bag.py).
+#: Bag storages, by the name --storage takes (rosbags' plugins in bag_writer.py).
 STORAGE_NAMES = ("mcap", "sqlite3")
 DEFAULT_STORAGE = "mcap"
 #: Replay in lockstep: how long to wait for each answer, and for subscribers (s).

@@ -3,7 +3,8 @@
 A recorder killed outright (SIGKILL, out of memory, power to the process cut) never
 writes the mcap summary and footer or `metadata.yaml`, and its last sqlite3
 transaction stays open: neither rosbags nor `ros2 bag` opens such a bag. What it did
-write is sound, because bag.Recorder flushes at least every bag.FLUSH_INTERVAL_S:
+write is sound, because bag_recorder.Recorder flushes at least every
+bag_recorder.FLUSH_INTERVAL_S:
 
 - mcap: whole chunks, each followed by its message index. An mcap file is a stream of
   (opcode, length, body) records, so a reader can walk it from the magic up to the
@@ -34,7 +35,8 @@ from rosbags.rosbag2.errors import ReaderError
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.rosbag2.storage_mcap import decompress
 
-from .bag import BagError, bag_counts, open_writer, read_bag, storage_file_in_use, typestore
+from .bag import BagError, bag_counts, read_bag, typestore
+from .bag_writer import open_writer, storage_file_in_use
 
 METADATA = "metadata.yaml"
 STORAGE_SUFFIXES = {".mcap": "mcap", ".db3": "sqlite3"}

@@ -5,8 +5,8 @@ new samples at once, takes what its readers already hold (at most DRAIN_LIMIT_S,
 graph that keeps publishing cannot hold it up), finalises the bag and exits within
 about a second: status 130 after SIGINT, 143 after SIGTERM (like `dualarm study`), 0 at
 the end of `--duration`, with one line saying what the bag kept. Killed outright
-(SIGKILL), it leaves a bag flushed up to bag.FLUSH_INTERVAL_S before the kill, which
-`dualarm bag recover` completes. See bag.Recorder for timestamps and QoS.
+(SIGKILL), it leaves a bag flushed up to bag_recorder.FLUSH_INTERVAL_S before the kill,
+which `dualarm bag recover` completes. See bag_recorder.Recorder for timestamps and QoS.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
-from .bag import Recorder, topic_spec
 from .bag_options import add_record_arguments
+from .bag_recorder import Recorder
 from .config import DEFAULT_DESCRIPTION_FILE, ConfigError, node_parameters, resolve_path
 from .domains import domain_id_or_env
 from .node_main import (
@@ -36,6 +36,7 @@ from .node_main import (
     stop_on_signals,
     take_all,
 )
+from .topics import topic_spec
 
 NODE_NAME = "recorder"
 #: The longest the loop waits for a sample before it looks at the stop flag again (s).

@@ -28,12 +28,12 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from . import topics as tp
-from .bag import BagContents, read_bag, stamp_reader, topic_spec
+from .bag import BagContents, read_bag, stamp_reader
 from .bag_options import DEFAULT_TIMEOUT_S, add_replay_arguments
 from .domains import domain_id_or_env
 from .node_main import init_rclpy, run_tool, spin_until, stop_on_signals
 from .stamps import NS_PER_S
-from .topics import HistoryPolicy, QoSProfile
+from .topics import HistoryPolicy, QoSProfile, topic_spec
 
 NODE_NAME = "replayer"
 SPIN_S = 0.05

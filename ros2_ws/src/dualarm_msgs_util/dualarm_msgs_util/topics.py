@@ -126,6 +126,20 @@ def with_history(qos: QoSProfile, history: HistoryPolicy) -> QoSProfile:
 GRAPH_TOPICS = (CLOCK, JOINT_STATES, EFFORT_COMMANDS, CONTROLLER_INTERNALS, FAULTS, SCHEDULE,
                 GROUND_TRUTH, CONTROLLER_INFO, STUDY_EVENTS)
 
+
+def topic_spec(name: str, arms: Sequence[str] = ()) -> TopicSpec:
+    """The contract's spec for a topic name (ValueError naming it when unknown)."""
+    known = {s.name: s for s in GRAPH_TOPICS}
+    known.update({s.name: s for s in (ros2_control_topic(a) for a in arms)})
+    if name in known:
+        return known[name]
+    prefix, suffix = "/", "_effort_controller/commands"
+    if name.startswith(prefix) and name.endswith(suffix) and len(name) > len(prefix + suffix):
+        return ros2_control_topic(name[len(prefix):-len(suffix)])
+    raise ValueError(f"unknown topic '{name}' (known: {', '.join(sorted(known))}, "
+                     "/<arm>_effort_controller/commands)")
+
+
 SIGNAL_SEPARATOR = "/"
 
 

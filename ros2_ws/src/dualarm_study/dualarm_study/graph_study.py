@@ -66,7 +66,7 @@ def lockstep_parameters(spec: StudySpec, law: str, readers: int = STUDY_READERS
 def _start_recorder(bag_dir: Path | None):
     if bag_dir is None:
         return None
-    from dualarm_msgs_util.bag import Recorder
+    from dualarm_msgs_util.bag_recorder import Recorder
 
     return Recorder(Node("recorder"), bag_dir)
 

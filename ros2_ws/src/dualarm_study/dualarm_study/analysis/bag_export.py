@@ -19,8 +19,9 @@ import numpy as np
 from dualarm_controller.controller import REFERENCE_SIGNAL
 from dualarm_controller.info import controller_info
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import rosbags_message, typestore, write_messages
+from dualarm_msgs_util.bag import rosbags_message, typestore
 from dualarm_msgs_util.bag_options import DEFAULT_STORAGE
+from dualarm_msgs_util.bag_writer import write_messages
 from dualarm_msgs_util.stamps import NS_PER_S, period_ns_of
 from dualarm_sim.fault_messages import schedule_messages
 
