@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from dualarm_sim.implicit_friction import friction_velocity
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.scenario import FaultState
 
@@ -166,7 +167,7 @@ def test_implicit_friction_solves_the_backward_euler_condition(plant_arms):
             q, v_free = _random_state(6)
             m = pin.crba(plant.model, plant.data, q)
             m = np.triu(m) + np.triu(m, 1).T
-            u = plant.friction_velocity(m, v_free, h)
+            u = friction_velocity(m, v_free, h, plant.viscous, plant.coulomb, plant.inv_eps)
             residual = m @ (u - v_free) + h * plant.friction_nm(u)
             scale = np.abs(m @ v_free).max() + h * (fv + fc)
             assert np.abs(residual).max() <= 1e-9 * scale, (fv, fc, eps, residual)

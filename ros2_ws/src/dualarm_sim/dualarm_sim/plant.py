@@ -15,10 +15,11 @@ Integration, per sub-step h (DEFAULT_SUBSTEP_S, 2.5 ms):
   RK4 damps like the true flow. The paper's friction (slope 30 N*m*s/rad on 0.1 kg*m^2
   of rotor inertia) gives 0.3.
 - Otherwise semi-implicit Euler with friction taken implicitly (like a physics engine's
-  implicit damping): v+ = argmin 1/2 |u - v_free|_M^2 + h Phi(u), Phi the convex
-  friction potential (tau_f = grad Phi), then q+ = q + h v+. The minimiser cannot gain
-  kinetic energy (1/2 |v+|_M^2 <= 1/2 |v_free|_M^2 for any coefficients), so any F_v,
-  F_c and eps the validator accepts stay finite, and a stuck joint does not creep.
+  implicit damping; implicit_friction.py solves it): v+ = argmin 1/2 |u - v_free|_M^2 +
+  h Phi(u), Phi the convex friction potential (tau_f = grad Phi), then q+ = q + h v+.
+  The minimiser cannot gain kinetic energy (1/2 |v+|_M^2 <= 1/2 |v_free|_M^2 for any
+  coefficients), so any F_v, F_c and eps the validator accepts stay finite, and a stuck
+  joint does not creep.
 
 Joint limits (description.joint_limits): a URDF position limit is an inelastic stop
 (position clamped, the velocity into the stop removed by a joint impulse, which can only
@@ -36,6 +37,7 @@ import pinocchio as pin
 
 from dualarm_description.model import MultiArmModel
 
+from .implicit_friction import friction_velocity
 from .scenario import FaultState
 
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -43,16 +45,6 @@ LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: most this (RK4 is stable up to 2.78 on a real decay; 1 keeps its decay monotone and
 #: accurate); stiffer friction goes to the implicit path.
 RK4_FRICTION_STIFFNESS_MAX = 1.0
-#: Newton iterations of the implicit friction solve before it settles for its iterate
-#: (kinetic energy is still capped); a few suffice, even at eps = 1e-12 rad/s.
-FRICTION_NEWTON_MAX_ITER = 50
-#: The friction solve has converged when its Newton step is below this (rad/s) ...
-FRICTION_STEP_TOL_RAD_S = 1e-12
-#: ... or below this fraction of the free velocity.
-FRICTION_STEP_RTOL = 1e-12
-#: A Newton step whose predicted decrease is below this fraction of the objective is taken
-#: whole and ends the solve: F's rounding could not confirm it in a line search.
-FRICTION_DECREASE_RTOL = 1e-13
 LIMIT_KINDS = ("position", "velocity")
 #: The physics sub-step every path uses unless told otherwise (plant, headless study,
 #: simulator node, launch file): the largest that keeps the paper study within 0.001 deg
@@ -311,83 +303,11 @@ class MultiArmPlant:
             tau = drive + self.external_torque_nm(q) if self._wrenches else drive
             v_free = v + h * pin.aba(model, data, q, v, tau)
             m = self._symmetric(pin.crba(model, data, q))
-            v = self.friction_velocity(m, v_free, h)
+            v = friction_velocity(m, v_free, h, self.viscous, self.coulomb, self.inv_eps)
             q = q + h * v
             if self._limited:
                 q, v = self._enforce_limits(q, v)
         return q, v
-
-    def friction_velocity(self, m: np.ndarray, v_free: np.ndarray, h: float) -> np.ndarray:
-        """The velocity after a sub-step of implicit friction: the minimiser of the convex
-        F(u) = 1/2 (u - v_free)' M (u - v_free) + h Phi(u), by Newton's method with an exact
-        search over the points where a joint's velocity crosses zero (Coulomb's kink)."""
-        fv, fc, inv_eps = self.viscous, self.coulomb, self.inv_eps
-        eps = 1.0 / inv_eps
-        base = m + np.diag(h * fv)
-        momentum_free = m @ v_free
-        u = np.linalg.solve(base, momentum_free)  # exact when there is no Coulomb friction
-        if np.any(fc):
-            def objective(x: np.ndarray) -> float:
-                d = x - v_free
-                a = np.abs(x)
-                coulomb = a + eps * (np.log1p(np.exp(-2.0 * a * inv_eps)) - math.log(2.0))
-                return float(0.5 * d @ m @ d + h * np.sum(0.5 * fv * x * x + fc * coulomb))
-
-            tol = FRICTION_STEP_TOL_RAD_S + FRICTION_STEP_RTOL * float(np.max(np.abs(v_free)))
-            value = objective(u)
-            scale = float(v_free @ momentum_free)
-            guess = self._stick_slip_guess(momentum_free, base, v_free, h)
-            guess_value = objective(guess)
-            if guess_value < value:
-                u, value = guess, guess_value
-            for _ in range(FRICTION_NEWTON_MAX_ITER):
-                x = u * inv_eps
-                e = np.exp(-2.0 * np.abs(x))
-                grad = m @ (u - v_free) + h * (fv * u + fc * np.tanh(x))
-                sech2 = 4.0 * e / (1.0 + e) ** 2
-                step = -np.linalg.solve(base + np.diag(h * fc * inv_eps * sech2), grad)
-                if float(np.max(np.abs(step))) <= tol:
-                    break
-                if -float(grad @ step) <= FRICTION_DECREASE_RTOL * (abs(value) + scale):
-                    u = u + step  # F's rounding hides so small a decrease: take the step
-                    break
-                crossings = -u / np.where(step != 0.0, step, np.inf)
-                ts = sorted(t for t in crossings if 0.0 < t < 1.0) + [1.0]
-                best_t, best = 0.0, value
-                for t in ts:  # F is convex along the line: stop at the first rise
-                    f = objective(u + t * step)
-                    if f >= best:
-                        break
-                    best_t, best = t, f
-                if best_t == 0.0:  # no candidate decreases F: halve towards u
-                    t = ts[0]
-                    while t > 1e-12:
-                        t *= 0.5
-                        f = objective(u + t * step)
-                        if f < value:
-                            best_t, best = t, f
-                            break
-                    if best_t == 0.0:
-                        break
-                u, value = u + best_t * step, best
-        # An inexact minimiser could in principle gain energy: cap it (defence in depth).
-        before, after = float(v_free @ m @ v_free), float(u @ m @ u)
-        if after > before:
-            u = u * math.sqrt(before / after)
-        return u
-
-    def _stick_slip_guess(self, momentum: np.ndarray, base: np.ndarray, v_free: np.ndarray,
-                          h: float) -> np.ndarray:
-        """The eps -> 0 answer for a guessed contact state, Newton's starting point: a joint
-        sticks (u = 0) if the friction impulse h F_c could stop it alone, the others slip
-        with the full Coulomb torque against their motion."""
-        slip = np.abs(momentum) > h * self.coulomb
-        u = np.zeros_like(v_free)
-        if slip.any():
-            idx = np.flatnonzero(slip)
-            rhs = momentum[idx] - h * self.coulomb[idx] * np.sign(v_free[idx])
-            u[idx] = np.linalg.solve(base[np.ix_(idx, idx)], rhs)
-        return u
 
     def _symmetric(self, upper: np.ndarray) -> np.ndarray:
         """The symmetric matrix whose upper triangle crba / computeMinverse filled: one masked
