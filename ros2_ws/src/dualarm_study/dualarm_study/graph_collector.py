@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from sensor_msgs.msg import JointState
@@ -102,11 +103,7 @@ class StudyCollector:
             self._count(stamp)
 
     def _on_internals(self, msg: JointState) -> None:
-        stamp = _stamp_ns(msg)
-        if stamp not in self.assembler.internals:
-            self.assembler.add_internals(stamp, topics.unpack_signals(
-                msg.name, msg.position, self.joint_names))
-            self._count(stamp)
+        self._take_signals(msg, self.assembler.internals, self.assembler.add_internals)
 
     def _count(self, stamp: int) -> None:
         """State, command, internals and truth of a stamp all in: one more complete sample."""
@@ -116,10 +113,15 @@ class StudyCollector:
             self.complete += 1
 
     def _on_truth(self, msg: JointState) -> None:
+        self._take_signals(msg, self.assembler.truth, self.assembler.add_truth)
+
+    def _take_signals(self, msg: JointState, taken: Mapping[int, object],
+                      add: Callable[[int, dict[str, np.ndarray]], None]) -> None:
+        """A message of packed signals (the law's internals, the simulator's truth), taken
+        once per stamp: a re-sent one is neither stored nor counted again."""
         stamp = _stamp_ns(msg)
-        if stamp not in self.assembler.truth:
-            self.assembler.add_truth(stamp, topics.unpack_signals(
-                msg.name, msg.position, self.joint_names))
+        if stamp not in taken:
+            add(stamp, topics.unpack_signals(msg.name, msg.position, self.joint_names))
             self._count(stamp)
 
     def received(self) -> str:
