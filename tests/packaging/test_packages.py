@@ -355,10 +355,17 @@ def launch_nodes(path: Path) -> list[dict[str, object]]:
 
 
 def cli_flags(entry_point: str) -> set[str]:
-    """The --options a console script's module declares with argparse add_argument."""
+    """The --options a console script's module declares with argparse add_argument, there
+    or in the modules of its package it imports from (the recorder's options live in
+    bag_options.py, shared with `dualarm record`)."""
     module = entry_point.split(":")[0].split(".")
     path = SRC / module[0] / Path(*module).with_suffix(".py")
-    return {a.value for call in ast.walk(ast.parse(path.read_text()))
+    tree = ast.parse(path.read_text())
+    trees = [tree] + [ast.parse((path.parent / f"{node.module}.py").read_text())
+                      for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                      and node.level == 1 and node.module
+                      and (path.parent / f"{node.module}.py").is_file()]
+    return {a.value for t in trees for call in ast.walk(t)
             if isinstance(call, ast.Call) and getattr(call.func, "attr", "") == "add_argument"
             for a in call.args if isinstance(a, ast.Constant) and str(a.value).startswith("--")}
 
