@@ -13,12 +13,14 @@ from sensor_msgs.msg import JointState
 
 from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util import topics as tp
-from dualarm_msgs_util.bag import Recorder, decode, read_bag, write_messages
+from dualarm_msgs_util.bag import decode, read_bag
+from dualarm_msgs_util.bag_recorder import Recorder
+from dualarm_msgs_util.bag_writer import write_messages
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.replayer_node import Replayer, ReplayError
 from dualarm_sim.fault_messages import encode
-from dualarm_study.graph_study import params_file_args
+from dualarm_study.node_processes import params_file_args
 
 from ..conftest import STUDY_FILES
 from .conftest import cdr, clock, joint_state
