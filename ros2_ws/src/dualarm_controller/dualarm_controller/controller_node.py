@@ -17,7 +17,6 @@ start-up; a later change of one is refused.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Sequence
 
@@ -99,12 +98,15 @@ class ControllerNode(GuardedNode):
         description = description_from_parameters(
             read_tree(self, DESCRIPTION_TREE, given_by(DEFAULT_DESCRIPTION_FILE)), source)
         arms = build_model(description)
-        required = {GAINS_TREE: given_by(DEFAULT_CONTROLLER_FILE)}  # the rest has defaults
+        required = {GAINS_TREE: given_by(DEFAULT_CONTROLLER_FILE)}  # the others: their schemas
         given = {root: read_tree(self, root, required.get(root)) for root in CONFIG_TREES}
         chosen = {k: v for k, v in given.items() if v is not None}
         chosen.update((k, p[k]) for k in _CHOICES if p[k])
-        config = controller_config_from_parameters(chosen, source, arms.n_arms, arms.n_joints)
-        config = dataclasses.replace(config, rate_hz=p["rate_hz"])
+        config = controller_config_from_parameters(chosen, source, arms.n_arms, arms.n_joints,
+                                                   p["rate_hz"])
+        #: What the law and the core were built from (the tests compare it with a
+        #: headless run's: one StudySpec, the same values).
+        self.config = config
         reference = reference_from_parameters(
             read_tree(self, SCENARIO_TREE, given_by(DEFAULT_SCENARIO_FILE)), source,
             arms.joint_names, description.arm_names)

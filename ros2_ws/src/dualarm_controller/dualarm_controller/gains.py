@@ -10,8 +10,13 @@ import numpy as np
 
 from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
+    MAX_RATE_HZ,
+    MIN_RATE_HZ,
+    RATE_PARAMETER,
     ConfigError,
     Fields,
+    check_number,
+    control_rate_hz,
     node_parameters,
     per_joint,
     resolve_path,
@@ -93,12 +98,19 @@ def load_controller_config(
     law: str | None = None,
     direction_mode: str | None = None,
 ) -> ControllerConfig:
-    """Read the `controller` node's parameters; the keyword arguments override the file."""
+    """Read the `controller` node's parameters and the `/**` rate of a controller file;
+    the keyword arguments override the file.
+
+    Raises:
+        ConfigError: naming the file and the field missing or wrong (the rate too).
+    """
     path = resolve_path(path or DEFAULT_CONTROLLER_FILE)
-    params = controller_tree(path)
+    rate_hz = control_rate_hz(path)
+    params = {k: v for k, v in controller_tree(path).items() if k != RATE_PARAMETER}
     if direction_mode:
         params["direction_mode"] = direction_mode
-    return controller_config_from_parameters(params, str(path), n_arms, n_joints, gain_set, law)
+    return controller_config_from_parameters(params, str(path), n_arms, n_joints, rate_hz,
+                                             gain_set, law)
 
 
 def controller_tree(path: Path) -> dict:
@@ -111,12 +123,20 @@ def controller_config_from_parameters(
     source: str,
     n_arms: int,
     n_joints: int,
+    rate_hz: float,
     gain_set: str | None = None,
     law: str | None = None,
 ) -> ControllerConfig:
+    """The controller configuration of the `controller` node's parameters at the graph's
+    rate ``rate_hz`` (the `/**` rate_hz, which the caller has read: a controller file's
+    loader or the node's own parameter); ``gain_set`` and ``law`` override the file's.
+
+    Raises:
+        ConfigError: naming ``source`` and the field missing or wrong.
+    """
     f = Fields(params, source)
     law_name = law or f.string("law", "proposed")
-    rate = f.number("rate_hz", 100.0, strictly_positive=True)
+    rate = check_number(rate_hz, source, RATE_PARAMETER, low=MIN_RATE_HZ, high=MAX_RATE_HZ)
     set_name = gain_set or f.string("gain_set", "tuned")
     sets = f.sub("gains", required=True)
     if not sets.has(set_name):

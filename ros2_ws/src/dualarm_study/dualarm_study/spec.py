@@ -156,10 +156,9 @@ def load_spec(scenario: str | os.PathLike[str] | None = None,
     chosen = {"direction_mode": direction_mode} if direction_mode else {}
     config = controller_config_from_parameters({**control_tree, **chosen},
                                                str(controller_file), model.n_arms,
-                                               model.n_joints, gain_set=gain_set)
+                                               model.n_joints, rate_hz, gain_set=gain_set)
     spec = StudySpec(description_file, scenario_file, controller_file, desc, model, timeline,
-                     dataclasses.replace(config, rate_hz=rate_hz),
-                     spans_of(timeline, model, desc), _absolute_urdfs(desc_tree, desc),
+                     config, spans_of(timeline, model, desc), _absolute_urdfs(desc_tree, desc),
                      timeline_tree, control_tree, gain_set or "", direction_mode or "")
     check_mass_matrix(spec.plant_model())  # as build_model(plant=True) checks it
     return spec
