@@ -22,4 +22,10 @@ controller:
         omega0_rad_s: 30.0
         ctc_kp: [100.0]
         ctc_kd: [20.0]
-    nussbaum_zeta_limit: 26.0
+        ssmc_tde:                  # as in config/controller.yaml
+          k: [10.0]
+          eta: [0.5]
+          phi: [0.05]
+    direction_mode: robust
+    # The mechanisms' tunables (direction, reentry, nussbaum_zeta_limit) keep their
+    # defaults in code: config/controller.yaml says where.

@@ -33,7 +33,7 @@ def sweep_config() -> SweepConfig:
 def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
     """One joint m q'' = b u + w, b: +1 -> -1 at 1 s, a force step at 0.5 s; u = -k(q, dq)/b_hat."""
     dt, m, sub = 0.01, 0.5, 10
-    est = DirectionEstimator(1, 1, DirectionConfig(), dt)
+    est = DirectionEstimator(1, 1, DirectionConfig(mode="robust"), dt)
     q, dq, b, w = 0.1, 0.0, 1.0, 0.0
     gains, dithers, sent = [], 0.5, None
     for k in range(300):
@@ -53,7 +53,7 @@ def test_estimator_finds_a_reversed_toy_joint_and_stays_bounded():
     first_negative = int(np.argmax(gains < 0))
     assert 100 <= first_negative <= 103, "reversal found within 3 samples"
     assert np.all(gains[first_negative:] < 0)
-    assert np.all(np.abs(gains) <= 1.0 / DirectionConfig().min_gain + 1e-12)
+    assert np.all(np.abs(gains) <= 1.0 / DirectionConfig(mode="robust").min_gain + 1e-12)
     assert abs(q) < 0.15, "settles at the PD's offset under the force (0.1 rad), no runaway"
 
 
@@ -61,7 +61,7 @@ def test_probe_only_while_s_keeps_its_sign():
     """The excitation probe is off while s chatters and alternates +-probe_nm once s
     has kept its sign for `probe_after` samples. Asking for the probe twice gives the
     same torque: s joins the probe's memory in the next update."""
-    cfg = DirectionConfig()
+    cfg = DirectionConfig(mode="robust")
     est = DirectionEstimator(1, 2, cfg, 0.01)
     still = Reading(np.zeros(2), np.eye(2), np.zeros(2))
     out, sent = [], None
@@ -82,7 +82,7 @@ def test_weak_toy_actuator_found_without_a_sign_change():
     """b: +1 -> +0.3 at 0.5 s on a joint whose command only ramps (s keeps its sign):
     the probe excites the slow tracking, |b| is found within 0.3 s, the sign never flips."""
     dt, m, sub = 0.01, 0.5, 10
-    est = DirectionEstimator(1, 1, DirectionConfig(), dt)
+    est = DirectionEstimator(1, 1, DirectionConfig(mode="robust"), dt)
     q, dq = 0.0, 0.0
     gains, sent = [], None
     for k in range(150):
@@ -242,7 +242,7 @@ def test_a_step_no_tool_force_can_make_is_decided_at_once(reach_m, samples):
     makes that: b flips on the first sample. At 1 m a force could: the usual test
     waits for a second sample."""
     dt, calm = 0.01, 12
-    est = DirectionEstimator(1, 1, DirectionConfig(), dt)
+    est = DirectionEstimator(1, 1, DirectionConfig(mode="robust"), dt)
     tau = 10.0 + 0.5 * (-1.0) ** np.arange(calm + 4)
     pi = np.r_[np.ones(calm), -np.ones(4)]
     b = np.array(_feed(est, tau[:, None], (pi * tau)[:, None], dt, np.array([reach_m])))[:, 0]
@@ -264,7 +264,7 @@ def test_a_sign_change_must_be_significant_under_the_coupling(neighbour_nm, reve
     the inertia coupling of a mass error (|gain| ~ coupling_gate) explains the fall
     as well, -0.5 is not clear of 0, and b keeps its sign."""
     dt = 0.01
-    est = DirectionEstimator(1, 2, DirectionConfig(), dt)
+    est = DirectionEstimator(1, 2, DirectionConfig(mode="robust"), dt)
     calm = 12
     tau0 = np.r_[28.0 + 0.5 * (-1.0) ** np.arange(calm), 26.1, 28.9, 30.0]
     unexplained = np.r_[np.zeros(calm), 12.0, 7.8, 6.15]
@@ -279,7 +279,7 @@ def test_a_sign_change_must_be_significant_under_the_coupling(neighbour_nm, reve
 def test_caution_coasts_a_weak_joint_and_caps_a_healthy_one():
     """Undecided and looking reversed: a joint whose gain 1/b amplifies beyond
     caution_coast_gain gets no torque, others at most caution_max_gain."""
-    cfg = DirectionConfig()
+    cfg = DirectionConfig(mode="robust")
     b = np.array([-0.3, 0.8, 1.0])
     np.testing.assert_array_equal(applied_gain(b, np.ones(3, dtype=bool), cfg),
                                   [0.0, cfg.caution_max_gain, 1.0])
@@ -300,7 +300,8 @@ def test_an_event_with_torque_only_in_its_free_first_sample_is_no_evidence(free_
     stopped the law with LinAlgError on the issue-14 sensor model)."""
     command = np.array([2.0, 0.0, 0.0, 0.0])
     excess = np.array([1.0, 0.3, -0.2, 0.1])
-    fit = fit_event(command, excess, np.zeros((4, 0)), DirectionConfig(), None, free_first)
+    fit = fit_event(command, excess, np.zeros((4, 0)), DirectionConfig(mode="robust"), None,
+                    free_first)
     if free_first:
         assert fit is None
     else:

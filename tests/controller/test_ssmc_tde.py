@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from dualarm_controller.gains import DEFAULT_TDE_K_S, load_controller_config
+from dualarm_controller.gains import TDE_FIELDS, load_controller_config
 from dualarm_controller.laws import LAWS, NominalDynamics, make_law
 from dualarm_msgs_util.config import ConfigError
 from dualarm_study.experiment import HeadlessRunner
@@ -91,19 +91,34 @@ def test_ssmc_without_tde_keeps_an_offset_error(nominal_arms):
 
 def test_tde_gains_from_the_controller_file(nominal_arms, tmp_path):
     assert "ssmc_tde" in LAWS
-    gains = _gains(nominal_arms).tde_gains()
+    gains = _gains(nominal_arms).tde
     assert gains.k_s.shape == (6,) and np.all(gains.k_s > 0)
     data = yaml.safe_load((CONFIG / "controller.yaml").read_text())
     tuned = data["controller"]["ros__parameters"]["gains"]["tuned"]
-    tuned["ssmc_tde"] = {"k": [4.0, 5.0, 6.0]}
+    tuned["ssmc_tde"]["k"] = [4.0, 5.0, 6.0]
     path = tmp_path / "controller.yaml"
     path.write_text(yaml.safe_dump(data))
-    read = load_controller_config(path, 2, 3).gains.tde_gains()
+    read = load_controller_config(path, 2, 3).gains.tde
     assert read.k_s.tolist() == [4.0, 5.0, 6.0] * 2
-    del tuned["ssmc_tde"]
+
+
+@pytest.mark.parametrize("missing", [None, *TDE_FIELDS])
+def test_tde_gains_are_required_in_each_gain_set(tmp_path, missing):
+    """A gain set without its `ssmc_tde` section, or a section without one of its gains,
+    is an error naming the field: the gains of a study have no default in code."""
+    data = yaml.safe_load((CONFIG / "controller.yaml").read_text())
+    tuned = data["controller"]["ros__parameters"]["gains"]["tuned"]
+    if missing is None:
+        del tuned["ssmc_tde"]
+    else:
+        del tuned["ssmc_tde"][missing]
+    path = tmp_path / "controller.yaml"
     path.write_text(yaml.safe_dump(data))
-    assert load_controller_config(path, 2, 3).gains.tde_gains().k_s.tolist() == [
-        DEFAULT_TDE_K_S] * 6
+    with pytest.raises(ConfigError) as info:
+        load_controller_config(path, 2, 3)
+    field = "gains.tuned.ssmc_tde" + (f".{missing}" if missing else "")
+    assert info.value.field == field and "missing" in info.value.message
+    assert str(path) in str(info.value)
 
 
 @pytest.mark.parametrize("section, field", [
@@ -115,7 +130,7 @@ def test_tde_gains_from_the_controller_file(nominal_arms, tmp_path):
 ])
 def test_bad_tde_gains_name_the_field(tmp_path, section, field):
     data = yaml.safe_load((CONFIG / "controller.yaml").read_text())
-    data["controller"]["ros__parameters"]["gains"]["tuned"]["ssmc_tde"] = section
+    data["controller"]["ros__parameters"]["gains"]["tuned"]["ssmc_tde"].update(section)
     path = tmp_path / "controller.yaml"
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError) as info:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -85,18 +86,27 @@ def test_the_controller_without_gains_exits_2_naming_them(ros_domain):
                        parameter_overrides=[Parameter("rate_hz", value=100.0)])
 
 
+#: Trees the shipped files leave to the schemas' defaults, given here to change them.
+SCHEMA_TREES = {"controller": {"ros__parameters": {"direction": {"min_gain": 0.3},
+                                                   "reentry": {"min_blend_s": 0.3},
+                                                   "nussbaum_zeta_limit": 25.0}}}
+
+
 @pytest.mark.parametrize("node_class, name, value", [
     (SimulatorNode, "description.arm2.plant_mass_scale", 2.0),
     (SimulatorNode, "scenario.duration_s", 5.0),
     (ControllerNode, "gains.tuned.omega0_rad_s", 10.0),
     (ControllerNode, "direction.min_gain", 0.5),
+    (ControllerNode, "reentry.min_blend_s", 0.5),
     (ControllerNode, "nussbaum_zeta_limit", 20.0),
     (ScenarioNode, "scenario.phases.p1_nominal.t_end_s", 5.0),
     (ScenarioNode, "description.arm_names", ["a", "b"]),
 ], ids=lambda v: v if isinstance(v, str) else None)
 def test_a_tree_parameter_set_at_run_time_is_refused_and_nothing_changes(
-        executor, spin_nodes, node_class, name, value):
-    node = node_class(cli_args=params_file_args(*STUDY_FILES))
+        executor, spin_nodes, tmp_path, node_class, name, value):
+    schema_trees = tmp_path / "schema_trees.yaml"
+    schema_trees.write_text(yaml.safe_dump(SCHEMA_TREES))
+    node = node_class(cli_args=params_file_args(*STUDY_FILES, schema_trees))
     before = node.get_parameter(name).value
     probe = Node("tree_probe")
     spin_nodes(node, probe)

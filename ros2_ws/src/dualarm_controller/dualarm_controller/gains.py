@@ -1,4 +1,13 @@
-"""Controller parameters: the law, its rate and a gain set from config/controller.yaml."""
+"""Controller parameters: the law, its rate and a gain set from config/controller.yaml.
+
+Who owns a value (README "Configuration"): what defines a study is required in the
+controller file and has no default in code: the law, the gain set chosen and every gain
+of each set (its `ssmc_tde` and CTC gains too), the direction mode, and the graph's rate
+(`rate_hz` under `/**`, read by dualarm_msgs_util.config.control_rate_hz and handed in
+here). The tunables of mechanisms have their one default in a typed schema: the
+direction estimator's in DirectionConfig, the re-entry's in ReentryConfig, the Nussbaum
+limit in nussbaum.ZETA_LIMIT; a controller file lists only the ones it changes.
+"""
 
 from __future__ import annotations
 
@@ -23,13 +32,12 @@ from dualarm_msgs_util.config import (
 )
 
 from .direction import DIRECTION_MODES, DirectionConfig
+from .nussbaum import MAX_ZETA_LIMIT, ZETA_LIMIT
 from .reentry import ReentryConfig
 
-#: Defaults of a gain set's `ssmc_tde` section (config/controller.yaml explains them): the
-#: reaching gain (1/s, inside M), the switching gain (N*m) and its boundary layer (rad/s).
-DEFAULT_TDE_K_S = 10.0
-DEFAULT_TDE_ETA_NM = 0.5
-DEFAULT_TDE_PHI_RAD_S = 0.05
+#: The fields of a gain set's `ssmc_tde` section (config/controller.yaml explains them):
+#: the reaching gain k (1/s, inside M), the switching gain eta (N*m) and its boundary
+#: layer phi (rad/s); all three required.
 TDE_FIELDS = ("k", "eta", "phi")
 #: The node whose parameters a controller file holds.
 CONTROLLER_NODE = "controller"
@@ -61,18 +69,11 @@ class Gains:
     omega0_rad_s: float
     ctc_kp: np.ndarray
     ctc_kd: np.ndarray
-    zeta_limit: float = 26.0
-    direction: DirectionConfig = DirectionConfig()
-    #: The `ssmc_tde` section of the gain set; None: the DEFAULT_TDE_* values.
-    tde: TdeGains | None = None
-
-    def tde_gains(self) -> TdeGains:
-        """The SSMC-TDE gains, the defaults where the gain set has no section."""
-        if self.tde is not None:
-            return self.tde
-        nv = self.lam.size
-        return TdeGains(np.full(nv, DEFAULT_TDE_K_S), np.full(nv, DEFAULT_TDE_ETA_NM),
-                        np.full(nv, DEFAULT_TDE_PHI_RAD_S))
+    #: |zeta| beyond which the Nussbaum gain is declared overflowed (nussbaum.ZETA_LIMIT).
+    zeta_limit: float
+    direction: DirectionConfig
+    #: The `ssmc_tde` section of the gain set.
+    tde: TdeGains
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ class ControllerConfig:
     gains: Gains
     source: str
     #: How the controller node takes the arms up again after a pause (controller.py).
-    reentry: ReentryConfig = ReentryConfig()
+    reentry: ReentryConfig
 
     @property
     def dt_s(self) -> float:
@@ -135,17 +136,17 @@ def controller_config_from_parameters(
         ConfigError: naming ``source`` and the field missing or wrong.
     """
     f = Fields(params, source)
-    law_name = law or f.string("law", "proposed")
+    law_name = law or f.string("law")
     rate = check_number(rate_hz, source, RATE_PARAMETER, low=MIN_RATE_HZ, high=MAX_RATE_HZ)
-    set_name = gain_set or f.string("gain_set", "tuned")
+    set_name = gain_set or f.string("gain_set")
     sets = f.sub("gains", required=True)
     if not sets.has(set_name):
         raise ConfigError(source, f"gains.{set_name}",
                           f"no such gain set (sets: {', '.join(sets.keys()) or 'none'})")
     g = sets.sub(set_name)
 
-    def vec(key: str, default: list[float] | None = None, positive: bool = True) -> np.ndarray:
-        values = g.numbers(key, default, strictly_positive=positive)
+    def vec(key: str, positive: bool = True) -> np.ndarray:
+        values = g.numbers(key, strictly_positive=positive)
         return np.array(per_joint(values, n_arms, n_joints, source, g.field(key)))
 
     gains = Gains(
@@ -155,30 +156,29 @@ def controller_config_from_parameters(
         k=vec("k"),
         eta=vec("eta", positive=False),
         omega0_rad_s=g.number("omega0_rad_s", strictly_positive=True),
-        ctc_kp=vec("ctc_kp", [100.0]),
-        ctc_kd=vec("ctc_kd", [20.0]),
-        zeta_limit=f.number("nussbaum_zeta_limit", 26.0, strictly_positive=True, high=26.6),
+        ctc_kp=vec("ctc_kp"),
+        ctc_kd=vec("ctc_kd"),
+        zeta_limit=f.number("nussbaum_zeta_limit", ZETA_LIMIT, strictly_positive=True,
+                            high=MAX_ZETA_LIMIT),
         direction=direction_config(f),
-        tde=tde_gains(g, n_arms, n_joints) if g.has("ssmc_tde") else None,
+        tde=tde_gains(g, n_arms, n_joints),
     )
     return ControllerConfig(law_name, rate, set_name, gains, source, reentry_config(f))
 
 
 def tde_gains(g: Fields, n_arms: int, n_joints: int) -> TdeGains:
-    """The `ssmc_tde` section of a gain set: k (1/s) and phi (rad/s) > 0, eta (N*m) >= 0,
-    each 1, n or K * n values; a missing field takes its default."""
-    t = g.sub("ssmc_tde")
+    """The `ssmc_tde` section of a gain set, required with all of TDE_FIELDS: k (1/s) and
+    phi (rad/s) > 0, eta (N*m) >= 0, each 1, n or K * n values."""
+    t = g.sub("ssmc_tde", required=True)
     for key in t.keys():
         if key not in TDE_FIELDS:
             raise t.error(key, f"unknown field (expected one of {', '.join(TDE_FIELDS)})")
 
-    def vec(key: str, default: float, positive: bool) -> np.ndarray:
-        values = t.numbers(key, [default], strictly_positive=positive, low=0.0)
+    def vec(key: str, positive: bool) -> np.ndarray:
+        values = t.numbers(key, strictly_positive=positive, low=0.0)
         return np.array(per_joint(values, n_arms, n_joints, t.source, t.field(key)))
 
-    return TdeGains(k_s=vec("k", DEFAULT_TDE_K_S, True),
-                    eta_nm=vec("eta", DEFAULT_TDE_ETA_NM, False),
-                    phi_rad_s=vec("phi", DEFAULT_TDE_PHI_RAD_S, True))
+    return TdeGains(k_s=vec("k", True), eta_nm=vec("eta", False), phi_rad_s=vec("phi", True))
 
 
 def reentry_config(f: Fields) -> ReentryConfig:
@@ -195,14 +195,15 @@ def reentry_config(f: Fields) -> ReentryConfig:
 
 
 def direction_config(f: Fields) -> DirectionConfig:
-    """`direction_mode` and the `direction` block of the controller parameters; every
-    numeric field of DirectionConfig may be set there and must be > 0."""
-    mode = f.string("direction_mode", DirectionConfig.mode)
+    """`direction_mode` (required) and the `direction` block of the controller parameters;
+    every numeric field of DirectionConfig may be set there and must be > 0, a missing one
+    takes its default there."""
+    mode = f.string("direction_mode")
     if mode not in DIRECTION_MODES:
         raise f.error("direction_mode", f"must be one of {', '.join(DIRECTION_MODES)}, "
                                         f"got {mode!r}")
     d = f.sub("direction")
-    defaults = DirectionConfig()
+    defaults = DirectionConfig(mode=mode)
     names = [k for k in DirectionConfig.__dataclass_fields__ if k != "mode"]
     for key in d.keys():
         if key not in names:

@@ -320,7 +320,7 @@ class SsmcTdeLaw(SlidingModeLaw):
 
     def __init__(self, arms: MultiArmModel, gains: Gains, dt_s: float) -> None:
         super().__init__(arms, gains, dt_s)
-        self.tde = gains.tde_gains()
+        self.tde = gains.tde
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.h_hat = np.zeros(self.nv)
 

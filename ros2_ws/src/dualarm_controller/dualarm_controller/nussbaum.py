@@ -10,6 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Above this |zeta| the gain is declared overflowed instead of returning inf: exp(26^2)
+#: ~ 1e293 is still finite. The one default of the controller parameter
+#: `nussbaum_zeta_limit` (a controller file lists it only to change it).
+ZETA_LIMIT = 26.0
+#: The largest limit accepted: exp(zeta^2) overflows float64 beyond |zeta| = 26.6.
+MAX_ZETA_LIMIT = 26.6
+
 
 def nussbaum(zeta: np.ndarray) -> np.ndarray:
     """N(zeta) = exp(zeta^2) cos(pi zeta / 2); even in zeta, N(0) = 1."""
@@ -20,7 +27,8 @@ def nussbaum(zeta: np.ndarray) -> np.ndarray:
 class NussbaumGain:
     """Per-joint zeta integrated by forward Euler at the control rate."""
 
-    def __init__(self, nv: int, sigma: np.ndarray, dt_s: float, zeta_limit: float = 26.0) -> None:
+    def __init__(self, nv: int, sigma: np.ndarray, dt_s: float,
+                 zeta_limit: float = ZETA_LIMIT) -> None:
         self.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (nv,)).copy()
         self.dt_s = float(dt_s)
         self.zeta_limit = float(zeta_limit)
