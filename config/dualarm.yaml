@@ -1,5 +1,8 @@
 # The dual-arm description: which arms, where their bases stand, and the plant's
 # deviations from the URDF the controller uses. Read by every node (`/**`).
+# The robot defines the study: every field below is required (no default in code; a
+# missing one is an error naming this file and the field), except the optional
+# `sensors` block.
 /**:
   ros__parameters:
     description:

@@ -1,5 +1,6 @@
 # Two UR5 arms from example-robot-data facing each other 1 m apart: a check that
 # nothing in the plant or the laws is tied to the paper's 3-DOF arm.
+# Every field is required, as in config/dualarm.yaml.
 /**:
   ros__parameters:
     description:

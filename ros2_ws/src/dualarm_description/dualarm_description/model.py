@@ -33,7 +33,7 @@ DESCRIPTION_TREE = "description"
 COUPLINGS = ("complete", "chain", "ring")
 EXAMPLE_ROBOT_DATA = "example-robot-data:"
 #: description.joint_limits policies: URDF position limits act as inelastic stops, or not;
-#: URDF velocity limits are enforced by the drive (clamp), or not. The first is the default.
+#: URDF velocity limits are enforced by the drive (clamp), or not.
 POSITION_LIMIT_POLICIES = ("stop", "ignore")
 VELOCITY_LIMIT_POLICIES = ("clamp", "ignore")
 #: Smallest eigenvalue (kg*m^2) the joint-space mass matrix may have: a gram at a millimetre.
@@ -70,30 +70,33 @@ def locate_urdf(value: str, base: Path | None) -> Path:
 
 @dataclass(frozen=True)
 class ArmSpec:
-    """One arm of the description: where it comes from and where it stands (world frame)."""
+    """One arm of the description: where it comes from and where it stands (world frame).
+    Every field comes from the description file (required there: the robot defines the
+    study, so no default here)."""
 
     name: str
     urdf_path: Path
     joint_prefix: str
-    base_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    base_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    tool_frame: str = "tool0"
-    rotor_inertia_kgm2: float = 0.0
-    plant_mass_scale: float = 1.0
+    base_xyz_m: tuple[float, float, float]
+    base_rpy_rad: tuple[float, float, float]
+    tool_frame: str
+    rotor_inertia_kgm2: float
+    plant_mass_scale: float
 
 
 @dataclass(frozen=True)
 class Description:
-    """The robot as both plant and controller see it (the plant adds mass scaling)."""
+    """The robot as both plant and controller see it (the plant adds mass scaling); every
+    field from the description file, required there."""
 
     arms: tuple[ArmSpec, ...]
-    coupling: str = "complete"
-    gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    source: str = "<description>"
-    position_limits: str = POSITION_LIMIT_POLICIES[0]
-    velocity_limits: str = VELOCITY_LIMIT_POLICIES[0]
-    #: The `sensors` block (sensors.py); None: the exact state, without delay.
-    sensors: SensorConfig | None = None
+    coupling: str
+    gravity_m_s2: tuple[float, float, float]
+    source: str
+    position_limits: str
+    velocity_limits: str
+    #: The `sensors` block (sensors.py); None (no block): the exact state, without delay.
+    sensors: SensorConfig | None
 
     @property
     def arm_names(self) -> list[str]:
@@ -116,19 +119,19 @@ def description_from_parameters(data: object, source: str) -> Description:
     names = f.strings("arm_names")
     if len(set(names)) != len(names):
         raise f.error("arm_names", "arm names must be unique")
-    coupling = f.string("coupling", "complete")
+    coupling = f.string("coupling")
     if coupling not in COUPLINGS:
         raise f.error("coupling", f"must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
-    gravity = tuple(f.numbers("gravity_m_s2", [0.0, 0.0, -9.81], length=3))
-    limits = f.sub("joint_limits")
+    gravity = tuple(f.numbers("gravity_m_s2", length=3))
+    limits = f.sub("joint_limits", required=True)
     for key in limits.keys():
         if key not in ("position", "velocity"):
             raise limits.error(key, "unknown field (expected position, velocity)")
-    position = limits.string("position", POSITION_LIMIT_POLICIES[0])
+    position = limits.string("position")
     if position not in POSITION_LIMIT_POLICIES:
         raise limits.error("position", f"must be one of {', '.join(POSITION_LIMIT_POLICIES)}, "
                                        f"got {position!r}")
-    velocity = limits.string("velocity", VELOCITY_LIMIT_POLICIES[0])
+    velocity = limits.string("velocity")
     if velocity not in VELOCITY_LIMIT_POLICIES:
         raise limits.error("velocity", f"must be one of {', '.join(VELOCITY_LIMIT_POLICIES)}, "
                                        f"got {velocity!r}")
@@ -143,12 +146,12 @@ def description_from_parameters(data: object, source: str) -> Description:
             ArmSpec(
                 name=name,
                 urdf_path=urdf,
-                joint_prefix=a.raw("joint_prefix", f"{name}_") or "",
-                base_xyz_m=tuple(a.numbers("base_xyz_m", [0.0, 0.0, 0.0], length=3)),
-                base_rpy_rad=tuple(a.numbers("base_rpy_rad", [0.0, 0.0, 0.0], length=3)),
-                tool_frame=a.string("tool_frame", "tool0"),
-                rotor_inertia_kgm2=a.number("rotor_inertia_kgm2", 0.0, low=0.0),
-                plant_mass_scale=a.number("plant_mass_scale", 1.0, strictly_positive=True),
+                joint_prefix=_joint_prefix(a),
+                base_xyz_m=tuple(a.numbers("base_xyz_m", length=3)),
+                base_rpy_rad=tuple(a.numbers("base_rpy_rad", length=3)),
+                tool_frame=a.string("tool_frame"),
+                rotor_inertia_kgm2=a.number("rotor_inertia_kgm2", low=0.0),
+                plant_mass_scale=a.number("plant_mass_scale", strictly_positive=True),
             )
         )
     prefixes = [a.joint_prefix for a in arms]
@@ -156,6 +159,18 @@ def description_from_parameters(data: object, source: str) -> Description:
         raise f.error("joint_prefix", "every arm needs its own joint_prefix")
     sensors = sensors_from_fields(f.sub("sensors")) if f.has("sensors") else None
     return Description(tuple(arms), coupling, gravity, source, position, velocity, sensors)
+
+
+def _joint_prefix(a: Fields) -> str:
+    """An arm's `joint_prefix`: required, a string ("" names the URDF's joints as they are)."""
+    if not a.has("joint_prefix"):
+        raise a.error("joint_prefix", "missing")
+    value = a.raw("joint_prefix")
+    if value is None:  # `joint_prefix:` with nothing after it, as YAML reads it
+        return ""
+    if not isinstance(value, str):
+        raise a.error("joint_prefix", f"expected a string, got {value!r}")
+    return value
 
 
 @dataclass
