@@ -111,7 +111,7 @@ def main() -> None:
     metrics: dict[tuple[str, float], dict] = {}
     compared: dict[str, int] = {}  # per law, the phases that end before the reference is lost
     for law in laws:
-        reference = HeadlessRunner(substep_s=REFERENCE_SUBSTEP_S).run(spec, law)
+        reference = HeadlessRunner().run(spec.with_simulator(substep_s=REFERENCE_SUBSTEP_S), law)
         lost = np.flatnonzero(np.max(np.abs(reference.e_rad), axis=1)
                               > np.deg2rad(LOST_ERROR_DEG))
         span = int(lost[0]) if lost.size else len(reference.t_s)
@@ -121,7 +121,7 @@ def main() -> None:
             for _ in range(args.repeats):
                 timer.spent_s = 0.0
                 started = time.perf_counter()
-                log = HeadlessRunner(substep_s=ms * 1e-3).run(spec, law)
+                log = HeadlessRunner().run(spec.with_simulator(substep_s=ms * 1e-3), law)
                 walls.append(time.perf_counter() - started)
                 step_us.append(1e6 * timer.spent_s / len(log.t_s))
             assert log is not None

@@ -19,14 +19,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from dualarm_msgs_util import topics
-from dualarm_msgs_util.config import node_parameters
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import NodeConfigError, spin_until
 from dualarm_msgs_util.stamps import NS_PER_S
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.node_processes import overrides, params_file_args
 
-from ..conftest import REPO, ROBOT_FILES, STUDY_FILES
+from ..conftest import ROBOT_FILES, STUDY_FILES
 from .probe import JOINTS, Probe
 
 HOLD_TOLERANCE_RAD = np.deg2rad(2.0)
@@ -253,11 +252,10 @@ def test_a_silent_controller_leaves_the_arm_held_where_it_stopped(executor, gate
     assert checked >= 250 and applied  # the command was reported while it was applied
 
 
-def test_gate_parameters_are_tunable_checked_and_match_config(executor, gate):
+def test_gate_parameters_are_tunable_and_checked(executor, gate):
+    """(Their defaults are the schema's, dualarm_sim.settings; config/simulator.yaml lists
+    only what differs: tests/study/test_one_owner.py.)"""
     sim, probe = gate()
-    declared = node_parameters(REPO / "config" / "simulator.yaml", "simulator")
-    for name, value in declared.items():  # config/simulator.yaml states the defaults
-        assert sim.get_parameter(name).value == value, name
     client = AsyncParameterClient(probe, "/simulator")
     assert spin_until(executor, client.services_are_ready, 10.0)
 

@@ -70,7 +70,7 @@ PIP_ONLY = {"pin", "example-robot-data", "rosbags", "distributed"}
 #: Parameters each node takes one by one from a launch file (the node modules declare
 #: them); their trees and rate_hz come in parameter files.
 NODE_PARAMS = {
-    "simulator": {"mode", "substep_s"},
+    "simulator": {"mode"},
     "controller": {"law", "use_sim_time"},
     "scenario": {"use_sim_time"},
     "recorder": set(),  # takes options (--out, --storage, ...), checked against argparse

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import pytest
 
-from dualarm_sim.plant import DEFAULT_SUBSTEP_S
 from dualarm_study.analysis.metrics import worst
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.runner import law_metrics
@@ -36,8 +35,8 @@ PINNED_SUBSTEP_S = 2.5e-3
 
 @pytest.mark.parametrize("law", sorted(PINNED_WORST_RMS_DEG))
 def test_paper_study_worst_joint_rms_is_pinned(law: str) -> None:
-    assert DEFAULT_SUBSTEP_S == PINNED_SUBSTEP_S, "a new default sub-step needs new pins"
     spec = load_spec(CONFIG / "study_paper.yaml", controller=CONFIG / "controller.yaml")
+    assert spec.simulator.substep_s == PINNED_SUBSTEP_S, "a new sub-step needs new pins"
     run = HeadlessRunner().run(spec, law)
     phases = law_metrics(run, spec)["phases"]
     got = [worst(p["rms_error_deg"]) for p in phases]

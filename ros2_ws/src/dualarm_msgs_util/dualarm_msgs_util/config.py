@@ -78,6 +78,7 @@ def share_root() -> Path:
 DEFAULT_DESCRIPTION_FILE = "config/dualarm.yaml"
 DEFAULT_SCENARIO_FILE = "config/study_paper.yaml"
 DEFAULT_CONTROLLER_FILE = "config/controller.yaml"
+DEFAULT_SIMULATOR_FILE = "config/simulator.yaml"
 
 
 def given_by(path: str | os.PathLike[str]) -> str:

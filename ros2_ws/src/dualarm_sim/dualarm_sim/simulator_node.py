@@ -77,19 +77,15 @@ from dualarm_msgs_util.stamps import MAX_STAMP_S, NS_PER_S, checked_stamp_ns, pe
 from .faults import FaultMessage, decode_schedule
 from .faults import decode as decode_fault
 from .pacing import DeadlinePacer
-from .plant import DEFAULT_SUBSTEP_S, MultiArmPlant
+from .plant import MultiArmPlant
 from .safe_action import (
-    BRAKE_DAMPING_NM_S_RAD,
-    DEFAULT_SAFE_ACTION,
-    HOLD_DECEL_RAD_S2,
-    HOLD_KD_NM_S_RAD,
-    HOLD_KP_NM_RAD,
     SAFE_ACTIONS,
     SafeSettings,
     check_hold_stability,
     smallest_joint_inertia_kgm2,
 )
-from .simulator import DEFAULT_MAX_COMMAND_AGE_S, CommandRejected, FaultRejected, SimulatorCore
+from .settings import MAX_WAIT_S, SETTINGS, TUNABLE
+from .simulator import CommandRejected, FaultRejected, SimulatorCore
 
 MODES = ("lockstep", "realtime")
 #: A realtime tick this many periods late resynchronises instead of catching up.
@@ -103,16 +99,6 @@ GRAPH_CHECK_PERIOD_S = 0.5
 GRAPH_REFUSAL_WINDOW_S = 5.0
 #: Joint limit hits after a joint's first go to /study/events at most this often (wall s).
 LIMIT_EVENT_PERIOD_S = 1.0
-#: Upper ends of the parameters' ranges: values a node can honour, so that no value in
-#: range is one it cannot (1e300 s as a command age overflowed the stamp arithmetic).
-#: A wait longer than a minute is no timeout but an outage (s).
-MAX_WAIT_S = 60.0
-#: A command answering a state this old (s) answers no live state.
-MAX_COMMAND_AGE_LIMIT_S = 10.0
-#: Gains (N*m/rad, N*m*s/rad) and a deceleration (rad/s^2) far beyond any drive; the
-#: stability check at rate_hz refuses unstable ones well below.
-MAX_DRIVE_GAIN = 1e6
-MAX_DECEL_RAD_S2 = 1e6
 #: Readers or writers of a topic a graph of ours could have.
 MAX_ENDPOINTS = 1000
 #: Dropped fault messages go to /study/events at most this often (wall s), each event with
@@ -121,10 +107,10 @@ DROPPED_EVENT_PERIOD_S = 1.0
 #: Why a valid fault message was dropped (event reasons: fixed texts, not the input's).
 PUSHED_OUT = "pushed out by a fault message due sooner (the pending ones are full)"
 NOT_KEPT = "the pending fault messages are full and all due no later than it"
-#: Parameters that may change while the node runs; every other one is read-only.
-_TUNABLE = ("command_timeout_s", "republish_period_s", "safe_damping_nm_s_rad",
-            "stop_after_s", "max_command_age_s", "hold_kp_nm_rad", "hold_kd_nm_s_rad",
-            "hold_decel_rad_s2")
+#: Numeric parameters that may change while the node runs (the settings' tunable ones,
+#: and two of the run's); every other one is read-only.
+_TUNABLE = (*(name for name in TUNABLE if name != "safe_action"), "republish_period_s",
+            "stop_after_s")
 #: The parameter trees read once at start-up (the scenario's for the start pose only).
 _TREES = (DESCRIPTION_TREE, SCENARIO_TREE)
 #: Tunable too, but a string (one of SAFE_ACTIONS).
@@ -178,7 +164,13 @@ class SimulatorNode(GuardedNode):
             f" in {p['mode']} mode at {p['rate_hz']:g} Hz")
 
     def _declare_parameters(self) -> dict:
-        """Every flat parameter, declared with its descriptor; their values by name."""
+        """Every flat parameter, declared with its descriptor; their values by name. The
+        simulator's settings (substep_s, the command gate, the safe action) take their
+        defaults, ranges and descriptions from their schema, dualarm_sim.settings."""
+        settings = {s.name: declare(self, s.name, s.default, s.metadata["description"],
+                                    read_only=s.metadata["read_only"], low=s.metadata["low"],
+                                    high=s.metadata["high"])
+                    for s in SETTINGS}
         return {
             "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
             "rate_hz": declare_given(self, RATE_PARAMETER, float,
@@ -186,32 +178,7 @@ class SimulatorNode(GuardedNode):
                                      "rate_hz of the controller file, the graph's one)",
                                      missing=given_by(DEFAULT_CONTROLLER_FILE),
                                      read_only=True, low=MIN_RATE_HZ, high=MAX_RATE_HZ),
-            "substep_s": declare(self, "substep_s", DEFAULT_SUBSTEP_S, "physics sub-step (s)",
-                                 read_only=True, low=1e-6, high=1.0),
-            "command_timeout_s": declare(self, "command_timeout_s", 0.1,
-                                         "realtime: apply the safe torque after this long "
-                                         "without a valid command (s)", low=1e-6,
-                                         high=MAX_WAIT_S),
-            "safe_damping_nm_s_rad": declare(self, "safe_damping_nm_s_rad",
-                                             BRAKE_DAMPING_NM_S_RAD,
-                                             "safe_action brake: tau = -D dq (N*m*s/rad)",
-                                             low=0.0, high=MAX_DRIVE_GAIN),
-            "safe_action": declare(self, _SAFE_ACTION, DEFAULT_SAFE_ACTION,
-                                   "without a valid command: hold (stop, then hold with a "
-                                   "PD plus nominal gravity) | brake | zero"),
-            "hold_kp_nm_rad": declare(self, "hold_kp_nm_rad", HOLD_KP_NM_RAD,
-                                      "safe_action hold: stiffness (N*m/rad)", low=0.0,
-                                      high=MAX_DRIVE_GAIN),
-            "hold_kd_nm_s_rad": declare(self, "hold_kd_nm_s_rad", HOLD_KD_NM_S_RAD,
-                                        "safe_action hold: damping (N*m*s/rad)", low=0.0,
-                                        high=MAX_DRIVE_GAIN),
-            "hold_decel_rad_s2": declare(self, "hold_decel_rad_s2", HOLD_DECEL_RAD_S2,
-                                         "safe_action hold: deceleration of the stop "
-                                         "(rad/s^2)", low=1e-6, high=MAX_DECEL_RAD_S2),
-            "max_command_age_s": declare(self, "max_command_age_s", DEFAULT_MAX_COMMAND_AGE_S,
-                                         "realtime: refuse a command answering a state "
-                                         "older than this (s; at least one period)",
-                                         low=0.0, high=MAX_COMMAND_AGE_LIMIT_S),
+            **settings,
             "wait_for_scenario": declare(self, "wait_for_scenario", False,
                                          "lockstep: hold the first state until the whole "
                                          "fault schedule has arrived", read_only=True),

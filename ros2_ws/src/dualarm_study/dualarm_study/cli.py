@@ -66,8 +66,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
     where = "headless" if args.headless else "over the node graph (lockstep)"
     print(f"dualarm study {where}: {', '.join(controllers)} -> {out}", file=sys.stderr)
-    spec = load_spec(args.scenario, args.description, args.config, gain_set=args.gain_set,
-                     direction_mode=args.direction_mode)
+    spec = load_spec(args.scenario, args.description, args.config, simulator=args.simulator,
+                     gain_set=args.gain_set, direction_mode=args.direction_mode)
     if args.headless:  # no middleware: rclpy is not even imported
         runner = HeadlessRunner()
     else:
@@ -102,10 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--scenario", help="scenario file (default config/study_paper.yaml)")
     study.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
     study.add_argument("--config", help="controller parameters (default config/controller.yaml)")
+    study.add_argument("--simulator", help="simulator settings that differ from their "
+                                           "defaults (default config/simulator.yaml)")
     study.add_argument("--gain-set", help="gain set in the controller file (default: its gain_set)")
     study.add_argument("--direction-mode", choices=("robust", "paper"), default=None,
-                       help="direction adaptation: robust (default) or the paper's literal "
-                            "Nussbaum law")
+                       help="direction adaptation: robust or the paper's literal Nussbaum "
+                            "law (default: the controller file's direction_mode)")
     study.add_argument("--out", help="output folder (default runs/<timestamp>)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
     study.add_argument("--domain-id", type=domain_id_arg, default=None,

@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--scenario", help="scenario file (default config/study_paper.yaml)")
     up.add_argument("--description", help="dual-arm description (default config/dualarm.yaml)")
     up.add_argument("--config", help="controller parameters (default config/controller.yaml)")
+    up.add_argument("--simulator", help="simulator settings that differ from their defaults "
+                                        "(default config/simulator.yaml)")
     up.add_argument("--gain-set", default="")
     up.add_argument("--domain-id", type=domain_id_arg, default=None,
                     help=f"DDS domain 0..{MAX_DOMAIN_ID} (default ROS_DOMAIN_ID, else 0)")
@@ -115,7 +117,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
     args.domain_id = domain_id_or_env(args.domain_id)
     if args.law:
         check_laws([args.law])
-    spec = load_spec(args.scenario, args.description, args.config,
+    spec = load_spec(args.scenario, args.description, args.config, simulator=args.simulator,
                      gain_set=args.gain_set or None)
     params = spec.node_parameters(args.law)
     # A lockstep graph of its own: the controller is the one reader each side waits for.

@@ -19,7 +19,7 @@ from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 
 from .analysis.assemble import RunAssembler
-from .closed_loop import DivergenceLimits, lost_reason
+from .closed_loop import lost_reason
 from .spec import StudySpec
 
 STARTUP_TIMEOUT_S = 60.0
@@ -42,11 +42,11 @@ class StudyCollector:
     """A node that watches the graph, feeds a RunAssembler and declares divergence; the run
     ends at the scenario's end, at a divergence or at the simulator's plant fault."""
 
-    def __init__(self, spec: StudySpec, limits: DivergenceLimits | None = None) -> None:
+    def __init__(self, spec: StudySpec) -> None:
         self.timeline = spec.timeline
         self.joint_names = spec.model.joint_names
         self.assembler = RunAssembler(self.joint_names, spec.model.n_arms)
-        self.limits = limits or DivergenceLimits()
+        self.limits = spec.limits  # the headless runner's test, from the same spec
         self.expected = int(round(spec.duration_s * spec.rate_hz))
         self.period_ns = period_ns_of(spec.rate_hz)
         self.node = Node("study_collector")

@@ -2,10 +2,14 @@
 
 It holds the description and the nominal model built from it (once per study), the
 scenario's timeline and the phase spans of its schedule, the controller file's gains
-and the graph's one control rate (`rate_hz` under `/**` of the controller file). The
+and the graph's one control rate (`rate_hz` under `/**` of the controller file), the
+simulator's settings (its physics sub-step, command gate and safe action: the
+simulator file's values over their schema, dualarm_sim.settings) and the divergence
+limits. Everything a headless run and a graph run share is here, read once: the
 runners take it as it is, and `node_parameters` gives each node of the graph the
-parameter trees the spec was validated from (in the shape of a ROS parameter file:
-`/**` for the rate, each node under its own name), so no node reads a file.
+parameter trees the spec was validated from and the simulator's settings (in the shape
+of a ROS parameter file: `/**` for the rate, each node under its own name), so no node
+reads a file and no node falls back on a default of its own for a value the spec holds.
 """
 
 from __future__ import annotations
@@ -37,15 +41,21 @@ from dualarm_msgs_util.config import (
     DEFAULT_CONTROLLER_FILE,
     DEFAULT_DESCRIPTION_FILE,
     DEFAULT_SCENARIO_FILE,
+    DEFAULT_SIMULATOR_FILE,
     RATE_PARAMETER,
     WILDCARD_NODE,
+    ConfigError,
     control_rate_hz,
+    node_parameters,
     resolve_path,
 )
 from dualarm_sim.faults import schedule_phases
+from dualarm_sim.safe_action import check_hold_stability, smallest_joint_inertia_kgm2
 from dualarm_sim.scenario import SCENARIO_TREE, Timeline, scenario_tree, timeline_from_parameters
+from dualarm_sim.settings import SIMULATOR_NODE, SimulatorSettings, settings_from_parameters
 
 from .analysis.metrics import PhaseSpan, phase_spans
+from .closed_loop import DivergenceLimits
 
 
 @dataclass(frozen=True)
@@ -69,9 +79,15 @@ class StudySpec:
     description_parameters: dict[str, Any]
     scenario_parameters: dict[str, Any] | None
     controller_parameters: dict[str, Any]
+    #: The simulator file and its settings (substep_s, the command gate, the safe action):
+    #: the headless runner's plant and the simulator node take them from here.
+    simulator_file: Path
+    simulator: SimulatorSettings
     #: Overrides of the controller file given for this study ("": the file's own).
     gain_set: str = ""
     direction_mode: str = ""
+    #: When a run is declared lost, headless and over the graph (the collector) alike.
+    limits: DivergenceLimits = DivergenceLimits()
 
     @property
     def rate_hz(self) -> float:
@@ -102,9 +118,15 @@ class StudySpec:
                                    phases=spans_of(timeline, self.model, self.description),
                                    scenario_parameters=parameters)
 
+    def with_simulator(self, **changes: Any) -> StudySpec:
+        """The same study with some simulator settings changed (a benchmark's sub-step)."""
+        return dataclasses.replace(self, simulator=dataclasses.replace(self.simulator,
+                                                                       **changes))
+
     def node_parameters(self, law: str = "") -> dict[str, dict[str, Any]]:
         """What each node of the graph is given for this study (law "": the controller
-        file's): node name -> its parameters (trees nested), and `/**` -> the rate.
+        file's): node name -> its parameters (trees nested; the simulator its settings,
+        every one), and `/**` -> the rate.
 
         Raises:
             ValueError: the timeline was given without its parameters (with_timeline).
@@ -117,7 +139,7 @@ class StudySpec:
         chosen = {"law": law, "gain_set": self.gain_set, "direction_mode": self.direction_mode}
         return {
             WILDCARD_NODE: {RATE_PARAMETER: self.rate_hz},
-            "simulator": dict(trees),
+            SIMULATOR_NODE: {**trees, **self.simulator.parameters()},
             CONTROLLER_NODE: {**trees, **self.controller_parameters,
                               **{k: v for k, v in chosen.items() if v}},
             "scenario": {**trees, "use_sim_time": True},
@@ -134,16 +156,19 @@ def spans_of(timeline: Timeline, model: MultiArmModel,
 def load_spec(scenario: str | os.PathLike[str] | None = None,
               description: str | os.PathLike[str] | None = None,
               controller: str | os.PathLike[str] | None = None, *,
+              simulator: str | os.PathLike[str] | None = None,
               gain_set: str | None = None, direction_mode: str | None = None) -> StudySpec:
     """Read and check a study's files (defaults: config/study_paper.yaml,
-    config/dualarm.yaml, config/controller.yaml).
+    config/dualarm.yaml, config/controller.yaml, config/simulator.yaml).
 
     Raises:
-        ConfigError: naming the file and the field that is wrong.
+        ConfigError: naming the file and the field that is wrong (a hold the simulator's
+            safe action could not keep stable at the rate: the simulator file).
     """
     description_file = resolve_path(description or DEFAULT_DESCRIPTION_FILE)
     scenario_file = resolve_path(scenario or DEFAULT_SCENARIO_FILE)
     controller_file = resolve_path(controller or DEFAULT_CONTROLLER_FILE)
+    simulator_file = resolve_path(simulator or DEFAULT_SIMULATOR_FILE)
     desc_tree = description_tree(description_file)
     desc = description_from_parameters(desc_tree, str(description_file))
     model = build_model(desc)
@@ -157,10 +182,20 @@ def load_spec(scenario: str | os.PathLike[str] | None = None,
     config = controller_config_from_parameters({**control_tree, **chosen},
                                                str(controller_file), model.n_arms,
                                                model.n_joints, rate_hz, gain_set=gain_set)
+    settings = settings_from_parameters(node_parameters(simulator_file, SIMULATOR_NODE),
+                                        str(simulator_file))
     spec = StudySpec(description_file, scenario_file, controller_file, desc, model, timeline,
                      config, spans_of(timeline, model, desc), _absolute_urdfs(desc_tree, desc),
-                     timeline_tree, control_tree, gain_set or "", direction_mode or "")
-    check_mass_matrix(spec.plant_model())  # as build_model(plant=True) checks it
+                     timeline_tree, control_tree, simulator_file, settings, gain_set or "",
+                     direction_mode or "")
+    plant = spec.plant_model()
+    check_mass_matrix(plant)  # as build_model(plant=True) checks it
+    # As the simulator node checks it at start-up, from the start pose q_d(0).
+    try:
+        check_hold_stability(settings.safe, rate_hz, smallest_joint_inertia_kgm2(
+            plant, timeline.reference.evaluate(0.0)[0]))
+    except ValueError as exc:
+        raise ConfigError(simulator_file, "", str(exc)) from None
     return spec
 
 
