@@ -6,6 +6,8 @@
 # has no direction fault at all (it checks for false switches).
 # Lists named `*_choices` are drawn uniformly: repeat an entry to make it likelier.
 # Two-number lists [low, high] are uniform ranges.
+# Every value is required (none has a default in code). The simulator's settings are
+# the study's: config/simulator.yaml.
 sweep:
   ros__parameters:
     duration_s: 12.0

@@ -205,6 +205,9 @@ def test_bad_arguments_are_one_line(tmp_path, args, needles):
     ({"second_fault_after_s: [1.0, 1.4]": "second_fault_after_s: [1.0, 3.0]"},
      ["second_fault_after_s", "duration_s"]),
     ({"onset_s: [0.2, 1.0]": "onset_s: [0.2, 2.0]"}, ["force.onset_s", "before the first"]),
+    # The sweep's files are its own to name (they fell back to the study's defaults).
+    ({"    description_file: config/dualarm.yaml\n": ""}, ["description_file", "missing"]),
+    ({"    controller_file: config/controller.yaml\n": ""}, ["controller_file", "missing"]),
 ])
 def test_bad_config_names_file_and_field(tmp_path, edit, needles):
     config = _sweep_file(tmp_path, edit, name="bad_sweep.yaml")

@@ -9,8 +9,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from dualarm_msgs_util.config import (
-    DEFAULT_CONTROLLER_FILE,
-    DEFAULT_DESCRIPTION_FILE,
     ConfigError,
     Fields,
     node_parameters,
@@ -101,8 +99,8 @@ def sweep_config_from_parameters(params: dict[str, Any], source: str) -> SweepCo
     friction = f.sub("friction", required=True).data
     return SweepConfig(
         duration_s=duration,
-        description_file=f.string("description_file", DEFAULT_DESCRIPTION_FILE),
-        controller_file=f.string("controller_file", DEFAULT_CONTROLLER_FILE),
+        description_file=f.string("description_file"),
+        controller_file=f.string("controller_file"),
         reference=dict(f.sub("reference", required=True).data),
         friction=dict(friction),
         kind_choices=kinds,
