@@ -9,10 +9,11 @@ controller has: measured q and dq, its own commands and the nominal model.
 Its rate is `rate_hz` (the `/**` key of the controller file, passed down to every node);
 states whose stamps are not one period apart are answered, with a throttled warning.
 The description, the reference and the gains come from ROS as parameter trees
-(`description.*`, `scenario.*`, `gains.*`, `direction.*`), loaded by rcl from
-parameter files (``--ros-args --params-file config/dualarm.yaml --params-file
-config/controller.yaml --params-file config/study_paper.yaml``) and read once at
-start-up; a later change of one is refused.
+(`description.*`, `scenario.*`, `gains.*`; `direction.*`, `reentry.*` and
+`nussbaum_zeta_limit` only to change their schemas' defaults, dualarm_controller.gains),
+loaded by rcl from parameter files (``--ros-args --params-file config/dualarm.yaml
+--params-file config/controller.yaml --params-file config/study_paper.yaml``) and read
+once at start-up; a later change of one is refused.
 """
 
 from __future__ import annotations

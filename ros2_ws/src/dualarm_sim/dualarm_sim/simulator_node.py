@@ -22,7 +22,9 @@ Its configuration comes from ROS as parameter trees (`description.*`, and
 `scenario.*` for the start pose q_d(0); zeros without it) and `rate_hz`, loaded by rcl
 from parameter files (`--ros-args --params-file config/dualarm.yaml --params-file
 config/controller.yaml [--params-file config/study_paper.yaml]`); the trees are read
-once at start-up and a later change of one is refused.
+once at start-up and a later change of one is refused. Its settings (substep_s, the
+command gate, the safe action) have their defaults, ranges and descriptions in
+dualarm_sim.settings; a study gives it every one (StudySpec.node_parameters).
 
 Every repeated warning (rejected commands and bad fault messages by reason, realtime
 overruns, entering and leaving the safe action) goes through ThrottledReasons: at
