@@ -33,6 +33,7 @@ from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.closed_loop import DivergenceLimits
 from dualarm_study.experiment import HeadlessRunner
 from dualarm_study.graph_study import StudyCollector, params_file_args
+from dualarm_study.runner import law_metrics
 from dualarm_study.spec import StudySpec, load_spec
 
 from ..conftest import CONFIG, claim_domain_id
@@ -412,3 +413,33 @@ def _lookup(tree: dict, leaf: tuple[str, ...]) -> Any:
     for key in leaf:
         tree = tree[key]
     return tree
+
+
+#: An effort limit (N*m) the paper's reference needs more than (joint 2 holds ~9 N*m of
+#: gravity), and a run of that reference long enough to meet it.
+LOW_EFFORT_NM = 5.0
+SHORT_RUN_S = 2.0
+
+
+def test_saturation_is_measured_at_the_urdf_s_effort_limit(tmp_path):
+    """The saturation metrics took the paper's 100 N*m whatever the URDF said: an arm
+    held at a 5 N*m limit for seconds reported no saturation at all."""
+    urdf = tmp_path / "urdf" / "weak_arm.urdf"
+    urdf.parent.mkdir()
+    urdf.write_text((CONFIG.parent / "urdf" / "rrr_arm.urdf").read_text().replace(
+        'effort="100.0"', f'effort="{LOW_EFFORT_NM}"'))
+    files = _edited("description", ("arm_names",), tmp_path, lambda parent, key: None)
+    data = yaml.safe_load(files["description"].read_text())
+    desc = section(data, "description")
+    for arm in desc["arm_names"]:
+        desc[arm]["urdf"] = str(urdf)
+    _write(data, files["description"])
+    data = yaml.safe_load(files["scenario"].read_text())
+    scenario = section(data, "scenario")
+    scenario["duration_s"] = SHORT_RUN_S
+    scenario["phases"] = {"short": {"t_start_s": 0.0, "t_end_s": SHORT_RUN_S}}
+    spec = load_spec(_write(data, tmp_path / "short.yaml"), files["description"])
+    run = HeadlessRunner().run(spec, spec.controller.law)
+    assert np.max(np.abs(run.torque_nm)) == LOW_EFFORT_NM  # it does saturate
+    (phase,) = law_metrics(run, spec)["phases"]
+    assert phase["saturation_max_s"] > 0.0

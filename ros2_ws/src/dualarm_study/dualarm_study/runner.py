@@ -7,6 +7,7 @@ metrics.json, report.md and the figures into one folder.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
 import time
@@ -69,7 +70,11 @@ def run_laws(spec: StudySpec, laws: Sequence[str], runner: Runner,
 
 def law_metrics(run: RunSamples, spec: StudySpec) -> dict:
     """One law's entry of metrics.json: the phases' metrics, why and when it was lost, the
-    wall time and the real-time factor (sim time over the loop's wall time)."""
+    wall time and the real-time factor (sim time over the loop's wall time). Saturation is
+    measured against the robot's effort limits (its URDFs, the spec's model), headless and
+    over the graph alike; metrics' paper default (100 N*m) is for a bag that names none."""
+    if run.effort_limit_nm is None:
+        run = dataclasses.replace(run, effort_limit_nm=spec.model.effort_limit_nm)
     out = run_metrics(run, spec.phases)
     out["divergence_reason"] = run.divergence_reason
     out["wall_time_s"] = run.wall_time_s
