@@ -443,3 +443,32 @@ def test_saturation_is_measured_at_the_urdf_s_effort_limit(tmp_path):
     assert np.max(np.abs(run.torque_nm)) == LOW_EFFORT_NM  # it does saturate
     (phase,) = law_metrics(run, spec)["phases"]
     assert phase["saturation_max_s"] > 0.0
+
+
+#: A control rate (Hz) at which the default hold is unstable (spectral radius 25).
+SLOW_RATE_HZ = 10.0
+
+
+@pytest.mark.parametrize("settings, field, needle", [
+    ({"substep": 1e-3}, "substep", "unknown simulator setting"),
+    ({"substep_s": 0.0}, "substep_s", "must be >="),
+    ({"safe_action": "float"}, "safe_action", "must be one of hold, brake, zero"),
+    ({"hold_kp_nm_rad": "stiff"}, "hold_kp_nm_rad", "expected a number"),
+], ids=["unknown", "range", "policy", "type"])
+def test_a_bad_simulator_file_is_named(tmp_path, settings, field, needle):
+    files = _edited("simulator", ("substep_s",), tmp_path,
+                    lambda parent, key: parent.update(settings))
+    with pytest.raises(ConfigError) as info:
+        load_spec(*_files(files), simulator=files["simulator"])
+    assert (info.value.source, info.value.field) == (str(files["simulator"]), field)
+    assert needle in info.value.message
+
+
+def test_a_hold_the_rate_cannot_keep_stable_is_refused_before_any_run(tmp_path):
+    """As the simulator node refuses it at start-up: the spec serves both runners."""
+    files = _edited("rate", (RATE_PARAMETER,), tmp_path,
+                    lambda parent, key: parent.update({key: SLOW_RATE_HZ}))
+    with pytest.raises(ConfigError) as info:
+        load_spec(*_files(files), simulator=files["simulator"])
+    assert info.value.source == str(files["simulator"])
+    assert f"rate_hz = {SLOW_RATE_HZ:g}" in info.value.message
