@@ -32,7 +32,8 @@ from dualarm_sim.settings import SETTINGS, SimulatorSettings
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.closed_loop import DivergenceLimits
 from dualarm_study.experiment import HeadlessRunner
-from dualarm_study.graph_study import StudyCollector, params_file_args
+from dualarm_study.graph_collector import StudyCollector
+from dualarm_study.node_processes import params_file_args
 from dualarm_study.runner import law_metrics
 from dualarm_study.spec import StudySpec, load_spec
 
