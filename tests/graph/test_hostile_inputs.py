@@ -16,8 +16,9 @@ from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.joint_io import JointNameError, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
+from dualarm_sim.settings import MAX_COMMAND_AGE_LIMIT_S
 from dualarm_sim.simulator import CommandRejected
-from dualarm_sim.simulator_node import MAX_COMMAND_AGE_LIMIT_S, SimulatorNode
+from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.node_processes import overrides, params_file_args
 
 from ..conftest import STUDY_FILES
