@@ -25,11 +25,12 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import PARAMETER_SEPARATOR_STRING, Parameter
 
 from .config import unflatten
-from .node_main import NodeConfigError
+from .node_main import NodeConfigError, first_line
 
 #: Why a change of a parameter tree at run time is refused.
 READ_AT_START = "read at start-up; restart the node"
@@ -80,14 +81,26 @@ def declare(node: Node, name: str, default: Any, description: str, *,
     override, declared without a descriptor: that declaration is replaced by this one,
     and rclpy gives the new one the override's value, checked against the descriptor.
 
-    Raises rclpy's InvalidParameterValueException / InvalidParameterTypeException when
-    an override from the command line or a parameter file breaks the descriptor.
+    Raises:
+        NodeConfigError: an override from the command line or a parameter file breaks
+            the descriptor (rclpy's InvalidParameterValueException or
+            InvalidParameterTypeException, naming the node and the parameter). Without an
+            override rclpy's exception propagates: a default that breaks its own
+            descriptor is a bug.
     """
     value = default if not isinstance(default, tuple) else list(default)
-    if node.has_parameter(name):
+    overridden = node.has_parameter(name)
+    if overridden:
         node.undeclare_parameter(name)
-    param = node.declare_parameter(
-        name, value, descriptor(default, description, read_only=read_only, low=low, high=high))
+    try:
+        param = node.declare_parameter(
+            name, value, descriptor(default, description, read_only=read_only, low=low,
+                                    high=high))
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        if not overridden:
+            raise
+        raise NodeConfigError(f"{node.get_name()}: parameter {name}: {first_line(exc)}"
+                              ) from None
     return param.value
 
 

@@ -1,0 +1,62 @@
+"""A node's start-up: bad input exits 2 with one line naming it.
+
+rclpy's parameter exceptions are bad input only where an override (a parameter file,
+`-p`) broke a descriptor; a default that breaks its own descriptor is a bug
+(parameters.declare).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from dualarm_msgs_util.node_main import NodeConfigError
+from dualarm_msgs_util.parameters import NODE_OPTIONS, declare
+from dualarm_study.graph_study import params_file_args
+
+from ..conftest import REPO, STUDY_FILES
+
+
+def _env(tmp_path, domain_id: int) -> dict[str, str]:
+    # A bare environment; rcl's logging needs a directory (else HOME, which is unset here).
+    # The tests' own PYTHONPATH, if any, goes along: the node runs the code they test.
+    return {"ROS_DOMAIN_ID": str(domain_id), "PATH": "/usr/bin:/bin",
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(tmp_path),
+            **{k: v for k, v in os.environ.items() if k == "PYTHONPATH"}}
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("substep_s:=5.0", "simulator: parameter substep_s: Invalid parameter value (5.0)"),
+    ("mode:=5", "simulator: parameter mode: Trying to set parameter 'mode' to '5'"),
+], ids=["range", "type"])
+def test_an_override_that_breaks_a_descriptor_is_one_line_naming_it(tmp_path, domain_id,
+                                                                   override, needle):
+    result = subprocess.run([sys.executable, "-m", "dualarm_sim.simulator_node",
+                             *params_file_args(*STUDY_FILES), "-p", override], cwd=REPO,
+                            capture_output=True, text=True, timeout=120,
+                            env=_env(tmp_path, domain_id))
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {needle}"), result.stderr
+
+
+def test_declare_tells_a_bad_override_from_a_bad_default(ros_domain):
+    node = Node("declare_check", parameter_overrides=[Parameter("given", value=5.0),
+                                                      Parameter("typed", value="five")],
+                **NODE_OPTIONS)
+    try:
+        with pytest.raises(NodeConfigError, match="declare_check: parameter given: "):
+            declare(node, "given", 0.5, "an override out of range", low=0.0, high=1.0)
+        with pytest.raises(NodeConfigError, match="declare_check: parameter typed: "):
+            declare(node, "typed", 0.5, "an override of another type")
+        # No override: our own default breaks our own descriptor, a bug.
+        with pytest.raises(InvalidParameterValueException):
+            declare(node, "ours", 5.0, "a default out of its range", low=0.0, high=1.0)
+    finally:
+        node.destroy_node()
