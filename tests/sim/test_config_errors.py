@@ -7,6 +7,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+import yaml
 
 from dualarm_controller.gains import load_controller_config
 from dualarm_description.model import build_model, load_description
@@ -159,6 +160,32 @@ def test_wrong_gain_count_is_named(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_controller_config(path, 2, 3, gain_set="paper")
     assert info.value.field == "gains.paper.k" and "1, 3 or 6" in info.value.message
+
+
+@pytest.mark.parametrize("field, value", [("min_gain", 1.5), ("max_gain", 0.9)])
+def test_direction_gain_bounds_that_cannot_hold_are_named(tmp_path, field, value):
+    """0 < min_gain < 1 <= max_gain was checked only when a law was built, as a ValueError
+    naming no file (a traceback once only project errors are bad input)."""
+    data = yaml.safe_load((CONFIG / "controller.yaml").read_text())
+    data["controller"]["ros__parameters"]["direction"][field] = value
+    path = tmp_path / "controller.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as info:
+        load_controller_config(path, 2, 3)
+    assert info.value.source == str(path)
+    assert info.value.field == f"direction.{field}"
+    assert "0 < min_gain < 1 <= max_gain" in info.value.message
+
+
+def test_a_scenario_longer_than_a_ros_stamp_holds_is_refused(tmp_path):
+    """Its schedule's onsets could not be stamped: the scenario node raised a ValueError
+    at start-up, naming no file."""
+    path = _scenario(tmp_path, second_start="2.5e9")
+    path.write_text(path.read_text().replace("duration_s: 20.0", "duration_s: 3.0e9")
+                    .replace("t_end_s: 20.0", "t_end_s: 2.6e9"))
+    with pytest.raises(ConfigError) as info:
+        load_timeline(path, JOINTS, ARMS)
+    assert info.value.field == "duration_s" and "2.14748e+09" in info.value.message
 
 
 def _description_with_urdf(tmp_path: Path, urdf_text: str) -> Path:

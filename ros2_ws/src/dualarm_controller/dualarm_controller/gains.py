@@ -188,7 +188,11 @@ def direction_config(f: Fields) -> DirectionConfig:
         if key not in names:
             raise d.error(key, f"unknown field (expected one of {', '.join(names)})")
     values = {k: d.number(k, getattr(defaults, k), strictly_positive=True) for k in names}
-    try:
-        return DirectionConfig(mode=mode, **values)
-    except ValueError as exc:
-        raise d.error("", str(exc)) from None
+    # Checked here, naming the file: the estimator's own check (a ValueError, its
+    # contract) came only when a law was built.
+    for key, holds in (("min_gain", values["min_gain"] < 1.0),
+                       ("max_gain", values["max_gain"] >= 1.0)):
+        if not holds:
+            raise d.error(key, f"need 0 < min_gain < 1 <= max_gain, got min_gain "
+                               f"{values['min_gain']:g}, max_gain {values['max_gain']:g}")
+    return DirectionConfig(mode=mode, **values)

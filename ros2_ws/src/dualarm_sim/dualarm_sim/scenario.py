@@ -22,6 +22,7 @@ from dualarm_msgs_util.config import (
     node_parameters,
     resolve_path,
 )
+from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 #: The node whose own parameters older scenario files hold the timeline in.
 SCENARIO_NODE = "scenario"
@@ -125,7 +126,9 @@ def timeline_from_parameters(
     if n_arms == 0 or len(joint_names) % n_arms:
         raise ConfigError(source, "", "joint names do not split evenly over the arms")
     n = len(joint_names) // n_arms
-    duration = root.number("duration_s", strictly_positive=True)
+    # Every onset of the schedule goes out as a ROS stamp (int32 seconds): a scenario
+    # longer than a stamp holds left the scenario node a ValueError at start-up.
+    duration = root.number("duration_s", strictly_positive=True, high=MAX_STAMP_S)
     reference = reference_from_fields(root.sub("reference", required=True), n, n_arms)
     base = healthy_faults(len(joint_names), n_arms)
     defaults = apply_fault_fields(root.sub("defaults"), base, joint_names, arm_names)
