@@ -108,7 +108,7 @@ def test_lockstep_without_an_answer_times_out_clearly(executor: Executor,
     assert replayer.wait_for_subscribers(executor, WAIT_S)
     with pytest.raises(ReplayError, match=r"/effort_commands.*0\.000 s"):
         replayer.play_lockstep(executor, timeout_s=0.5)
-    with pytest.raises(ValueError, match="/effort_commands"):
+    with pytest.raises(ValueError, match="--lockstep waits .*/effort_commands; do not replay"):
         Replayer(replayer.node, read_bag(tmp_path / "a"), [tp.JOINT_STATES.name,
                                                           tp.EFFORT_COMMANDS.name],
                  lockstep=True)

@@ -75,17 +75,17 @@ class Replayer:
         if topics is None:
             topics = [t for t in LOCKSTEP_TOPICS if t in contents.topics] if lockstep \
                 else list(contents.topics)
-        missing = [t for t in topics if t not in contents.topics]
-        if missing:
-            raise ValueError(f"{contents.path}: no topic {missing[0]} in the bag (it has: "
-                             f"{', '.join(sorted(contents.topics))})")
-        if lockstep:
+        if lockstep:  # the options first: they conflict whatever the bag holds
             for need in (tp.JOINT_STATES.name,):
                 if need not in topics:
                     raise ValueError(f"--lockstep replays {need}: add it to --topics")
             if tp.EFFORT_COMMANDS.name in topics:
                 raise ValueError(f"--lockstep waits for the controller's "
                                  f"{tp.EFFORT_COMMANDS.name}; do not replay it")
+        missing = [t for t in topics if t not in contents.topics]
+        if missing:
+            raise ValueError(f"{contents.path}: no topic {missing[0]} in the bag (it has: "
+                             f"{', '.join(sorted(contents.topics))})")
         self.contents = contents
         self.topics = list(topics)
         self.lockstep = lockstep
