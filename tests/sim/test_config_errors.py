@@ -138,6 +138,15 @@ def test_missing_file_is_named(tmp_path):
     assert info.value.source == str(missing) and "not found" in info.value.message
 
 
+def test_a_file_that_is_not_utf8_is_named(tmp_path):
+    """It raised the codec's UnicodeDecodeError, naming no file."""
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("# gewählt\nscenario: {}\n".encode("latin-1"))
+    with pytest.raises(ConfigError) as info:
+        load_timeline(path, JOINTS, ARMS)
+    assert info.value.source == str(path) and "not UTF-8" in info.value.message
+
+
 def test_yaml_syntax_error_names_the_line(tmp_path):
     path = tmp_path / "broken.yaml"
     path.write_text("scenario:\n  ros__parameters:\n    duration_s: [1.0\n")

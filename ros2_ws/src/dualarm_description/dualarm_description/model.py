@@ -252,6 +252,8 @@ def check_urdf_values(path: Path) -> None:
         robot = ElementTree.parse(path).getroot()
     except ElementTree.ParseError:
         return
+    except OSError as exc:  # there (resolve found it), but not ours to read
+        raise ConfigError(path, "", f"cannot read the URDF ({exc.strerror or exc})") from None
     for joint in robot.findall("joint"):
         unit = EFFORT_UNITS.get(joint.get("type", ""))
         limit = joint.find("limit")

@@ -399,7 +399,10 @@ def recover_bag(path: str | os.PathLike[str]) -> Recovery:
             return Recovery(bag, storage, source, dict(bag_counts(contents)), damaged=False)
     work = bag / WORK_DIR
     shutil.rmtree(work, ignore_errors=True)  # a recovery interrupted earlier
-    work.mkdir()
+    try:
+        work.mkdir()
+    except OSError as exc:  # a bag in a folder we may read but not write
+        raise BagError(f"{bag}: cannot rebuild the bag there ({exc.strerror or exc})") from None
     try:
         salvage: McapSalvage | Sqlite3Salvage = (McapSalvage(source) if storage == "mcap"
                                                  else Sqlite3Salvage(source))

@@ -110,13 +110,18 @@ _Loader.add_implicit_resolver(
 
 
 def load_yaml(path: str | os.PathLike[str]) -> Any:
-    """Parse a YAML file; a missing file or a syntax error names the file (and line)."""
+    """Parse a YAML file; a missing or unreadable file or a syntax error is a ConfigError
+    naming the file (and line)."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(p, "", "file not found")
     try:
         with p.open(encoding="utf-8") as fh:
             return yaml.load(fh, Loader=_Loader)
+    except OSError as exc:  # there, but not ours to read (permissions)
+        raise ConfigError(p, "", f"cannot read it ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(p, "", f"not UTF-8 text (at byte {exc.start})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f"line {mark.line + 1}" if mark is not None else ""
