@@ -44,7 +44,8 @@ import yaml
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import resolve_path
 from dualarm_msgs_util.dds import localhost_discovery
-from dualarm_msgs_util.domains import BENCH_DOMAINS, NoFreeDomainError, claim_domain_id
+from dualarm_msgs_util.domains import BENCH_DOMAINS, claim_domain_id
+from dualarm_msgs_util.errors import GraphError
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import NS_PER_S as NS
 from dualarm_study.graph_study import (
@@ -74,7 +75,7 @@ def private_domain() -> int:
     """A free id of the benchmarks' range (dualarm_msgs_util.domains), held until exit."""
     try:
         return claim_domain_id(BENCH_DOMAINS)[0]
-    except NoFreeDomainError as exc:
+    except GraphError as exc:  # no free id of the range
         raise SystemExit(str(exc)) from None
 
 

@@ -64,7 +64,7 @@ def test_missing_bag_and_missing_metadata(tmp_path: Path) -> None:
 
 def test_unknown_topic_is_named(tmp_path: Path) -> None:
     bag = _bag(tmp_path / "b", "mcap")
-    with pytest.raises(ValueError, match="/nope"):
+    with pytest.raises(BagError, match="no topic /nope in the bag"):
         read_bag(bag, ["/nope"])
 
 

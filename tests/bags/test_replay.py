@@ -14,9 +14,10 @@ from sensor_msgs.msg import JointState
 from dualarm_controller.controller_node import ControllerNode
 from dualarm_msgs_util import topics as tp
 from dualarm_msgs_util.bag import Recorder, decode, read_bag, write_messages
+from dualarm_msgs_util.errors import ConfigError, GraphError
 from dualarm_msgs_util.joint_io import arrays_to_joint_state, joint_state_to_arrays
 from dualarm_msgs_util.node_main import spin_until
-from dualarm_msgs_util.replayer_node import Replayer, ReplayError
+from dualarm_msgs_util.replayer_node import Replayer
 from dualarm_sim.fault_messages import encode
 from dualarm_study.graph_study import params_file_args
 
@@ -106,9 +107,9 @@ def test_lockstep_without_an_answer_times_out_clearly(executor: Executor,
     executor.add_node(echo.node)
     executor.add_node(replayer.node)
     assert replayer.wait_for_subscribers(executor, WAIT_S)
-    with pytest.raises(ReplayError, match=r"/effort_commands.*0\.000 s"):
+    with pytest.raises(GraphError, match=r"/effort_commands.*0\.000 s"):
         replayer.play_lockstep(executor, timeout_s=0.5)
-    with pytest.raises(ValueError, match="--lockstep waits .*/effort_commands; do not replay"):
+    with pytest.raises(ConfigError, match="--lockstep: .*/effort_commands"):
         Replayer(replayer.node, read_bag(tmp_path / "a"), [tp.JOINT_STATES.name,
                                                           tp.EFFORT_COMMANDS.name],
                  lockstep=True)

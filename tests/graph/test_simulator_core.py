@@ -174,7 +174,8 @@ def test_the_zero_policy_applies_no_torque(core):
     ({"hold_decel_rad_s2": 0.0}, "hold_decel_rad_s2"),
     ({"safe_damping_nm_s_rad": np.inf}, "safe_damping_nm_s_rad")])
 def test_bad_safe_settings_are_refused_by_name(change, field):
-    with pytest.raises(ValueError, match=field):
+    """They come from the simulator's parameters: bad input, a ConfigError naming it."""
+    with pytest.raises(ConfigError, match=f"^{field}: "):
         SafeSettings(**change)
 
 

@@ -278,6 +278,7 @@ def test_gate_parameters_are_tunable_checked_and_match_config(executor, gate):
 
 
 def test_an_unknown_safe_action_stops_the_node_at_start(ros_domain):
-    with pytest.raises(NodeConfigError, match="safe_action must be one of hold, brake, zero"):
+    with pytest.raises(NodeConfigError,
+                       match="simulator: parameter safe_action: must be one of hold, brake, zero"):
         SimulatorNode(cli_args=params_file_args(*ROBOT_FILES),
                       parameter_overrides=overrides({"safe_action": "float"}))

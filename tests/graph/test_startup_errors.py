@@ -16,6 +16,7 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.node_main import NodeConfigError
 from dualarm_msgs_util.parameters import NODE_OPTIONS, declare
 from dualarm_study.graph_study import params_file_args
@@ -51,8 +52,9 @@ def test_declare_tells_a_bad_override_from_a_bad_default(ros_domain):
                                                       Parameter("typed", value="five")],
                 **NODE_OPTIONS)
     try:
-        with pytest.raises(NodeConfigError, match="declare_check: parameter given: "):
+        with pytest.raises(NodeConfigError, match="declare_check: parameter given: ") as bad:
             declare(node, "given", 0.5, "an override out of range", low=0.0, high=1.0)
+        assert isinstance(bad.value, ConfigError)
         with pytest.raises(NodeConfigError, match="declare_check: parameter typed: "):
             declare(node, "typed", 0.5, "an override of another type")
         # No override: our own default breaks our own descriptor, a bug.

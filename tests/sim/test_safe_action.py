@@ -10,6 +10,7 @@ import pinocchio as pin
 import pytest
 
 from dualarm_description.model import build_model
+from dualarm_msgs_util.errors import ConfigError
 from dualarm_sim.plant import MultiArmPlant
 from dualarm_sim.safe_action import (
     HOLD_KD_NM_S_RAD,
@@ -79,6 +80,7 @@ def test_known_cases():
     ({"kp_nm_rad": -1.0}, "kp_nm_rad"), ({"kd_nm_s_rad": math.nan}, "kd_nm_s_rad"),
     ({"period_s": 0.0}, "period_s"), ({"inertia_kgm2": -0.1}, "inertia_kgm2")])
 def test_bad_input_names_the_culprit(kwargs, culprit):
+    """Its callers pass checked values: a bad one breaks its contract, a ValueError."""
     args = {"kp_nm_rad": 400.0, "kd_nm_s_rad": 10.0, "period_s": 0.01, "inertia_kgm2": 0.1}
     with pytest.raises(ValueError, match=culprit):
         hold_spectral_radius(**{**args, **kwargs})
@@ -89,7 +91,7 @@ def test_the_defaults_hold_at_100_hz_and_not_at_10_hz(plant_arms):
     assert 0.1 <= m < 0.13  # the rotor inertia (0.1) plus what the lightest mode carries
     assert check_hold_stability(SafeSettings(), 100.0, m) < 0.6
     assert hold_spectral_radius(HOLD_KP_NM_RAD, HOLD_KD_NM_S_RAD, 0.1, m) > 1.0
-    with pytest.raises(ValueError) as refused:
+    with pytest.raises(ConfigError) as refused:  # the gains and the rate are a user's
         check_hold_stability(SafeSettings(), 10.0, m)
     line = str(refused.value)
     assert "\n" not in line
@@ -100,14 +102,14 @@ def test_the_defaults_hold_at_100_hz_and_not_at_10_hz(plant_arms):
     assert 0.99 < check_hold_stability(SafeSettings(), 10_000.0, m) < hold_radius_limit(
         10_000.0)
     # Gains too soft to hold: a position error decays slower than 1/s.
-    with pytest.raises(ValueError, match="hold_kp_nm_rad = 0.01"):
+    with pytest.raises(ConfigError, match="hold_kp_nm_rad = 0.01"):
         check_hold_stability(SafeSettings(hold_kp_nm_rad=0.01), 100.0, m)
     # Only a hold uses the gains: brake and zero are never refused for them ...
     assert check_hold_stability(SafeSettings(safe_action="zero"), 10.0, m) > 1.0
     assert check_hold_stability(SafeSettings(safe_action="brake", safe_damping_nm_s_rad=1.0),
                                 10.0, m) > 1.0
     # ... but a brake needs D T < 2 m: the default 5 N*m*s/rad is unstable at 10 Hz.
-    with pytest.raises(ValueError, match="brake .* unstable"):
+    with pytest.raises(ConfigError, match="brake .* unstable"):
         check_hold_stability(SafeSettings(safe_action="brake"), 10.0, m)
 
 

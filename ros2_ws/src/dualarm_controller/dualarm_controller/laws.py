@@ -393,7 +393,8 @@ LAWS: dict[str, type[ControlLaw]] = {
 
 
 def make_law(name: str, arms: MultiArmModel, gains: Gains, dt_s: float) -> ControlLaw:
-    """Instantiate a law by name; an unknown name lists the known ones."""
+    """Instantiate a law by name. Callers check a user's name first (spec.check_laws, the
+    controller node's `law`): an unknown one here is a ValueError, listing the known."""
     try:
         cls = LAWS[name]
     except KeyError:

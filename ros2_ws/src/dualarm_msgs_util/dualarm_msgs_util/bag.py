@@ -45,6 +45,7 @@ from rosbags.typesys.base import Nodetype
 
 from . import topics as tp
 from .bag_options import DEFAULT_STORAGE
+from .errors import BagError, ConfigError
 from .stamps import NS_PER_S
 from .topics import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -77,10 +78,6 @@ FLUSH_INTERVAL_S = 0.25
 def typestore() -> Any:
     """rosbags' store of every ROS 2 Jazzy message definition (schemas, hashes, CDR)."""
     return get_typestore(Stores.ROS2_JAZZY)
-
-
-class BagError(OSError):
-    """A bag cannot be written or read: missing, truncated, corrupted or not a rosbag2 bag."""
 
 
 # ------------------------------------------------------------------ writing
@@ -308,7 +305,8 @@ def recorder_qos(qos: QoSProfile) -> QoSProfile:
 
 
 def topic_spec(name: str, arms: Sequence[str] = ()) -> tp.TopicSpec:
-    """The contract's spec for a topic name (ValueError naming it when unknown)."""
+    """The contract's spec for a topic name (ConfigError naming it when unknown: the
+    names come from `--topics`)."""
     known = {s.name: s for s in tp.GRAPH_TOPICS}
     known.update({s.name: s for s in (tp.ros2_control_topic(a) for a in arms)})
     if name in known:
@@ -316,8 +314,8 @@ def topic_spec(name: str, arms: Sequence[str] = ()) -> tp.TopicSpec:
     prefix, suffix = "/", "_effort_controller/commands"
     if name.startswith(prefix) and name.endswith(suffix) and len(name) > len(prefix + suffix):
         return tp.ros2_control_topic(name[len(prefix):-len(suffix)])
-    raise ValueError(f"unknown topic '{name}' (known: {', '.join(sorted(known))}, "
-                     "/<arm>_effort_controller/commands)")
+    raise ConfigError("", name, f"unknown topic (known: {', '.join(sorted(known))}, "
+                      "/<arm>_effort_controller/commands)")
 
 
 class Recorder:
@@ -341,7 +339,7 @@ class Recorder:
         specs = list(tp.GRAPH_TOPICS if topics is None else topics)
         names = [s.name for s in specs]
         if len(set(names)) != len(names):
-            raise ValueError(f"a topic is listed twice: {names}")
+            raise ConfigError("--topics", "", f"a topic is listed twice: {names}")
         self.path = Path(bag_dir)
         self.storage = storage
         self.counts: dict[str, int] = {s.name: 0 for s in specs}
@@ -477,8 +475,8 @@ def _bag_folder(path: Path) -> Path:
 def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> BagContents:
     """Read a bag fully (every record is parsed, so truncation or corruption shows here).
 
-    BagError names the file for a missing, truncated, corrupted or foreign bag;
-    ValueError names a requested topic the bag does not have.
+    BagError names the file for a missing, truncated, corrupted or foreign bag, and a
+    requested topic the bag does not have.
     """
     bag = _bag_folder(Path(path))
     if not bag.exists():
@@ -498,15 +496,15 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
             wanted = list(infos) if topics is None else list(topics)
             missing = [t for t in wanted if t not in infos]
             if missing:
-                raise ValueError(f"{bag}: no topic {missing[0]} in the bag (it has: "
-                                 f"{', '.join(sorted(infos)) or 'none'})")
+                raise BagError(f"{bag}: no topic {missing[0]} in the bag (it has: "
+                               f"{', '.join(sorted(infos)) or 'none'})")
             conns = [c for c in reader.connections if c.topic in wanted]
             messages = [(c.topic, int(t), bytes(d)) for c, t, d in reader.messages(conns)] \
                 if conns else []
     except UnicodeDecodeError:  # a string record of the storage file is garbled
         raise BagError(f"{_storage_file(bag)}: unreadable bag (a text field is not "
                        "UTF-8: corrupted)") from None
-    except (ValueError, BagError):
+    except BagError:
         raise
     except Exception as exc:  # ReaderError, struct/sqlite/yaml/zstd errors, short reads
         raise BagError(f"{_storage_file(bag)}: unreadable bag ({type(exc).__name__}: "

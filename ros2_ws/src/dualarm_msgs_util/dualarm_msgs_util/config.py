@@ -1,7 +1,8 @@
 """Reading dualarm's YAML files (ROS 2 parameter-file format) with errors that name the culprit.
 
-Every loader in the project raises :class:`ConfigError` carrying the file and the
-dotted field, so the command line can print one line and exit with status 2.
+Every loader in the project raises :class:`ConfigError` (errors.py; imported from here
+too) carrying the file and the dotted field, so the command line can print one line and
+exit with status 2.
 """
 
 from __future__ import annotations
@@ -18,23 +19,10 @@ from typing import Any
 
 import yaml
 
-from .errors import DualarmError
+from .errors import ConfigError
 
 WILDCARD_NODE = "/**"
 SHARE_ENV = "DUALARM_SHARE"
-
-
-class ConfigError(DualarmError, ValueError):
-    """A configuration value is missing, malformed or out of range."""
-
-    def __init__(self, source: str | os.PathLike[str], field: str, message: str) -> None:
-        self.source = str(source)
-        self.field = field
-        self.message = message
-        where = f"{self.source}: {field}" if field else self.source
-        super().__init__(f"{where}: {message}")
-
-
 SHARE_PACKAGE = "dualarm_description"
 
 

@@ -10,7 +10,7 @@ import argparse
 import fcntl
 import os
 
-from .config import ConfigError
+from .errors import ConfigError, GraphError
 
 DOMAIN_ENV = "ROS_DOMAIN_ID"
 #: Fast DDS's default port mapping (RTPS): a participant of domain D listens on
@@ -74,31 +74,33 @@ def domain_id_or_env(given: int | None) -> int | None:
     return given if given is not None else env_domain_id()
 
 
-class NoFreeDomainError(RuntimeError):
-    """Every domain id of the range is claimed by another run."""
-
-
 def claim_domain_id(ids: range, start: int | None = None) -> tuple[int, int]:
     """Claim the first free id of ``ids`` from ``start`` on (default: by pid).
 
     Returns (domain id, lock file descriptor); give it back with release_domain_id.
 
     Raises:
-        NoFreeDomainError: every id of the range is held.
+        GraphError: every id of the range is held, or the lock files cannot be made.
     """
-    os.makedirs(LOCK_DIR, exist_ok=True)
     first = os.getpid() if start is None else start
-    for k in range(len(ids)):
-        did = ids[(first + k) % len(ids)]
-        fd = os.open(os.path.join(LOCK_DIR, f"{did}.lock"), os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        return did, fd
-    raise NoFreeDomainError(f"no free ROS domain id in {ids.start}..{ids.stop - 1} "
-                            "(other runs hold them); pass one explicitly")
+    path = LOCK_DIR
+    try:  # the environment may refuse (another user's lock folder or files)
+        os.makedirs(LOCK_DIR, exist_ok=True)
+        for k in range(len(ids)):
+            did = ids[(first + k) % len(ids)]
+            path = os.path.join(LOCK_DIR, f"{did}.lock")
+            fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                continue
+            return did, fd
+    except OSError as exc:
+        raise GraphError(f"{path}: cannot claim a ROS domain id there "
+                         f"({exc.strerror or exc}); pass one explicitly") from None
+    raise GraphError(f"no free ROS domain id in {ids.start}..{ids.stop - 1} "
+                     "(other runs hold them); pass one explicitly")
 
 
 def release_domain_id(fd: int) -> None:

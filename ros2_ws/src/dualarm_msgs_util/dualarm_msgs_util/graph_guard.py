@@ -17,6 +17,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from . import topics
+from .errors import GraphConflict
 
 #: rmw's name for an endpoint whose node's information has not been discovered yet.
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
@@ -125,10 +126,6 @@ def other_graph(node: Node, window_s: float = DOMAIN_CHECK_S,
         if (seen and settled) or (not seen and now >= deadline):
             return [f"{topic} written by {', '.join(names)}" for topic, names in seen.items()]
         time.sleep(DOMAIN_CHECK_POLL_S)
-
-
-class GraphConflict(RuntimeError):
-    """Another graph shares this domain; the message names its nodes."""
 
 
 def check_domain_free(domain_id: int | None, window_s: float = DOMAIN_CHECK_S) -> None:

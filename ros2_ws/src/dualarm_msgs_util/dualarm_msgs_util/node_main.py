@@ -29,8 +29,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .config import ConfigError
 from .dds import participant_defaults
+from .errors import ConfigError, DualarmError, GraphConflict
 
 EXIT_CONFIG = 2
 EXIT_INTERRUPTED = 130
@@ -45,18 +45,22 @@ SUPERVISOR_PID_ENV = "DUALARM_SUPERVISOR_PID"
 SUPERVISOR_POLL_S = 0.2
 
 
-class NodeConfigError(ValueError):
-    """A node cannot start with the parameters it was given; the message names which."""
+class NodeConfigError(ConfigError):
+    """A node cannot start with the parameters (or ROS arguments) it was given; the
+    message names which, and the node."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("", "", message)
 
 
-class StartRefused(NodeConfigError):
+class StartRefused(GraphConflict):
     """A running node found it must not go on (another simulator on the domain; it said
     so with GuardedNode.refuse_start): reported like a start-up error, exit 2."""
 
 
 #: What a node's constructor raises for bad input: reported in one line, exit 2.
 STARTUP_ERRORS: tuple[type[BaseException], ...] = (
-    ConfigError, NodeConfigError, ParameterException, InvalidParameterTypeException,
+    DualarmError, ParameterException, InvalidParameterTypeException,
     InvalidParameterValueException, ValueError, OSError)
 
 
@@ -68,7 +72,8 @@ def first_line(exc: BaseException) -> str:
 
 def init_rclpy(args: Sequence[str] | None, domain_id: int | None = None,
                signals: SignalHandlerOptions = SignalHandlerOptions.ALL) -> None:
-    """``rclpy.init``; malformed ROS arguments become NodeConfigError.
+    """``rclpy.init``; malformed ROS arguments or a parameter file rcl cannot parse become
+    NodeConfigError (rcl says which in the first line of its RCLError).
 
     ``signals``: NO for a tool that handles SIGINT/SIGTERM itself (stop_on_signals).
     """
@@ -224,7 +229,7 @@ def run_tool(prog: str, description: str,
     args = parser.parse_args(ours)
     try:
         return run(args, ros_args)
-    except (ConfigError, ValueError, OSError) as exc:
+    except (DualarmError, ValueError, OSError) as exc:
         sys.stderr.write(f"{prog}: error: {first_line(exc)}\n")
         return EXIT_CONFIG
 

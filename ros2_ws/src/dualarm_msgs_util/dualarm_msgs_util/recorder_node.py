@@ -122,7 +122,7 @@ def _summary(recorder: Recorder, out: Path, storage: str, stop: Any) -> str:
 def run_record(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
     """Record until stopped; the bag is finalised on every exit path."""
     if args.duration is not None and not args.duration > 0:
-        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+        raise ConfigError("--duration", "", f"must be > 0 s, got {args.duration}")
     domain_id = domain_id_or_env(args.domain_id)
     specs = selected_topics(args.topics, description_arms(args.description))
     out = Path(args.out or f"bags/{time.strftime('%Y%m%d-%H%M%S')}")

@@ -31,6 +31,7 @@ from . import topics as tp
 from .bag import BagContents, read_bag, stamp_reader, topic_spec
 from .bag_options import DEFAULT_TIMEOUT_S, add_replay_arguments
 from .domains import domain_id_or_env
+from .errors import BagError, ConfigError, GraphError
 from .node_main import init_rclpy, run_tool, spin_until, stop_on_signals
 from .stamps import NS_PER_S
 from .topics import HistoryPolicy, QoSProfile
@@ -44,11 +45,6 @@ _FIRST, _MIDDLE, _LAST = 0, 1, 2
 LOCKSTEP_TOPICS = (tp.CLOCK.name, tp.JOINT_STATES.name)
 
 
-class ReplayError(TimeoutError):
-    """The replay cannot go on: no subscriber or no answer in time (an OSError, so the
-    command line reports it in one line with status 2)."""
-
-
 def _order(topic: str) -> int:
     if topic == tp.CLOCK.name:
         return _FIRST
@@ -58,8 +54,18 @@ def _order(topic: str) -> int:
 def _known_spec(name: str) -> tp.TopicSpec | None:
     try:
         return topic_spec(name)
-    except ValueError:
+    except ConfigError:  # a topic outside the contract: the bag's own QoS serves
         return None
+
+
+def _bag_message_class(contents: BagContents, topic: str) -> type:
+    """The rosidl class of a recorded topic's type; BagError when it is not installed here
+    (a bag from another robot's graph)."""
+    ros_type = contents.topics[topic].ros_type
+    try:
+        return tp.message_class(ros_type)
+    except ValueError as exc:  # message_class's own refusals: a name, not a bug
+        raise BagError(f"{contents.path}: {topic}: {exc}") from None
 
 
 def _flush(pub: Any, timeout_s: float) -> bool:
@@ -68,7 +74,12 @@ def _flush(pub: Any, timeout_s: float) -> bool:
 
 
 class Replayer:
-    """Publishers for a bag's topics on `node` (spun by the caller's executor)."""
+    """Publishers for a bag's topics on `node` (spun by the caller's executor).
+
+    Raises:
+        BagError: a topic is not in the bag, or its type is not installed here.
+        ConfigError: `topics` do not fit `lockstep` (the options are the culprits).
+    """
 
     def __init__(self, node: Any, contents: BagContents,
                  topics: Sequence[str] | None = None, lockstep: bool = False) -> None:
@@ -78,14 +89,14 @@ class Replayer:
         if lockstep:  # the options first: they conflict whatever the bag holds
             for need in (tp.JOINT_STATES.name,):
                 if need not in topics:
-                    raise ValueError(f"--lockstep replays {need}: add it to --topics")
+                    raise ConfigError("--lockstep", "", f"replays {need}: add it to --topics")
             if tp.EFFORT_COMMANDS.name in topics:
-                raise ValueError(f"--lockstep waits for the controller's "
-                                 f"{tp.EFFORT_COMMANDS.name}; do not replay it")
+                raise ConfigError("--lockstep", "", f"waits for the controller's "
+                                  f"{tp.EFFORT_COMMANDS.name}; do not replay it")
         missing = [t for t in topics if t not in contents.topics]
         if missing:
-            raise ValueError(f"{contents.path}: no topic {missing[0]} in the bag (it has: "
-                             f"{', '.join(sorted(contents.topics))})")
+            raise BagError(f"{contents.path}: no topic {missing[0]} in the bag (it has: "
+                           f"{', '.join(sorted(contents.topics))})")
         self.contents = contents
         self.topics = list(topics)
         self.lockstep = lockstep
@@ -100,7 +111,7 @@ class Replayer:
             qos = spec.qos if spec is not None and spec.ros_type == info.ros_type else \
                 (info.qos or QoSProfile())
             self.publishers[name] = node.create_publisher(
-                tp.message_class(info.ros_type), name,
+                _bag_message_class(contents, name), name,
                 tp.with_history(qos, HistoryPolicy.KEEP_ALL))
         wanted = set(self.topics)
         self.messages = sorted(((n, t, d) for n, t, d in contents.messages if n in wanted),
@@ -163,7 +174,7 @@ class Replayer:
                 continue
             if not spin_until(executor, lambda t=t_ns: t in self._answered or stop(),
                               timeout_s) and not stop():
-                raise ReplayError(
+                raise GraphError(
                     f"no {tp.EFFORT_COMMANDS.name} answered the {tp.JOINT_STATES.name} "
                     f"stamped {t_ns / NS_PER_S:.3f} s within {timeout_s:g} s "
                     f"({self.published[name]} states replayed); is a controller running?")
@@ -198,7 +209,7 @@ def run_replay(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
             executor.add_node(node)
             if not replayer.wait_for_subscribers(executor, args.wait):
                 if args.lockstep:
-                    raise ReplayError(f"no controller answering on {tp.JOINT_STATES.name} -> "
+                    raise GraphError(f"no controller answering on {tp.JOINT_STATES.name} -> "
                                       f"{tp.EFFORT_COMMANDS.name} after {args.wait:g} s")
                 print(f"replayer: not every topic has a subscriber after {args.wait:g} s; "
                       "replaying anyway", file=sys.stderr)

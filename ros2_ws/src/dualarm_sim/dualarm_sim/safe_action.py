@@ -35,6 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from dualarm_description.model import MultiArmModel
+from dualarm_msgs_util.errors import ConfigError
 
 SAFE_ACTIONS = ("hold", "brake", "zero")
 DEFAULT_SAFE_ACTION = "hold"
@@ -64,7 +65,8 @@ INERTIA_SAMPLE_SEED = 17
 
 @dataclass(frozen=True)
 class SafeSettings:
-    """The policy and its gains, named like the node's parameters; ValueError names a bad one."""
+    """The policy and its gains, named like the node's parameters (they come from them);
+    ConfigError names a bad one."""
 
     safe_action: str = DEFAULT_SAFE_ACTION
     safe_damping_nm_s_rad: float = BRAKE_DAMPING_NM_S_RAD
@@ -74,15 +76,15 @@ class SafeSettings:
 
     def __post_init__(self) -> None:
         if self.safe_action not in SAFE_ACTIONS:
-            raise ValueError(f"safe_action must be one of {', '.join(SAFE_ACTIONS)}, "
-                             f"got {self.safe_action!r}")
+            raise ConfigError("", "safe_action", f"must be one of {', '.join(SAFE_ACTIONS)}, "
+                                                 f"got {self.safe_action!r}")
         for name in ("safe_damping_nm_s_rad", "hold_kp_nm_rad", "hold_kd_nm_s_rad"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+                raise ConfigError("", name, f"must be finite and >= 0, got {value}")
         if not (math.isfinite(self.hold_decel_rad_s2) and self.hold_decel_rad_s2 > 0.0):
-            raise ValueError(f"hold_decel_rad_s2 must be finite and > 0, got "
-                             f"{self.hold_decel_rad_s2}")
+            raise ConfigError("", "hold_decel_rad_s2", f"must be finite and > 0, got "
+                                                       f"{self.hold_decel_rad_s2}")
 
     def describe(self) -> str:
         """The policy in words, for the log line that says it engaged."""
@@ -157,9 +159,10 @@ def hold_radius_limit(rate_hz: float) -> float:
 
 def check_hold_stability(settings: SafeSettings, rate_hz: float,
                          inertia_kgm2: float) -> float:
-    """The hold's spectral radius on the lightest mode; ValueError (one line naming the
-    gains, the rate and the radius) when a `hold` policy reaches `hold_radius_limit`.
-    Other policies pass: their hold gains are not in force."""
+    """The hold's spectral radius on the lightest mode; ConfigError (one line naming the
+    gains, the rate and the radius: the parameters are the culprits) when a `hold` policy
+    reaches `hold_radius_limit`, or a `brake` is unstable. Other policies pass: their
+    hold gains are not in force."""
     radius = hold_spectral_radius(settings.hold_kp_nm_rad, settings.hold_kd_nm_s_rad,
                                   1.0 / rate_hz, inertia_kgm2)
     limit = hold_radius_limit(rate_hz)
@@ -167,20 +170,20 @@ def check_hold_stability(settings: SafeSettings, rate_hz: float,
     # each period: it must stay within (-1, 1), so D T < 2 m.
     brake = abs(1.0 - settings.safe_damping_nm_s_rad / (rate_hz * inertia_kgm2))
     if settings.safe_action == "brake" and not brake < 1.0:
-        raise ValueError(
+        raise ConfigError("", "", (
             f"safe_action brake with safe_damping_nm_s_rad = "
             f"{settings.safe_damping_nm_s_rad:g} at rate_hz = {rate_hz:g} is unstable on the "
             f"lightest joint mode ({inertia_kgm2:.3g} kg*m^2): it needs "
-            f"safe_damping_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}")
+            f"safe_damping_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}"))
     if settings.safe_action == "hold" and not radius < limit:
-        raise ValueError(
+        raise ConfigError("", "", (
             f"safe_action hold with hold_kp_nm_rad = {settings.hold_kp_nm_rad:g} and "
             f"hold_kd_nm_s_rad = {settings.hold_kd_nm_s_rad:g} at rate_hz = {rate_hz:g} has "
             f"spectral radius {radius:.4g} (must be < {limit:.4g}) on the lightest "
             f"joint mode ({inertia_kgm2:.3g} kg*m^2; the error must decay faster than "
             f"{HOLD_MIN_DECAY_PER_S:g}/s, and stability needs hold_kp_nm_rad / rate_hz < "
             f"2 * hold_kd_nm_s_rad and hold_kd_nm_s_rad / rate_hz < {2 * inertia_kgm2:.3g}): "
-            "change the gains or raise rate_hz")
+            "change the gains or raise rate_hz"))
     return radius
 
 

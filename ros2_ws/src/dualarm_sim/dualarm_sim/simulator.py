@@ -63,9 +63,12 @@ MAX_COMMAND_NAMES = 1024
 MAX_PENDING_FAULTS = 1000
 
 
-class FaultRejected(ValueError):
+class FaultRejected(RefusedInput):
     """A valid fault message the simulator does not keep: MAX_PENDING_FAULTS others wait,
     none due later than it."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("not kept", message)
 
 
 class CommandRejected(RefusedInput):

@@ -243,7 +243,7 @@ class SimulatorNode(GuardedNode):
                                   f"{', '.join(MODES)}, got {p['mode']!r}")
         try:
             safe = self._safe_settings()
-        except ValueError as exc:
+        except ConfigError as exc:
             raise NodeConfigError(f"simulator: parameter {exc}") from None
         source = config_source(self)
         description = description_from_parameters(
@@ -258,7 +258,7 @@ class SimulatorNode(GuardedNode):
         self._hold_inertia_kgm2 = smallest_joint_inertia_kgm2(arms, q0)
         try:
             check_hold_stability(safe, p["rate_hz"], self._hold_inertia_kgm2)
-        except ValueError as exc:
+        except ConfigError as exc:
             raise NodeConfigError(f"simulator: {exc}") from None
         self.lockstep = p["mode"] == "lockstep"
         # The safe action holds with the nominal robot's gravity, as a real drive would.
@@ -323,7 +323,7 @@ class SimulatorNode(GuardedNode):
         self.pub_events.publish(String(data=event))
 
     def _safe_settings(self) -> SafeSettings:
-        """The safe action from the parameters; ValueError names a bad one."""
+        """The safe action from the parameters; ConfigError names a bad one."""
         return SafeSettings(**{f.name: self.params[f.name]
                                for f in dataclasses.fields(SafeSettings)})
 
@@ -357,7 +357,7 @@ class SimulatorNode(GuardedNode):
             try:
                 check_hold_stability(SafeSettings(**wanted), self.params["rate_hz"],
                                      self._hold_inertia_kgm2)
-            except ValueError as exc:
+            except ConfigError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 

@@ -1,8 +1,8 @@
 """`dualarm record | replay | report | bag info | bag recover`: the bag verbs of the CLI.
 
-Registered through dualarm_study.cli.VERB_MODULES; bad input raises
-ConfigError/ValueError/OSError (BagError, ReplayError), which the CLI turns into one
-line and status 2.
+Registered through dualarm_study.cli.VERB_MODULES; bad input raises a DualarmError
+(BagError for a bag, ConfigError for an option, GraphError when no graph answers a
+replay), which the CLI turns into one line and status 2.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from dualarm_msgs_util.errors import ConfigError, DualarmError
 
 EXIT_USAGE = 2
 #: 128 + the signal's number, as a shell reports a process its signal ended.
@@ -58,7 +58,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
-        raise ValueError("--controllers: give at least one controller name")
+        raise ConfigError("--controllers", "", "give at least one controller name")
     check_laws(controllers)
     # A bad ROS_DOMAIN_ID is refused before anything is written (a headless run has no use
     # for it; a --domain-id was checked by argparse even then: a typo does not pass).
@@ -155,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
            if threading.current_thread() is threading.main_thread() else {})
     try:
         return args.func(args)
-    except (ConfigError, ValueError, OSError, RuntimeError) as exc:
+    except (DualarmError, ValueError, OSError, RuntimeError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE

@@ -11,9 +11,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from dualarm_msgs_util.errors import ConfigError, GraphError
 from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 FAULT_MATCH_TIMEOUT_S = 10.0
@@ -182,50 +182,56 @@ def _run_up(args: argparse.Namespace, procs: list) -> int:
 
 def _pairs(values: list[str], flag: str) -> list[tuple[str, list[float]]]:
     """NAME=VALUE[,VALUE...] items of a repeatable flag; a name given twice is refused
-    (the last value silently won, so a typo in a long command line went unseen)."""
+    (the last value silently won, so a typo in a long command line went unseen).
+
+    Raises:
+        ConfigError: naming the flag and the item.
+    """
     out = []
     seen: set[str] = set()
     for item in values:
         key, sep, rest = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"{flag} {item!r}: expected NAME=VALUE[,VALUE...]")
+            raise ConfigError(f"{flag} {item!r}", "", "expected NAME=VALUE[,VALUE...]")
         if key in seen:
-            raise ValueError(f"{flag} {key}: given more than once; give each once")
+            raise ConfigError(f"{flag} {key}", "", "given more than once; give each once")
         seen.add(key)
         try:
             numbers = [float(x) for x in rest.split(",")]
         except ValueError:
-            raise ValueError(f"{flag} {item!r}: values must be numbers") from None
+            raise ConfigError(f"{flag} {item!r}", "", "values must be numbers") from None
         out.append((key, numbers))
     return out
 
 
 def fault_fields_from_args(args: argparse.Namespace) -> dict:
-    """`dualarm fault`'s flags as fault fields (kind -> joint or arm -> value); ValueError
+    """`dualarm fault`'s flags as fault fields (kind -> joint or arm -> value); ConfigError
     naming the flag for a malformed or repeated entry."""
     fields: dict = {}
     for joint, (gain, *extra) in _pairs(args.direction, "--direction"):
         if extra:
-            raise ValueError(f"--direction {joint}: one gain expected")
+            raise ConfigError(f"--direction {joint}", "", "one gain expected")
         fields.setdefault("direction", {})[joint] = gain
     for arm, values in _pairs(args.wrench, "--wrench"):
         if len(values) not in (3, 6):
-            raise ValueError(f"--wrench {arm}: expected 3 (force) or 6 (force, torque) numbers")
+            raise ConfigError(f"--wrench {arm}", "", "expected 3 (force) or 6 (force, "
+                                                     "torque) numbers")
         fields.setdefault("wrench", {})[arm] = {"force_n": values[:3],
                                                "torque_nm": (values[3:] or [0.0, 0.0, 0.0])}
     for joint, values in _pairs(args.friction, "--friction"):
         if len(values) not in (2, 3):
-            raise ValueError(f"--friction {joint}: expected FV,FC[,EPS]")
+            raise ConfigError(f"--friction {joint}", "", "expected FV,FC[,EPS]")
         entry = {"viscous_nm_s_rad": values[0], "coulomb_nm": values[1]}
         if len(values) == 3:
             entry["epsilon_rad_s"] = values[2]
         fields.setdefault("friction", {})[joint] = entry
     for arm, (scale, *extra) in _pairs(args.mass_scale, "--mass-scale"):
         if extra:
-            raise ValueError(f"--mass-scale {arm}: one factor expected")
+            raise ConfigError(f"--mass-scale {arm}", "", "one factor expected")
         fields.setdefault("mass_scale", {})[arm] = scale
     if not fields:
-        raise ValueError("give at least one of --direction, --wrench, --friction, --mass-scale")
+        raise ConfigError("", "", "give at least one of --direction, --wrench, --friction, "
+                                  "--mass-scale")
     return fields
 
 
@@ -279,9 +285,9 @@ def _cmd_fault(args: argparse.Namespace) -> int:
         executor.add_node(node)
         client = AsyncParameterClient(node, SCENARIO_NODE)
         if not spin_until(executor, client.services_are_ready, FAULT_MATCH_TIMEOUT_S):
-            raise ConfigError(SCENARIO_NODE, "",
-                              f"no scenario node answered within {FAULT_MATCH_TIMEOUT_S:g} s "
-                              "(is the graph running on this domain?)")
+            raise GraphError(f"{SCENARIO_NODE}: no scenario node answered within "
+                             f"{FAULT_MATCH_TIMEOUT_S:g} s (is the graph running on this "
+                             "domain?)")
         listed = _wait(executor, client.list_parameters(list(FAULT_KINDS))).result.names
         joints = [n.partition(".")[2] for n in listed if n.startswith("direction.")]
         params = [Parameter(n, value=v) for n, v in fault_parameters_from_fields(fields,
@@ -324,5 +330,5 @@ def _wait(executor, future):
     from dualarm_msgs_util.node_main import spin_until
 
     if not spin_until(executor, future.done, FAULT_MATCH_TIMEOUT_S):
-        raise ConfigError(SCENARIO_NODE, "", f"no answer within {FAULT_MATCH_TIMEOUT_S:g} s")
+        raise GraphError(f"{SCENARIO_NODE}: no answer within {FAULT_MATCH_TIMEOUT_S:g} s")
     return future.result()

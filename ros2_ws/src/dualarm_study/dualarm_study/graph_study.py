@@ -38,6 +38,7 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id, env_domain_id
+from dualarm_msgs_util.errors import BagError, GraphError
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.node_main import HeldStop, held_stop_signals, supervised_env, take_all
@@ -68,7 +69,7 @@ PARAMETER_FILE = "parameters.yaml"
 STUDY_READERS = 2
 
 
-class GraphStudyError(RuntimeError):
+class GraphStudyError(GraphError):
     """The graph did not come up or stopped answering; the message says which part."""
 
 
@@ -502,7 +503,7 @@ class GraphRunner:
         bag_dir = Path(self.out_dir) / "bags" / law
         bag_dir.parent.mkdir(parents=True, exist_ok=True)
         if bag_dir.exists():
-            raise FileExistsError(f"{bag_dir}: a bag is already there; choose another --out")
+            raise BagError(f"{bag_dir}: a bag is already there; choose another --out")
         return bag_dir
 
 

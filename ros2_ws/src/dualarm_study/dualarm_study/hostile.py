@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.errors import GraphError
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import stamp_ns
 
@@ -316,7 +317,7 @@ class FuzzGraph:
                            STARTUP_TIMEOUT_S)
         if not ready:
             self.close()
-            raise TimeoutError(f"the graph did not come up:\n{self.logs()}")
+            raise GraphError(f"the graph did not come up:\n{self.logs()}")
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -414,7 +415,7 @@ class FuzzGraph:
 
     def _wait(self, future):
         if not spin_until(self.executor, future.done, REQUEST_TIMEOUT_S):
-            raise TimeoutError(f"no answer within {REQUEST_TIMEOUT_S:g} s:\n{self.logs()}")
+            raise GraphError(f"no answer within {REQUEST_TIMEOUT_S:g} s:\n{self.logs()}")
         return future.result()
 
 

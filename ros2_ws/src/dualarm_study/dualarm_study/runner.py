@@ -46,7 +46,7 @@ def run_laws(spec: StudySpec, laws: Sequence[str], runner: Runner,
     """Run each law; write metrics.json, report.md and the figures into out_dir.
 
     Raises:
-        ValueError: an unknown law (before anything runs).
+        ConfigError: an unknown law (before anything runs), an --out that is not writable.
     """
     check_laws(list(laws))
     out = prepare_output_dir(out_dir)

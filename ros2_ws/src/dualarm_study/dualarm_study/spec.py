@@ -39,6 +39,7 @@ from dualarm_msgs_util.config import (
     DEFAULT_SCENARIO_FILE,
     RATE_PARAMETER,
     WILDCARD_NODE,
+    ConfigError,
     control_rate_hz,
     resolve_path,
 )
@@ -175,7 +176,7 @@ def _absolute_urdfs(tree: Any, desc: Description) -> dict[str, Any]:
 
 
 def check_laws(laws: list[str] | tuple[str, ...]) -> None:
-    """ValueError naming an unknown law and the known ones."""
+    """ConfigError naming an unknown law and the known ones (the names are a user's)."""
     for name in laws:
         if name not in LAWS:
-            raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
+            raise ConfigError("", "", f"unknown controller '{name}' (known: {', '.join(LAWS)})")

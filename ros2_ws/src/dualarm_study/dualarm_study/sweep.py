@@ -350,7 +350,8 @@ def write_case_scenario(case: dict, config: SweepConfig, path: str | os.PathLike
             out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text("\n".join(header) + "\n" + body)
     except OSError as exc:
-        raise OSError(f"{out}: cannot write the scenario file ({exc.strerror or exc})") from None
+        raise ConfigError(out, "", f"cannot write the scenario file ({exc.strerror or exc})"
+                          ) from None
     return out
 
 
@@ -488,16 +489,16 @@ def _local_results(tasks: list[tuple], jobs: int, pool) -> Iterator[dict]:
 
 
 def _cluster_results(tasks: list[tuple], client) -> Iterator[dict]:
-    from distributed import as_completed
+    from distributed import KilledWorker, as_completed
 
     futures = client.map(run_task, tasks, pure=False)
     for future in as_completed(futures):
         try:
             yield future.result()
-        except Exception as exc:  # raised on a worker: a missing package, a missing file
-            raise RuntimeError(f"--cluster: a worker failed ({type(exc).__name__}: "
-                               f"{str(exc).splitlines()[0] if str(exc) else ''}); every "
-                               "worker needs dualarm installed and the sweep's files") from exc
+        except (ImportError, OSError, ConfigError, KilledWorker) as exc:  # the workers' lot
+            raise ConfigError("--cluster", "", f"a worker failed ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''}); every "
+                              "worker needs dualarm installed and the sweep's files") from exc
 
 
 def run_sweep(cases: Sequence[dict], laws: Sequence[str], config: SweepConfig,
@@ -549,10 +550,10 @@ def _connect(address: str):
 
     try:
         return Client(address, timeout=CLUSTER_CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise RuntimeError(f"--cluster {address}: cannot reach a Dask scheduler there "
-                           f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
-                           ) from None
+    except (OSError, TimeoutError, ValueError) as exc:  # Dask's: no scheduler, a bad address
+        raise ConfigError(f"--cluster {address}", "", f"cannot reach a Dask scheduler there "
+                          f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                          ) from None
 
 
 #: How long `--cluster` waits for the scheduler before giving up (s).
@@ -562,10 +563,10 @@ CLUSTER_CONNECT_TIMEOUT_S = 10.0
 def check_laws(laws: Iterable[str]) -> list[str]:
     names = list(laws)
     if not names:
-        raise ValueError("--laws: give at least one law")
+        raise ConfigError("--laws", "", "give at least one law")
     for name in names:
         if name not in LAWS:
-            raise ValueError(f"--laws: unknown law '{name}' (known: {', '.join(LAWS)})")
+            raise ConfigError("--laws", "", f"unknown law '{name}' (known: {', '.join(LAWS)})")
     return names
 
 
@@ -784,6 +785,6 @@ def case_to_file(index: int, n_cases: int, seed: int, path: str | os.PathLike[st
     """`dualarm sweep --case K`: case K of the sweep of n_cases with this seed."""
     config = load_sweep_config(config_file)
     if not 0 <= index < n_cases:
-        raise ValueError(f"--case {index}: out of range (the sweep has cases 0 to "
-                         f"{n_cases - 1}; --cases sets how many)")
+        raise ConfigError(f"--case {index}", "", f"out of range (the sweep has cases 0 to "
+                          f"{n_cases - 1}; --cases sets how many)")
     return write_case_scenario(draw_cases(n_cases, seed, config)[index], config, path, seed)

@@ -70,14 +70,16 @@ def progress_bar(stream: TextIO = sys.stderr):
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from dualarm_msgs_util.errors import ConfigError
+
     from . import sweep
 
     if args.cases < 1:
-        raise ValueError(f"--cases must be at least 1, got {args.cases}")
+        raise ConfigError("--cases", "", f"must be at least 1, got {args.cases}")
     if args.seed < 0:
-        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        raise ConfigError("--seed", "", f"must be >= 0, got {args.seed}")
     if args.jobs < 1:
-        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+        raise ConfigError("--jobs", "", f"must be at least 1, got {args.jobs}")
     if args.case is not None:
         path = sweep.case_to_file(args.case, args.cases, args.seed,
                                   args.out or f"sweep_case{args.case}.yaml", args.config)
