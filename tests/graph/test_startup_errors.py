@@ -1,8 +1,11 @@
-"""A node's start-up: bad input exits 2 with one line naming it.
+"""A node's start-up: bad input exits 2 with one line, a bug exits 1 with its traceback.
 
-rclpy's parameter exceptions are bad input only where an override (a parameter file,
-`-p`) broke a descriptor; a default that breaks its own descriptor is a bug
-(parameters.declare).
+run_node reported every ValueError and OSError of a node's construction in one line with
+status 2, as if the parameter files were wrong: a numpy error (np.linalg.LinAlgError is a
+ValueError) in the simulator's hold-stability bound read "error: Eigenvalues did not
+converge", with nothing to say where. rclpy's parameter exceptions are bad input only
+where an override (a parameter file, `-p`) broke a descriptor; a default that breaks its
+own descriptor is a bug (parameters.declare).
 """
 
 from __future__ import annotations
@@ -23,6 +26,20 @@ from dualarm_study.graph_study import params_file_args
 
 from ..conftest import REPO, STUDY_FILES
 
+#: A node's main with one of its module's functions broken by a bug (an injected numpy
+#: error), run as its console script runs it: argv[1] module, argv[2] function.
+BROKEN_NODE = """
+import importlib
+import sys
+import numpy as np
+module = importlib.import_module(sys.argv.pop(1))
+name = sys.argv.pop(1)
+def broken(*args, **kwargs):
+    raise np.linalg.LinAlgError("Eigenvalues did not converge")
+setattr(module, name, broken)
+module.main()
+"""
+
 
 def _env(tmp_path, domain_id: int) -> dict[str, str]:
     # A bare environment; rcl's logging needs a directory (else HOME, which is unset here).
@@ -30,6 +47,23 @@ def _env(tmp_path, domain_id: int) -> dict[str, str]:
     return {"ROS_DOMAIN_ID": str(domain_id), "PATH": "/usr/bin:/bin",
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(tmp_path),
             **{k: v for k, v in os.environ.items() if k == "PYTHONPATH"}}
+
+
+@pytest.mark.parametrize("module, function", [
+    ("dualarm_sim.simulator_node", "smallest_joint_inertia_kgm2"),
+    ("dualarm_controller.controller_node", "make_law"),
+    ("dualarm_sim.scenario_node", "schedule_events"),
+], ids=["simulator", "controller", "scenario"])
+def test_an_internal_error_at_start_up_exits_1_with_its_traceback(tmp_path, domain_id,
+                                                                  module, function):
+    result = subprocess.run([sys.executable, "-c", BROKEN_NODE, module, function,
+                             *params_file_args(*STUDY_FILES)], cwd=REPO, capture_output=True,
+                            text=True, timeout=120, env=_env(tmp_path, domain_id))
+    assert result.returncode == 1, result.stderr
+    assert "Traceback (most recent call last)" in result.stderr
+    assert result.stderr.rstrip().endswith(
+        "numpy.linalg.LinAlgError: Eigenvalues did not converge"), result.stderr
+    assert not [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
 
 
 @pytest.mark.parametrize("override, needle", [

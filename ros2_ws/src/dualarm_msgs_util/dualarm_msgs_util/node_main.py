@@ -1,9 +1,10 @@
 """The `main`s every entry point shares: init, build, spin, clean errors.
 
 Nodes (`run_node`) and option-driven tools like the recorder (`run_tool`) alike: a
-bad parameter, option or file stops them at start-up with exit status 2 and one
-line naming the culprit, like the `dualarm` command line. SIGINT and SIGTERM shut
-rclpy's context down (rclpy installs those handlers in ``rclpy.init``); the spin
+bad parameter, option or file (a DualarmError, errors.py) stops them at start-up with
+exit status 2 and one line naming the culprit, like the `dualarm` command line. Any
+other exception is a bug: it leaves with its traceback (status 1). SIGINT and SIGTERM
+shut rclpy's context down (rclpy installs those handlers in ``rclpy.init``); the spin
 then ends and the node is destroyed cleanly.
 """
 
@@ -19,11 +20,6 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 
 import rclpy
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    ParameterException,
-)
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -58,10 +54,11 @@ class StartRefused(GraphConflict):
     so with GuardedNode.refuse_start): reported like a start-up error, exit 2."""
 
 
-#: What a node's constructor raises for bad input: reported in one line, exit 2.
-STARTUP_ERRORS: tuple[type[BaseException], ...] = (
-    DualarmError, ParameterException, InvalidParameterTypeException,
-    InvalidParameterValueException, ValueError, OSError)
+#: What a node's start-up reports in one line with exit 2: the project's expected
+#: failures only. rclpy's parameter exceptions become NodeConfigError where a parameter
+#: file or `-p` broke a descriptor (parameters.declare); anything else a constructor
+#: raises (a numpy error, rclpy refusing our own default) is a bug with its traceback.
+STARTUP_ERRORS: tuple[type[BaseException], ...] = (DualarmError,)
 
 
 def first_line(exc: BaseException) -> str:
@@ -112,8 +109,12 @@ def _refused(node: Node) -> str | None:
 
 def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> None:
     """Start rclpy with `args` (default sys.argv), build the node, spin until SIGINT or
-    SIGTERM; then destroy the node and shut rclpy down, in that order, and exit 0. A node
-    that refused to go on (another graph on the domain) exits 2 with its one line."""
+    SIGTERM; then destroy the node and shut rclpy down, in that order, and exit 0.
+
+    Bad ROS arguments or parameters (a DualarmError from `build`) and a node that refused
+    to go on (another graph on the domain) exit 2 with one line. Any other exception is a
+    bug and propagates with its traceback (Python's status 1), the node destroyed first.
+    """
     node = None
     with stop_on_signals() as stop:
         try:
@@ -222,14 +223,16 @@ def run_tool(prog: str, description: str,
              add_arguments: Callable[[argparse.ArgumentParser], None],
              run: Callable[[argparse.Namespace, list[str]], int],
              argv: Sequence[str] | None = None) -> int:
-    """Parse a tool's own options (ROS arguments pass through) and run it."""
+    """Parse a tool's own options (ROS arguments pass through) and run it: a DualarmError
+    (a bad option, file or bag; no answer in time) is one line and status 2, anything
+    else a bug that propagates with its traceback."""
     ours, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog=prog, description=description)
     add_arguments(parser)
     args = parser.parse_args(ours)
     try:
         return run(args, ros_args)
-    except (DualarmError, ValueError, OSError) as exc:
+    except DualarmError as exc:
         sys.stderr.write(f"{prog}: error: {first_line(exc)}\n")
         return EXIT_CONFIG
 

@@ -1,7 +1,9 @@
 """`dualarm`: the project's command line.
 
-Bad input (a malformed file, an unknown controller, a wrong argument) ends with
-status 2 and one line naming the culprit, never a traceback.
+Bad input (a malformed file, an unknown controller, a wrong argument, a bag a report
+cannot use; any DualarmError, dualarm_msgs_util.errors) ends with status 2 and one line
+naming the culprit, never a traceback. Anything else is a bug: it propagates with its
+traceback (Python's status 1), a ValueError or a numpy error included.
 """
 
 from __future__ import annotations
@@ -150,12 +152,14 @@ def _stopped(stop: KeyboardInterrupt) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one verb: its status, 2 and one line for bad input (a DualarmError), 130/143
+    when stopped by a signal; any other exception propagates with its traceback."""
     args = build_parser().parse_args(argv)
     old = ({sig: signal.signal(sig, _stop_requested) for sig in (signal.SIGINT, signal.SIGTERM)}
            if threading.current_thread() is threading.main_thread() else {})
     try:
         return args.func(args)
-    except (DualarmError, ValueError, OSError, RuntimeError) as exc:
+    except DualarmError as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE
