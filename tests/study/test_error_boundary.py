@@ -109,6 +109,33 @@ def test_an_unwritable_out_is_one_line(capsys, tmp_path):
     assert_one_line_error(result, str(blocker / "out"), "cannot write")
 
 
+# ------------------------------------------------- a node process that ends in a study
+
+
+def test_a_study_tells_a_nodes_refusal_from_its_crash(tmp_path):
+    """A node that exits 2 said why in one line (bad input); one that exits 1 printed a
+    traceback (a bug). The study reported both as "exited with status N", one line and
+    status 2 from the CLI."""
+    from dualarm_msgs_util.errors import DualarmError
+    from dualarm_study.graph_study import GraphStudyError, node_exit_error
+
+    (tmp_path / "controller.log").write_text(
+        "[INFO] [controller]: starting\nerror: controller: parameter 'law' must be one of "
+        "proposed, ssmc, ssmc_tde, ctc, got 'pid'\n")
+    refused = node_exit_error("controller", 2, tmp_path)
+    assert isinstance(refused, GraphStudyError)
+    assert str(refused) == (f"the controller node exited with status 2: controller: "
+                            f"parameter 'law' must be one of proposed, ssmc, ssmc_tde, ctc, "
+                            f"got 'pid' (see {tmp_path / 'controller.log'})")
+    (tmp_path / "simulator.log").write_text("Traceback (most recent call last):\n"
+                                            "ZeroDivisionError: float division by zero\n")
+    crashed = node_exit_error("simulator", 1, tmp_path)
+    assert not isinstance(crashed, DualarmError)
+    assert str(tmp_path / "simulator.log") in str(crashed) and "internal error" in str(crashed)
+    killed = node_exit_error("scenario", -9, None)
+    assert isinstance(killed, GraphStudyError) and "SIGKILL" in str(killed)
+
+
 # ------------------------------------------------------------ the tools' run_tool
 
 

@@ -41,7 +41,13 @@ from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id, env_domain
 from dualarm_msgs_util.errors import BagError, GraphError
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
-from dualarm_msgs_util.node_main import HeldStop, held_stop_signals, supervised_env, take_all
+from dualarm_msgs_util.node_main import (
+    EXIT_CONFIG,
+    HeldStop,
+    held_stop_signals,
+    supervised_env,
+    take_all,
+)
 from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 
 from .analysis.assemble import RunAssembler
@@ -70,7 +76,52 @@ STUDY_READERS = 2
 
 
 class GraphStudyError(GraphError):
-    """The graph did not come up or stopped answering; the message says which part."""
+    """The graph did not come up or stopped answering, or one of its nodes refused to run
+    (its one line is in the message); the message says which part."""
+
+
+#: The line a node's main writes before it exits EXIT_CONFIG (node_main.run_node).
+NODE_ERROR_PREFIX = "error: "
+
+
+def node_exit_error(name: str, code: int, log_dir: Path | None) -> Exception:
+    """What it means that the node process `name` ended during a study with status `code`.
+
+    EXIT_CONFIG is the node's own refusal (bad parameters, another graph on the domain):
+    a GraphStudyError quoting its one line from ``log_dir/<name>.log``. A signal (a
+    negative status: the OOM killer's SIGKILL) or a stop from outside (0) is the
+    environment: a GraphStudyError too. Any other status is a bug in the node (Python's 1
+    after its traceback): a RuntimeError pointing at that traceback, so that the study
+    does not report it as the user's bad input.
+    """
+    log = log_dir / f"{name}.log" if log_dir is not None else None
+    where = f" (see {log})" if log is not None else ""
+    if code == EXIT_CONFIG:
+        said = _last_error_line(log)
+        return GraphStudyError(f"the {name} node exited with status {code}"
+                               + (f": {said}" if said else "") + where)
+    if code <= 0:
+        how = f"was stopped by {_signal_name(-code)}" if code else "exited with status 0"
+        return GraphStudyError(f"the {name} node {how}{where}")
+    return RuntimeError(f"the {name} node failed with status {code}, an internal error: its "
+                        f"traceback is in {log if log is not None else 'the output above'}")
+
+
+def _last_error_line(log: Path | None) -> str:
+    """The last `error: ...` line of a node's log, without its prefix ("" if none)."""
+    try:
+        lines = log.read_text(errors="replace").splitlines() if log is not None else []
+    except OSError:
+        return ""
+    said = [ln[len(NODE_ERROR_PREFIX):] for ln in lines if ln.startswith(NODE_ERROR_PREFIX)]
+    return said[-1] if said else ""
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def lockstep_parameters(spec: StudySpec, law: str, readers: int = STUDY_READERS
@@ -213,16 +264,19 @@ class StudyCollector:
 
 def _spin_collector(wait: Callable[[], None], collector: StudyCollector,
                     progress: Callable[[float], None] | None, what: str,
-                    alive: Callable[[], str | None] = lambda: None) -> None:
-    """Run ``wait`` (one round of taking messages) until the collector has the whole run."""
+                    alive: Callable[[], None] = lambda: None) -> None:
+    """Run ``wait`` (one round of taking messages) until the collector has the whole run;
+    ``alive()`` raises when a node is gone (node_exit_error).
+
+    Raises:
+        GraphStudyError: no state came, or no new one for STALL_TIMEOUT_S.
+    """
     started = time.monotonic()
     last_report = -1.0
     while not collector.finished():
         wait()
         now = time.monotonic()
-        problem = alive()
-        if problem:
-            raise GraphStudyError(problem)
+        alive()
         if collector.last_stamp_ns < 0 and now - started > STARTUP_TIMEOUT_S:
             raise GraphStudyError(f"{what}: no joint state within {STARTUP_TIMEOUT_S:g} s; "
                                   "is the simulator running on this domain?")
@@ -413,13 +467,11 @@ def run_multi_process(spec: StudySpec, law: str, domain_id: int,
             procs = spawn_nodes(lockstep_parameters(spec, law, _readers(bag_dir)), domain_id,
                                 log_dir, Path(scratch.name) if scratch is not None else None)
 
-            def alive() -> str | None:
+            def alive() -> None:
                 for name, proc in procs:
                     code = proc.poll()
                     if code is not None:
-                        hint = f" (see {log_dir / (name + '.log')})" if log_dir else ""
-                        return f"the {name} node exited with status {code}{hint}"
-                return None
+                        raise node_exit_error(name, code, log_dir)
 
             _spin_collector(wait, collector, progress, f"study ({law})", alive)
             _drain(wait, recorder, collector)
