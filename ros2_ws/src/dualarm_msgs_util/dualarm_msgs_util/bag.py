@@ -30,6 +30,7 @@ from rosbags.typesys.base import Nodetype
 
 from . import topics as tp
 from .bag_options import DEFAULT_STORAGE
+from .errors import BagError
 from .stamps import NS_PER_S
 from .topics import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -46,10 +47,6 @@ _STAMPED_TYPES = (tp.CLOCK.ros_type,)
 def typestore() -> Any:
     """rosbags' store of every ROS 2 Jazzy message definition (schemas, hashes, CDR)."""
     return get_typestore(Stores.ROS2_JAZZY)
-
-
-class BagError(OSError):
-    """A bag cannot be written or read: missing, truncated, corrupted or not a rosbag2 bag."""
 
 
 def profile_from_rosbags(qos: Qos) -> QoSProfile:
@@ -120,8 +117,8 @@ def _bag_folder(path: Path) -> Path:
 def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> BagContents:
     """Read a bag fully (every record is parsed, so truncation or corruption shows here).
 
-    BagError names the file for a missing, truncated, corrupted or foreign bag;
-    ValueError names a requested topic the bag does not have.
+    BagError names the file for a missing, truncated, corrupted or foreign bag, and a
+    requested topic the bag does not have.
     """
     bag = _bag_folder(Path(path))
     if not bag.exists():
@@ -141,15 +138,15 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
             wanted = list(infos) if topics is None else list(topics)
             missing = [t for t in wanted if t not in infos]
             if missing:
-                raise ValueError(f"{bag}: no topic {missing[0]} in the bag (it has: "
-                                 f"{', '.join(sorted(infos)) or 'none'})")
+                raise BagError(f"{bag}: no topic {missing[0]} in the bag (it has: "
+                               f"{', '.join(sorted(infos)) or 'none'})")
             conns = [c for c in reader.connections if c.topic in wanted]
             messages = [(c.topic, int(t), bytes(d)) for c, t, d in reader.messages(conns)] \
                 if conns else []
     except UnicodeDecodeError:  # a string record of the storage file is garbled
         raise BagError(f"{_storage_file(bag)}: unreadable bag (a text field is not "
                        "UTF-8: corrupted)") from None
-    except (ValueError, BagError):
+    except BagError:
         raise
     except Exception as exc:  # ReaderError, struct/sqlite/yaml/zstd errors, short reads
         raise BagError(f"{_storage_file(bag)}: unreadable bag ({type(exc).__name__}: "

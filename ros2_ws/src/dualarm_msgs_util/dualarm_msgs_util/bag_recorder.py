@@ -22,6 +22,7 @@ from . import topics as tp
 from .bag import BagError, stamp_reader
 from .bag_options import DEFAULT_STORAGE
 from .bag_writer import add_topic, open_writer
+from .errors import ConfigError
 from .topics import HistoryPolicy, QoSProfile
 
 #: The recorder hands what it has to the operating system at least this often (wall s):
@@ -58,7 +59,7 @@ class Recorder:
         specs = list(tp.GRAPH_TOPICS if topics is None else topics)
         names = [s.name for s in specs]
         if len(set(names)) != len(names):
-            raise ValueError(f"a topic is listed twice: {names}")
+            raise ConfigError("--topics", "", f"a topic is listed twice: {names}")
         self.path = Path(bag_dir)
         self.storage = storage
         self.counts: dict[str, int] = {s.name: 0 for s in specs}

@@ -1,7 +1,8 @@
 """Reading dualarm's YAML files (ROS 2 parameter-file format) with errors that name the culprit.
 
-Every loader in the project raises :class:`ConfigError` carrying the file and the
-dotted field, so the command line can print one line and exit with status 2.
+Every loader in the project raises :class:`ConfigError` (errors.py; imported from here
+too) carrying the file and the dotted field, so the command line can print one line and
+exit with status 2.
 """
 
 from __future__ import annotations
@@ -18,23 +19,10 @@ from typing import Any
 
 import yaml
 
-from .errors import DualarmError
+from .errors import ConfigError
 
 WILDCARD_NODE = "/**"
 SHARE_ENV = "DUALARM_SHARE"
-
-
-class ConfigError(DualarmError, ValueError):
-    """A configuration value is missing, malformed or out of range."""
-
-    def __init__(self, source: str | os.PathLike[str], field: str, message: str) -> None:
-        self.source = str(source)
-        self.field = field
-        self.message = message
-        where = f"{self.source}: {field}" if field else self.source
-        super().__init__(f"{where}: {message}")
-
-
 SHARE_PACKAGE = "dualarm_description"
 
 
@@ -111,13 +99,18 @@ _Loader.add_implicit_resolver(
 
 
 def load_yaml(path: str | os.PathLike[str]) -> Any:
-    """Parse a YAML file; a missing file or a syntax error names the file (and line)."""
+    """Parse a YAML file; a missing or unreadable file or a syntax error is a ConfigError
+    naming the file (and line)."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(p, "", "file not found")
     try:
         with p.open(encoding="utf-8") as fh:
             return yaml.load(fh, Loader=_Loader)
+    except OSError as exc:  # there, but not ours to read (permissions)
+        raise ConfigError(p, "", f"cannot read it ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(p, "", f"not UTF-8 text (at byte {exc.start})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f"line {mark.line + 1}" if mark is not None else ""

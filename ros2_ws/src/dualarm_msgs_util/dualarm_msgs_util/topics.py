@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .errors import ConfigError
+
 
 @dataclass(frozen=True)
 class TopicSpec:
@@ -136,7 +138,7 @@ def topic_spec(name: str, arms: Sequence[str] = ()) -> TopicSpec:
     prefix, suffix = "/", "_effort_controller/commands"
     if name.startswith(prefix) and name.endswith(suffix) and len(name) > len(prefix + suffix):
         return ros2_control_topic(name[len(prefix):-len(suffix)])
-    raise ValueError(f"unknown topic '{name}' (known: {', '.join(sorted(known))}, "
+    raise ConfigError("", name, f"unknown topic (known: {', '.join(sorted(known))}, "
                      "/<arm>_effort_controller/commands)")
 
 

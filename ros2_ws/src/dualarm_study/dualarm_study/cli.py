@@ -1,7 +1,9 @@
 """`dualarm`: the project's command line.
 
-Bad input (a malformed file, an unknown controller, a wrong argument) ends with
-status 2 and one line naming the culprit, never a traceback.
+Bad input (a malformed file, an unknown controller, a wrong argument, a bag a report
+cannot use; any DualarmError, dualarm_msgs_util.errors) ends with status 2 and one line
+naming the culprit, never a traceback. Anything else is a bug: it propagates with its
+traceback (Python's status 1), a ValueError or a numpy error included.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from dualarm_msgs_util.config import ConfigError
 from dualarm_msgs_util.domains import MAX_DOMAIN_ID, domain_id_arg, domain_id_or_env
+from dualarm_msgs_util.errors import ConfigError, DualarmError
 
 EXIT_USAGE = 2
 #: 128 + the signal's number, as a shell reports a process its signal ended.
@@ -58,7 +60,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
-        raise ValueError("--controllers: give at least one controller name")
+        raise ConfigError("--controllers", "", "give at least one controller name")
     check_laws(controllers)
     # A bad ROS_DOMAIN_ID is refused before anything is written (a headless run has no use
     # for it; a --domain-id was checked by argparse even then: a typo does not pass).
@@ -152,12 +154,14 @@ def _stopped(stop: KeyboardInterrupt) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one verb: its status, 2 and one line for bad input (a DualarmError), 130/143
+    when stopped by a signal; any other exception propagates with its traceback."""
     args = build_parser().parse_args(argv)
     old = ({sig: signal.signal(sig, _stop_requested) for sig in (signal.SIGINT, signal.SIGTERM)}
            if threading.current_thread() is threading.main_thread() else {})
     try:
         return args.func(args)
-    except (ConfigError, ValueError, OSError, RuntimeError) as exc:
+    except DualarmError as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"dualarm: error: {message}\n")
         return EXIT_USAGE

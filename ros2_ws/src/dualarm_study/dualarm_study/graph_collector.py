@@ -15,6 +15,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.errors import GraphError
 from dualarm_msgs_util.joint_io import joint_state_to_arrays
 from dualarm_msgs_util.stamps import NS_PER_S, ns_to_s, period_ns_of, stamp_ns
 
@@ -29,8 +30,9 @@ STALL_TIMEOUT_S = 20.0
 SAMPLE_PARTS = 4
 
 
-class GraphStudyError(RuntimeError):
-    """The graph did not come up or stopped answering; the message says which part."""
+class GraphStudyError(GraphError):
+    """The graph did not come up or stopped answering, or one of its nodes refused to run
+    (its one line is in the message); the message says which part."""
 
 
 
@@ -161,16 +163,19 @@ class StudyCollector:
 
 def spin_collector(wait: Callable[[], None], collector: StudyCollector,
                     progress: Callable[[float], None] | None, what: str,
-                    alive: Callable[[], str | None] = lambda: None) -> None:
-    """Run ``wait`` (one round of taking messages) until the collector has the whole run."""
+                    alive: Callable[[], None] = lambda: None) -> None:
+    """Run ``wait`` (one round of taking messages) until the collector has the whole run;
+    ``alive()`` raises when a node is gone (node_processes.node_exit_error).
+
+    Raises:
+        GraphStudyError: no state came, or no new one for STALL_TIMEOUT_S.
+    """
     started = time.monotonic()
     last_report = -1.0
     while not collector.finished():
         wait()
         now = time.monotonic()
-        problem = alive()
-        if problem:
-            raise GraphStudyError(problem)
+        alive()
         if collector.last_stamp_ns < 0 and now - started > STARTUP_TIMEOUT_S:
             raise GraphStudyError(f"{what}: no joint state within {STARTUP_TIMEOUT_S:g} s; "
                                   "is the simulator running on this domain?")

@@ -30,12 +30,19 @@ from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.dds import localhost_discovery
 from dualarm_msgs_util.domains import STUDY_DOMAINS, claim_domain_id, env_domain_id
+from dualarm_msgs_util.errors import BagError
 from dualarm_msgs_util.graph_guard import check_domain_free
 from dualarm_msgs_util.node_main import HeldStop, held_stop_signals, take_all
 
 from .analysis.metrics import RunSamples
 from .graph_collector import StudyCollector, spin_collector
-from .node_processes import PARAMETER_FILE, params_file_args, spawn_nodes, stop_processes
+from .node_processes import (
+    PARAMETER_FILE,
+    node_exit_error,
+    params_file_args,
+    spawn_nodes,
+    stop_processes,
+)
 from .runner import RunProgress
 from .spec import StudySpec
 
@@ -173,13 +180,11 @@ def run_multi_process(spec: StudySpec, law: str, domain_id: int,
             procs = spawn_nodes(lockstep_parameters(spec, law, _readers(bag_dir)), domain_id,
                                 log_dir, Path(scratch.name) if scratch is not None else None)
 
-            def alive() -> str | None:
+            def alive() -> None:
                 for name, proc in procs:
                     code = proc.poll()
                     if code is not None:
-                        hint = f" (see {log_dir / (name + '.log')})" if log_dir else ""
-                        return f"the {name} node exited with status {code}{hint}"
-                return None
+                        raise node_exit_error(name, code, log_dir)
 
             spin_collector(wait, collector, progress, f"study ({law})", alive)
             _drain(wait, recorder, collector)
@@ -263,7 +268,7 @@ class GraphRunner:
         bag_dir = Path(self.out_dir) / "bags" / law
         bag_dir.parent.mkdir(parents=True, exist_ok=True)
         if bag_dir.exists():
-            raise FileExistsError(f"{bag_dir}: a bag is already there; choose another --out")
+            raise BagError(f"{bag_dir}: a bag is already there; choose another --out")
         return bag_dir
 
 

@@ -14,7 +14,9 @@ from rclpy.parameter import Parameter
 
 from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.dds import localhost_discovery
-from dualarm_msgs_util.node_main import supervised_env
+from dualarm_msgs_util.node_main import EXIT_CONFIG, supervised_env
+
+from .graph_collector import GraphStudyError
 
 #: The parameter file a run's nodes are started with (in its log folder).
 PARAMETER_FILE = "parameters.yaml"
@@ -84,3 +86,47 @@ def stop_processes(procs: list[tuple[str, subprocess.Popen]], timeout_s: float =
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+#: The line a node's main writes before it exits EXIT_CONFIG (node_main.run_node).
+NODE_ERROR_PREFIX = "error: "
+
+
+def node_exit_error(name: str, code: int, log_dir: Path | None) -> Exception:
+    """What it means that the node process `name` ended during a study with status `code`.
+
+    EXIT_CONFIG is the node's own refusal (bad parameters, another graph on the domain):
+    a GraphStudyError quoting its one line from ``log_dir/<name>.log``. A signal (a
+    negative status: the OOM killer's SIGKILL) or a stop from outside (0) is the
+    environment: a GraphStudyError too. Any other status is a bug in the node (Python's 1
+    after its traceback): a RuntimeError pointing at that traceback, so that the study
+    does not report it as the user's bad input.
+    """
+    log = log_dir / f"{name}.log" if log_dir is not None else None
+    where = f" (see {log})" if log is not None else ""
+    if code == EXIT_CONFIG:
+        said = _last_error_line(log)
+        return GraphStudyError(f"the {name} node exited with status {code}"
+                               + (f": {said}" if said else "") + where)
+    if code <= 0:
+        how = f"was stopped by {_signal_name(-code)}" if code else "exited with status 0"
+        return GraphStudyError(f"the {name} node {how}{where}")
+    return RuntimeError(f"the {name} node failed with status {code}, an internal error: its "
+                        f"traceback is in {log if log is not None else 'the output above'}")
+
+
+def _last_error_line(log: Path | None) -> str:
+    """The last `error: ...` line of a node's log, without its prefix ("" if none)."""
+    try:
+        lines = log.read_text(errors="replace").splitlines() if log is not None else []
+    except OSError:
+        return ""
+    said = [ln[len(NODE_ERROR_PREFIX):] for ln in lines if ln.startswith(NODE_ERROR_PREFIX)]
+    return said[-1] if said else ""
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"

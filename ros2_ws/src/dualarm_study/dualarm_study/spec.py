@@ -209,7 +209,7 @@ def _absolute_urdfs(tree: Any, desc: Description) -> dict[str, Any]:
 
 
 def check_laws(laws: list[str] | tuple[str, ...]) -> None:
-    """ValueError naming an unknown law and the known ones."""
+    """ConfigError naming an unknown law and the known ones (the names are a user's)."""
     for name in laws:
         if name not in LAWS:
-            raise ValueError(f"unknown controller '{name}' (known: {', '.join(LAWS)})")
+            raise ConfigError("", "", f"unknown controller '{name}' (known: {', '.join(LAWS)})")

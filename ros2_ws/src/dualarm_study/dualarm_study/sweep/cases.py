@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from dualarm_msgs_util.config import WILDCARD_NODE, parameter_file_text
+from dualarm_msgs_util.errors import ConfigError
 from dualarm_sim.scenario import SCENARIO_TREE, Timeline, timeline_from_parameters
 
 from .config import SweepConfig
@@ -179,5 +180,6 @@ def write_case_scenario(case: SweepCase, config: SweepConfig, path: str | os.Pat
             out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text("\n".join(header) + "\n" + body)
     except OSError as exc:
-        raise OSError(f"{out}: cannot write the scenario file ({exc.strerror or exc})") from None
+        raise ConfigError(out, "", f"cannot write the scenario file ({exc.strerror or exc})"
+                          ) from None
     return out

@@ -8,6 +8,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from dualarm_msgs_util.errors import ConfigError
+
 from ..analysis.output_dir import prepare_output_dir
 from .cases import draw_cases, write_case_scenario
 from .config import load_sweep_config
@@ -39,6 +41,6 @@ def case_to_file(index: int, n_cases: int, seed: int, path: str | os.PathLike[st
     """`dualarm sweep --case K`: case K of the sweep of n_cases with this seed."""
     config = load_sweep_config(config_file)
     if not 0 <= index < n_cases:
-        raise ValueError(f"--case {index}: out of range (the sweep has cases 0 to "
-                         f"{n_cases - 1}; --cases sets how many)")
+        raise ConfigError(f"--case {index}", "", f"out of range (the sweep has cases 0 to "
+                          f"{n_cases - 1}; --cases sets how many)")
     return write_case_scenario(draw_cases(n_cases, seed, config)[index], config, path, seed)

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 
 from dualarm_controller.laws import LAWS
+from dualarm_msgs_util.errors import ConfigError
 
 from .cases import SweepCase
 from .config import SweepConfig
@@ -41,16 +42,16 @@ def _local_results(tasks: list[tuple], jobs: int, pool) -> Iterator[dict]:
 
 
 def _cluster_results(tasks: list[tuple], client) -> Iterator[dict]:
-    from distributed import as_completed
+    from distributed import KilledWorker, as_completed
 
     futures = client.map(run_task, tasks, pure=False)
     for future in as_completed(futures):
         try:
             yield future.result()
-        except Exception as exc:  # raised on a worker: a missing package, a missing file
-            raise RuntimeError(f"--cluster: a worker failed ({type(exc).__name__}: "
-                               f"{str(exc).splitlines()[0] if str(exc) else ''}); every "
-                               "worker needs dualarm installed and the sweep's files") from exc
+        except (ImportError, OSError, ConfigError, KilledWorker) as exc:  # the workers' lot
+            raise ConfigError("--cluster", "", f"a worker failed ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''}); every "
+                              "worker needs dualarm installed and the sweep's files") from exc
 
 
 def run_sweep(cases: Sequence[SweepCase], laws: Sequence[str], config: SweepConfig,
@@ -102,10 +103,10 @@ def _connect(address: str):
 
     try:
         return Client(address, timeout=CLUSTER_CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise RuntimeError(f"--cluster {address}: cannot reach a Dask scheduler there "
-                           f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
-                           ) from None
+    except (OSError, TimeoutError, ValueError) as exc:  # Dask's: no scheduler, a bad address
+        raise ConfigError(f"--cluster {address}", "", f"cannot reach a Dask scheduler there "
+                          f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                          ) from None
 
 
 #: How long `--cluster` waits for the scheduler before giving up (s).
@@ -115,9 +116,9 @@ CLUSTER_CONNECT_TIMEOUT_S = 10.0
 def check_laws(laws: Iterable[str]) -> list[str]:
     names = list(laws)
     if not names:
-        raise ValueError("--laws: give at least one law")
+        raise ConfigError("--laws", "", "give at least one law")
     for name in names:
         if name not in LAWS:
-            raise ValueError(f"--laws: unknown law '{name}' (known: {', '.join(LAWS)})")
+            raise ConfigError("--laws", "", f"unknown law '{name}' (known: {', '.join(LAWS)})")
     return names
 
