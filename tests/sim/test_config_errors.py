@@ -176,7 +176,7 @@ def test_direction_gain_bounds_that_cannot_hold_are_named(tmp_path, field, value
     """0 < min_gain < 1 <= max_gain was checked only when a law was built, as a ValueError
     naming no file (a traceback once only project errors are bad input)."""
     data = yaml.safe_load((CONFIG / "controller.yaml").read_text())
-    data["controller"]["ros__parameters"]["direction"][field] = value
+    data["controller"]["ros__parameters"].setdefault("direction", {})[field] = value
     path = tmp_path / "controller.yaml"
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError) as info:

@@ -117,7 +117,8 @@ def test_a_study_tells_a_nodes_refusal_from_its_crash(tmp_path):
     traceback (a bug). The study reported both as "exited with status N", one line and
     status 2 from the CLI."""
     from dualarm_msgs_util.errors import DualarmError
-    from dualarm_study.graph_study import GraphStudyError, node_exit_error
+    from dualarm_study.graph_collector import GraphStudyError
+    from dualarm_study.node_processes import node_exit_error
 
     (tmp_path / "controller.log").write_text(
         "[INFO] [controller]: starting\nerror: controller: parameter 'law' must be one of "

@@ -194,8 +194,8 @@ def load_spec(scenario: str | os.PathLike[str] | None = None,
     try:
         check_hold_stability(settings.safe, rate_hz, smallest_joint_inertia_kgm2(
             plant, timeline.reference.evaluate(0.0)[0]))
-    except ValueError as exc:
-        raise ConfigError(simulator_file, "", str(exc)) from None
+    except ConfigError as exc:  # the gains are the simulator file's (or its schema's)
+        raise ConfigError(simulator_file, "", exc.message) from None
     return spec
 
 
