@@ -60,7 +60,7 @@ controller:
     # Everything above defines the study and is required: a missing value is an error
     # naming this file and the field. The mechanisms' tunables have their one default,
     # each documented, in code; list one here only to change it:
-    #   direction:             the robust estimator (dualarm_controller/direction.py,
+    #   direction:             the robust estimator (dualarm_controller/direction/config.py,
     #                          DirectionConfig), e.g. `direction: {step_nm: 1.5}`
     #   reentry:               taking the arms up again after a pause
     #                          (dualarm_controller/reentry.py, ReentryConfig)

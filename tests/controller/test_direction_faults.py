@@ -7,14 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dualarm_controller.direction import (
-    DirectionConfig,
-    DirectionEstimator,
-    Reading,
-    SentCommand,
-    applied_gain,
-    fit_event,
-)
+from dualarm_controller.direction.config import DirectionConfig
+from dualarm_controller.direction.estimator import DirectionEstimator
+from dualarm_controller.direction.evidence import fit_event
+from dualarm_controller.direction.records import Reading, SentCommand, applied_gain
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.laws import make_law
 from dualarm_controller.nussbaum import NussbaumGain

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dualarm_controller.direction import sensor_event_covariance
+from dualarm_controller.direction.noise import sensor_event_covariance
 from dualarm_controller.drives import CommandHistory, DriveSpec, StatePredictor, drive_spec
 from dualarm_description.datasheet import JointSensorSpec, SensorConfig
 from dualarm_description.model import build_model

@@ -15,7 +15,7 @@ import rclpy
 import yaml
 
 from dualarm_controller.controller_node import ControllerNode
-from dualarm_controller.direction import DirectionConfig
+from dualarm_controller.direction.config import DirectionConfig
 from dualarm_controller.gains import load_controller_config
 from dualarm_controller.nussbaum import ZETA_LIMIT
 from dualarm_controller.reentry import ReentryConfig

@@ -68,7 +68,7 @@ class DriveSpec:
     def velocity_change_autocovariance(self, dt_s: float) -> np.ndarray:
         """Per joint (rows), the autocovariance at lags 0, 1 and 2 ((rad/s)^2) of the
         change of the velocity reading from one period of dt_s to the next: the sensor
-        noise the direction estimator's measured torque carries (direction.py).
+        noise the direction estimator's measured torque carries (direction/noise.py).
 
         A differenced velocity is v[k] = (p[k] - p[k-1]) / dt + u[k], with p the position
         reading's error and u the velocity noise, so its change is

@@ -31,7 +31,7 @@ from dualarm_msgs_util.config import (
     resolve_path,
 )
 
-from .direction import DIRECTION_MODES, DirectionConfig
+from .direction.config import DIRECTION_MODES, DirectionConfig
 from .nussbaum import MAX_ZETA_LIMIT, ZETA_LIMIT
 from .reentry import ReentryConfig
 

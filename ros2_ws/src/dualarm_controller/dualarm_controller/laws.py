@@ -8,7 +8,7 @@
 
 Sliding-mode laws apply tau = sat(g tau0) elementwise, where the direction gain g is
 N(zeta) of the literal Nussbaum law (`direction_mode: paper`) or 1 / b of the actuator
-gain estimate (`robust`, the default; direction.py, one update per period). A law sees
+gain estimate (`robust`, the default; the direction package, one update per period). A law sees
 only what a real controller has: measured q and dq, its own commands and the nominal
 model.
 """
@@ -25,7 +25,8 @@ import pinocchio as pin
 from dualarm_description.model import MultiArmModel
 
 from . import linalg
-from .direction import DirectionEstimator, Reading, SentCommand
+from .direction.estimator import DirectionEstimator
+from .direction.records import Reading, SentCommand
 from .drives import CommandHistory, StatePredictor, drive_spec
 from .eso import ExtendedStateObserver
 from .gains import Gains
@@ -204,7 +205,7 @@ class SlidingModeLaw(ControlLaw):
 
     def excitation(self, s: np.ndarray) -> np.ndarray:
         """Extra torque in tau0 that keeps the direction estimate excited (robust mode
-        only; direction.py): zero in `paper` mode."""
+        only; direction/estimator.py): zero in `paper` mode."""
         if self.direction is None:
             return np.zeros(self.nv)
         return self.direction.probe_nm(s)
