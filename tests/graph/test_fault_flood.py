@@ -84,4 +84,4 @@ def test_a_flood_due_far_ahead_cannot_block_a_fault_due_now(executor, spin_nodes
     flood.publish(_gain("direction.arm1_joint2", -1.0, FAR_S + 3 * MAX_PENDING_FAULTS))
     assert spin_until(executor, lambda: sum(
         e.get("count", 0) for e in events if e["event"] == "faults_dropped") == 2, WAIT_S), events
-    assert sim.faults_dropped == 2 and sim.core.pending_faults == MAX_PENDING_FAULTS
+    assert sim.intake.faults_dropped == 2 and sim.core.pending_faults == MAX_PENDING_FAULTS

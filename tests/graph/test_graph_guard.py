@@ -16,7 +16,7 @@ from std_msgs.msg import String
 
 from dualarm_msgs_util import graph_guard, topics
 from dualarm_msgs_util.node_main import spin_until
-from dualarm_sim import simulator_node
+from dualarm_sim import graph_watch
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.node_processes import overrides, params_file_args
 
@@ -93,7 +93,7 @@ def test_a_running_simulator_ignores_commands_while_another_graph_writes(
         executor, monkeypatch) -> None:
     """Mid-run (past the refusal window) the simulator keeps serving but applies the safe
     action; it takes commands again once the other writer has gone."""
-    monkeypatch.setattr(simulator_node, "GRAPH_REFUSAL_WINDOW_S", 0.0)
+    monkeypatch.setattr(graph_watch, "GRAPH_REFUSAL_WINDOW_S", 0.0)
     sim = SimulatorNode(cli_args=params_file_args(*ROBOT_FILES),
                         parameter_overrides=overrides({"mode": "lockstep", "graph_check_s": 0.0}))
     events: list[dict] = []
@@ -110,8 +110,8 @@ def test_a_running_simulator_ignores_commands_while_another_graph_writes(
     other = Intruder()
     executor.add_node(other)
     try:
-        assert spin_until(executor, lambda: sim.conflict is not None, 10.0)
-        assert "/other_simulator" in sim.conflict
+        assert spin_until(executor, lambda: sim.graph.conflict is not None, 10.0)
+        assert "/other_simulator" in sim.graph.conflict
         assert spin_until(executor, lambda: any(e["event"] == "graph_conflict"
                                                 for e in events), 10.0)
         msg = JointState(name=JOINTS, effort=[0.0] * 6)
@@ -121,7 +121,7 @@ def test_a_running_simulator_ignores_commands_while_another_graph_writes(
         assert sim.core.t_ns == 0
         executor.remove_node(other)
         other.destroy_node()
-        assert spin_until(executor, lambda: sim.conflict is None, 10.0)
+        assert spin_until(executor, lambda: sim.graph.conflict is None, 10.0)
         assert any(e["event"] == "graph_conflict_cleared" for e in events) or spin_until(
             executor, lambda: any(e["event"] == "graph_conflict_cleared" for e in events),
             10.0)

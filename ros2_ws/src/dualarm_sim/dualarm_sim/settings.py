@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dualarm_msgs_util.config import Fields
+from dualarm_msgs_util.stamps import MAX_STAMP_S
 
 from .plant import DEFAULT_SUBSTEP_S
 from .safe_action import (
@@ -112,6 +113,39 @@ class SimulatorSettings:
 SETTINGS = dataclasses.fields(SimulatorSettings)
 #: The settings a node may change while it runs (the rest are read-only).
 TUNABLE = tuple(f.name for f in SETTINGS if not f.metadata["read_only"])
+#: Readers or writers of a topic a graph of ours could have.
+MAX_ENDPOINTS = 1000
+#: The longest look for another graph before the first state (wall s).
+MAX_GRAPH_CHECK_S = 60.0
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How one run drives the simulator node: set by whoever starts it (a study, `dualarm
+    up`, a launch file) for that run, not by the study's files."""
+
+    mode: str = _setting("lockstep", "lockstep | realtime", read_only=True)
+    wait_for_scenario: bool = _setting(
+        False, "lockstep: hold the first state until the whole fault schedule has arrived",
+        read_only=True)
+    min_state_subscribers: int = _setting(
+        1, "lockstep: readers of /joint_states to wait for before the first state",
+        low=0, high=MAX_ENDPOINTS, read_only=True)
+    stop_after_s: float = _setting(
+        0.0, "stop stepping at this sim time (0: never)", low=0.0, high=float(MAX_STAMP_S))
+    republish_period_s: float = _setting(
+        0.5, "lockstep: re-send an unanswered state after this long (wall s)", low=1e-3,
+        high=MAX_WAIT_S)
+    graph_check_s: float = _setting(
+        1.0, "look this long for another simulator on the domain before the first state "
+        "(wall s)", low=0.0, high=MAX_GRAPH_CHECK_S, read_only=True)
+    max_command_writers: int = _setting(
+        1, "writers of each effort-command topic expected (more: a second controller; "
+        "commands are then ignored)", low=1, high=MAX_ENDPOINTS, read_only=True)
+
+
+#: The run settings as the node declares them.
+RUN_SETTINGS = dataclasses.fields(RunSettings)
 
 
 def settings_from_parameters(params: dict[str, Any] | None, source: str) -> SimulatorSettings:

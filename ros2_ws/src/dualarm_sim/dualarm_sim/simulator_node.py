@@ -63,7 +63,6 @@ from dualarm_msgs_util.config import (
     given_by,
 )
 from dualarm_msgs_util.errors import RefusedInput
-from dualarm_msgs_util.graph_guard import NameWait, conflicts
 from dualarm_msgs_util.joint_io import all_finite, arrays_to_joint_state
 from dualarm_msgs_util.node_base import GuardedNode
 from dualarm_msgs_util.node_main import NodeConfigError, run_node
@@ -74,10 +73,10 @@ from dualarm_msgs_util.parameters import (
     read_tree,
     refuse_tree_changes,
 )
-from dualarm_msgs_util.stamps import MAX_STAMP_S, NS_PER_S, checked_stamp_ns, period_ns_of
+from dualarm_msgs_util.stamps import NS_PER_S, checked_stamp_ns, period_ns_of
 
-from .faults import FaultMessage, decode_schedule
-from .faults import decode as decode_fault
+from .fault_intake import DROPPED_EVENT_PERIOD_S, FaultIntake
+from .graph_watch import GRAPH_CHECK_PERIOD_S, GraphWatch
 from .pacing import DeadlinePacer
 from .plant import MultiArmPlant
 from .safe_action import (
@@ -86,29 +85,16 @@ from .safe_action import (
     check_hold_stability,
     smallest_joint_inertia_kgm2,
 )
-from .settings import MAX_WAIT_S, SETTINGS, TUNABLE
-from .simulator import CommandRejected, FaultRejected, SimulatorCore
+from .settings import RUN_SETTINGS, SETTINGS, TUNABLE
+from .simulator import CommandRejected, SimulatorCore
 
 MODES = ("lockstep", "realtime")
 #: A realtime tick this many periods late resynchronises instead of catching up.
 MAX_CATCH_UP_PERIODS = 10
 #: The lockstep watchdog looks this often (wall s) whether a state went unanswered.
 LOCKSTEP_WATCH_S = 0.05
-#: How often the simulator looks for another graph's writers on its topics (wall s).
-GRAPH_CHECK_PERIOD_S = 0.5
-#: A conflict found this soon after start (wall s) makes this simulator the newcomer: it
-#: refuses to start. Later, the other one is the newcomer: this one holds the arms.
-GRAPH_REFUSAL_WINDOW_S = 5.0
 #: Joint limit hits after a joint's first go to /study/events at most this often (wall s).
 LIMIT_EVENT_PERIOD_S = 1.0
-#: Readers or writers of a topic a graph of ours could have.
-MAX_ENDPOINTS = 1000
-#: Dropped fault messages go to /study/events at most this often (wall s), each event with
-#: the counts since the last: a flood must not flood the latched events either.
-DROPPED_EVENT_PERIOD_S = 1.0
-#: Why a valid fault message was dropped (event reasons: fixed texts, not the input's).
-PUSHED_OUT = "pushed out by a fault message due sooner (the pending ones are full)"
-NOT_KEPT = "the pending fault messages are full and all due no later than it"
 #: Numeric parameters that may change while the node runs (the settings' tunable ones,
 #: and two of the run's); every other one is read-only.
 _TUNABLE = (*(name for name in TUNABLE if name != "safe_action"), "republish_period_s",
@@ -136,26 +122,15 @@ class SimulatorNode(GuardedNode):
         self.overruns = 0
         self._plant_faulted = False  # the last period was a plant fault (state kept)
         self._limits_reported: dict[tuple[str, str], float] = {}  # (joint, kind): wall s
-        #: Valid fault messages the simulator did not keep (MAX_PENDING_FAULTS others wait).
-        self.faults_dropped = 0
-        self._drops_unreported = 0
-        self._drop_reason = ""
-        self._drops_event_wall = -math.inf
         self._last_publish_wall = 0.0
         self.finished = False
         self._started_wall = time.monotonic()
-        #: Why commands are ignored (another graph on the domain), None while alone.
-        self.conflict: str | None = None
-        #: Holds the verdict on another graph until its writers' nodes are named.
-        self._names = NameWait()
-        command_topics = [topics.EFFORT_COMMANDS.name] + [
-            topics.ros2_control_topic(arm).name for arm in description.arm_names]
-        self._expected_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1,
-                                  **{t: p["max_command_writers"] for t in command_topics}}
-        self._own_writers = {topics.JOINT_STATES.name: 1, topics.CLOCK.name: 1}
+        self.graph = GraphWatch(self, description.arm_names, p["max_command_writers"],
+                                self._started_wall)
         # The simulator owns sim time: its own loops run on the steady wall clock.
-        self.every(GRAPH_CHECK_PERIOD_S, self._check_graph, "the graph check")
-        self.every(DROPPED_EVENT_PERIOD_S, self._report_drops, "the dropped-fault report")
+        self.every(GRAPH_CHECK_PERIOD_S, lambda: self.graph.check(self.core.t_s),
+                   "the graph check")
+        self.every(DROPPED_EVENT_PERIOD_S, self.intake.report_drops, "the dropped-fault report")
         if self.lockstep:
             self.every(min(p["republish_period_s"], LOCKSTEP_WATCH_S), self._lockstep_watch,
                        "the lockstep watch")
@@ -167,43 +142,19 @@ class SimulatorNode(GuardedNode):
 
     def _declare_parameters(self) -> dict:
         """Every flat parameter, declared with its descriptor; their values by name. The
-        simulator's settings (substep_s, the command gate, the safe action) take their
-        defaults, ranges and descriptions from their schema, dualarm_sim.settings."""
-        settings = {s.name: declare(self, s.name, s.default, s.metadata["description"],
+        simulator's settings (substep_s, the command gate, the safe action) and the run's
+        (mode, lockstep waits, stop time, graph check) take their defaults, ranges and
+        descriptions from their schemas in dualarm_sim.settings; rate_hz has none."""
+        declared = {s.name: declare(self, s.name, s.default, s.metadata["description"],
                                     read_only=s.metadata["read_only"], low=s.metadata["low"],
                                     high=s.metadata["high"])
-                    for s in SETTINGS}
-        return {
-            "mode": declare(self, "mode", "lockstep", "lockstep | realtime", read_only=True),
-            "rate_hz": declare_given(self, RATE_PARAMETER, float,
-                                     "control rate (Hz): the period of each step (the /** "
-                                     "rate_hz of the controller file, the graph's one)",
-                                     missing=given_by(DEFAULT_CONTROLLER_FILE),
-                                     read_only=True, low=MIN_RATE_HZ, high=MAX_RATE_HZ),
-            **settings,
-            "wait_for_scenario": declare(self, "wait_for_scenario", False,
-                                         "lockstep: hold the first state until the whole "
-                                         "fault schedule has arrived", read_only=True),
-            "min_state_subscribers": declare(self, "min_state_subscribers", 1,
-                                             "lockstep: readers of /joint_states to wait for "
-                                             "before the first state", read_only=True, low=0,
-                                             high=MAX_ENDPOINTS),
-            "stop_after_s": declare(self, "stop_after_s", 0.0,
-                                    "stop stepping at this sim time (0: never)", low=0.0,
-                                    high=float(MAX_STAMP_S)),
-            "republish_period_s": declare(self, "republish_period_s", 0.5,
-                                          "lockstep: re-send an unanswered state after this "
-                                          "long (wall s)", low=1e-3, high=MAX_WAIT_S),
-            "graph_check_s": declare(self, "graph_check_s", 1.0,
-                                     "look this long for another simulator on the domain "
-                                     "before the first state (wall s)", read_only=True,
-                                     low=0.0, high=60.0),
-            "max_command_writers": declare(self, "max_command_writers", 1,
-                                           "writers of each effort-command topic expected "
-                                           "(more: a second controller; commands are then "
-                                           "ignored)", read_only=True, low=1,
-                                           high=MAX_ENDPOINTS),
-        }
+                    for s in (*SETTINGS, *RUN_SETTINGS)}
+        declared["rate_hz"] = declare_given(
+            self, RATE_PARAMETER, float, "control rate (Hz): the period of each step (the /** "
+            "rate_hz of the controller file, the graph's one)",
+            missing=given_by(DEFAULT_CONTROLLER_FILE), read_only=True, low=MIN_RATE_HZ,
+            high=MAX_RATE_HZ)
+        return declared
 
     def _build_core(self, p: dict) -> Description:
         """The description and scenario trees -> SimulatorCore, checked; the description."""
@@ -259,37 +210,10 @@ class SimulatorNode(GuardedNode):
             for arm in description.arm_names:
                 self.subscribe(Float64MultiArray, topics.ros2_control_topic(arm),
                                lambda msg, a=arm: self._on_arm_command(a, msg))
-        self.subscribe(ParameterEvent, topics.FAULTS, self._on_fault)
-        self.subscribe(ParameterEvent, topics.SCHEDULE, self._on_schedule)
-
-    def _check_graph(self) -> None:
-        """Another simulator or controller on this domain: refuse to start if we are the
-        newcomer, else ignore commands (safe action) until it is gone. While one of its
-        writers' nodes is still being discovered, commands are ignored and the verdict
-        waits (NameWait) so that the report can name it."""
-        now = time.monotonic()
-        seen = conflicts(self, self._expected_writers, self._own_writers)
-        if not self._names.settled([name for c in seen for name in c.others], now):
-            return
-        found = "; ".join(map(str, seen)) or None
-        if found == self.conflict:
-            return
-        log = self.get_logger()
-        first_seen_s = self._names.first_seen_s
-        if (found and first_seen_s is not None
-                and first_seen_s - self._started_wall < GRAPH_REFUSAL_WINDOW_S):
-            self.refuse_start(f"simulator: another graph is on this domain ({found}); stop "
-                              "it or choose another ROS_DOMAIN_ID")
-            return
-        if found:
-            log.error(f"another graph is on this domain ({found}): ignoring commands, "
-                      "applying the safe action until it is gone")
-            event = topics.study_event_json("graph_conflict", self.core.t_s, reason=found)
-        else:
-            log.info("the other graph is gone: taking commands again")
-            event = topics.study_event_json("graph_conflict_cleared", self.core.t_s)
-        self.conflict = found
-        self.pub_events.publish(String(data=event))
+        self.intake = FaultIntake(self.core, self.note, self.get_logger().info,
+                                  lambda event: self.pub_events.publish(String(data=event)))
+        self.subscribe(ParameterEvent, topics.FAULTS, self.intake.on_fault)
+        self.subscribe(ParameterEvent, topics.SCHEDULE, self.intake.on_schedule)
 
     def _safe_settings(self) -> SafeSettings:
         """The safe action from the parameters; ConfigError names a bad one."""
@@ -341,7 +265,7 @@ class SimulatorNode(GuardedNode):
     # -- inputs ------------------------------------------------------------------------------
     def _commands_blocked(self) -> bool:
         """Another graph is reported, or seen and still being named."""
-        return self.conflict is not None or self._names.waiting
+        return self.graph.blocked
 
     def _on_command(self, msg: JointState) -> None:
         if self._commands_blocked():
@@ -369,87 +293,6 @@ class SimulatorNode(GuardedNode):
             self.note(f"{topic} {exc.kind}", f"rejected effort command ({topic}: {exc})")
             return
         self._last_command_wall = time.monotonic()
-
-    def _on_fault(self, msg: ParameterEvent) -> None:
-        """Schedule a fault message; a bad one is refused and logged, changing nothing.
-
-        A partial message builds on the state in force at its onset: the last message
-        still waiting to apply before it, else the current state (a SetParameters request
-        may be forwarded as several messages back to back; resolved each against the
-        current state, the last would undo the others)."""
-        core = self.core
-        try:
-            fault = decode_fault(msg, core.faults_before, core.joint_names, core.arm_names)
-        except ConfigError as exc:
-            # One key per kind of refusal (faults.REFUSAL_KINDS): one reason must not hide
-            # the others, and the sender chooses no key.
-            kind = getattr(exc, "kind", "value")
-            self.note(f"rejected fault message ({kind})", f"rejected fault message: {exc}")
-            return
-        if self._take(fault):
-            self._scheduled(fault)
-
-    def _on_schedule(self, msg: ParameterEvent) -> None:
-        """Schedule every message of a one-message schedule (/scenario/schedule) that did
-        not come on /scenario/faults already; a bad one is refused whole, changing nothing."""
-        core = self.core
-        try:
-            faults = decode_schedule(msg, core.joint_names, core.arm_names)
-        except ConfigError as exc:
-            kind = getattr(exc, "kind", "value")
-            self.note(f"rejected schedule message ({kind})", f"rejected schedule message: {exc}")
-            return
-        taken = sum(self._take(fault) for fault in faults)
-        self.note("schedule taken", f"schedule of {len(faults)} messages from '{msg.node}': "
-                  f"{taken} not known before", severity="info")
-
-    def _take(self, fault: FaultMessage) -> bool:
-        """Schedule a valid fault message (reporting what is dropped); False if it was a
-        schedule message already known or was not kept."""
-        core = self.core
-        if core.knows(fault):
-            return False  # a schedule message already taken (re-sent, or on both topics)
-        try:
-            evicted = core.add_fault(fault)
-        except FaultRejected as exc:
-            self._dropped(fault, NOT_KEPT, str(exc))
-            return False
-        if evicted is not None:
-            self._dropped(evicted, PUSHED_OUT, f"{PUSHED_OUT}, at t = {fault.onset_s:g} s")
-        return True
-
-    def _scheduled(self, fault: FaultMessage) -> None:
-        if fault.index is None:
-            what = f"fault from '{fault.source}'"
-        else:
-            what = f"phase '{fault.phase}'" if fault.phase else "the defaults (no phase)"
-        line = f"{what} scheduled at t = {fault.onset_s:g} s"
-        if fault.index is not None:  # a scenario's schedule: one line per phase, once each
-            self.get_logger().info(line)
-        else:
-            # One reason for all: `node` is the sender's to choose, a key per name would grow.
-            self.note("fault scheduled (partial)", line, severity="info")
-
-    def _dropped(self, message: FaultMessage, reason: str, detail: str) -> None:
-        """A valid fault message not kept: a throttled warning, and /study/events."""
-        self.faults_dropped += 1
-        self._drops_unreported += 1
-        self._drop_reason = reason
-        self.note("fault message dropped", f"dropped the fault message from "
-                  f"'{message.source}' due at t = {message.onset_s:g} s: {detail}")
-        self._report_drops()
-
-    def _report_drops(self) -> None:
-        """The drops since the last "faults_dropped" event, at most once per
-        DROPPED_EVENT_PERIOD_S (in the bag: the latched events keep the last 100)."""
-        now = time.monotonic()
-        if not self._drops_unreported or now - self._drops_event_wall < DROPPED_EVENT_PERIOD_S:
-            return
-        self.pub_events.publish(String(data=topics.study_event_json(
-            "faults_dropped", self.core.t_s, count=self._drops_unreported,
-            total=self.faults_dropped, reason=self._drop_reason)))
-        self._drops_unreported = 0
-        self._drops_event_wall = now
 
     # -- output ------------------------------------------------------------------------------
     def publish_state(self) -> None:
@@ -519,7 +362,7 @@ class SimulatorNode(GuardedNode):
     def _still_checking_graph(self, now: float) -> bool:
         """Before the first state: the graph_check_s look for another graph, and any wait
         for the name of a writer it found."""
-        return now - self._started_wall < self.params["graph_check_s"] or self._names.waiting
+        return now - self._started_wall < self.params["graph_check_s"] or self.graph.naming
 
     def _lockstep_watch(self) -> None:
         """Publish the first state once the graph is ready; re-send a state nobody answered."""

@@ -255,7 +255,7 @@ STARTUP_TIMEOUT_S = 60.0
 #: How much of each node's output a failure report shows (characters).
 LOG_TAIL_CHARS = 4000
 #: Sim time (s) the graph has run before the neighbour starts: beyond the simulator's
-#: window for refusing to start (simulator_node.GRAPH_REFUSAL_WINDOW_S, counted from its
+#: window for refusing to start (graph_watch.GRAPH_REFUSAL_WINDOW_S, counted from its
 #: start, about a second before t = 0).
 SETTLED_SIM_S = 5.0
 
