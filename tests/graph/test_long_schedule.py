@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from dualarm_msgs_util import topics
 from dualarm_msgs_util.config import write_parameter_file
 from dualarm_msgs_util.node_main import spin_until
-from dualarm_sim.faults import schedule_events
+from dualarm_sim.scenario import schedule_events
 from dualarm_sim.scenario_node import ScenarioNode
 from dualarm_sim.simulator_node import SimulatorNode
 from dualarm_study.analysis.assemble import RunAssembler

@@ -24,12 +24,11 @@ from dualarm_sim.faults import (
     FaultMessageError,
     decode,
     decode_schedule,
-    schedule_events,
     schedule_phase,
     schedule_phases,
     schedule_phases_of,
 )
-from dualarm_sim.scenario import FaultState, healthy_faults, load_timeline
+from dualarm_sim.scenario import FaultState, healthy_faults, load_timeline, schedule_events
 
 from ..conftest import CONFIG
 

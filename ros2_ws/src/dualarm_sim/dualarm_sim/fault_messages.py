@@ -12,20 +12,17 @@ from typing import Any
 
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterValue
 
-from dualarm_msgs_util.stamps import set_stamp, stamp_ns
+from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, set_stamp, stamp_ns
 
-from .faults import (
-    COUNT,
-    INDEX,
-    ONSET_NS,
-    PHASE,
-    ParameterType,
-    onset_stamp_ns,
-    schedule_events,
-    state_parameters,
-    value_type,
-)
-from .scenario import Timeline
+from .faults import COUNT, INDEX, ONSET_NS, PHASE, ParameterType, state_parameters, value_type
+from .scenario import Timeline, schedule_events
+
+#: The latest onset a stamp holds (s). As a double it rounds up to 2**31 s exactly: an
+#: onset up to it goes out as the latest stamp (MAX_STAMP_NS), so every time a /clock can
+#: carry is an onset (2**31 - 1 s plus a fraction was refused and crashed /scenario).
+MAX_ONSET_S = MAX_STAMP_NS / NS_PER_S
+
+
 
 
 def _parameter(name: str, value: Any) -> Parameter:
@@ -87,3 +84,16 @@ def schedule_message(messages: Sequence[ParameterEvent],
         params.append(Parameter(name=f"{i}.{ONSET_NS}", value=ParameterValue(
             type=ParameterType.PARAMETER_INTEGER, integer_value=stamp_ns(msg.stamp))))
     return ParameterEvent(node=source, new_parameters=params)
+
+
+def onset_stamp_ns(onset_s: float) -> int:
+    """The stamp (ns) of a fault onset: every time a builtin_interfaces/Time holds.
+
+    Raises:
+        ValueError: the onset is negative, not finite or later than any stamp holds.
+    """
+    if not 0.0 <= onset_s <= MAX_ONSET_S:
+        raise ValueError(f"fault onset {onset_s!r} s is outside 0 .. "
+                         f"{MAX_STAMP_NS // NS_PER_S}.{MAX_STAMP_NS % NS_PER_S:09d} s (the "
+                         "times a ROS stamp holds)")
+    return min(int(round(onset_s * NS_PER_S)), MAX_STAMP_NS)

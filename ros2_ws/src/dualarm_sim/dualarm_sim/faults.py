@@ -24,7 +24,14 @@ from typing import Any
 from dualarm_msgs_util.config import ConfigError, Fields, unflatten
 from dualarm_msgs_util.stamps import MAX_STAMP_NS, NS_PER_S, ns_to_s, stamp_ns
 
-from .scenario import MAX_PHASES, FaultState, Timeline, apply_fault_fields, healthy_faults
+from .scenario import (
+    MAX_PHASES,
+    FaultState,
+    Timeline,
+    apply_fault_fields,
+    healthy_faults,
+    schedule_events,
+)
 
 
 class ParameterType:
@@ -56,10 +63,6 @@ PHASE, INDEX, COUNT = "schedule.phase", "schedule.index", "schedule.count"
 #: scenario.MAX_PHASES). Each is remembered by its index, so a hostile "schedule" of
 #: endless indices would grow without bound.
 MAX_SCHEDULE_MESSAGES = 2 * MAX_PHASES + 1
-#: The latest onset a stamp holds (s). As a double it rounds up to 2**31 s exactly: an
-#: onset up to it goes out as the latest stamp (MAX_STAMP_NS), so every time a /clock can
-#: carry is an onset (2**31 - 1 s plus a fraction was refused and crashed /scenario).
-MAX_ONSET_S = MAX_STAMP_NS / NS_PER_S
 #: Parameters a fault message can name at most, each once (a name twice is refused): per
 #: joint its direction gain and three friction fields, per arm its force, torque and mass
 #: scale, and the three schedule fields. A longer message is refused before any is read.
@@ -210,34 +213,6 @@ def apply_parameters(values: Mapping[str, Any], base: FaultState, joints: Sequen
 def _plain(value: Any) -> Any:
     """A parameter value as the scenario rules read it (rclpy keeps arrays as array('d'))."""
     return value if isinstance(value, (str, int, float)) else list(value)
-
-
-def onset_stamp_ns(onset_s: float) -> int:
-    """The stamp (ns) of a fault onset: every time a builtin_interfaces/Time holds.
-
-    Raises:
-        ValueError: the onset is negative, not finite or later than any stamp holds.
-    """
-    if not 0.0 <= onset_s <= MAX_ONSET_S:
-        raise ValueError(f"fault onset {onset_s!r} s is outside 0 .. "
-                         f"{MAX_STAMP_NS // NS_PER_S}.{MAX_STAMP_NS % NS_PER_S:09d} s (the "
-                         "times a ROS stamp holds)")
-    return min(int(round(onset_s * NS_PER_S)), MAX_STAMP_NS)
-
-
-def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
-    """(onset s, phase name, fault state) of the schedule: the defaults at t = 0 (unless a
-    phase starts there), then each phase, and the defaults again where a phase ends and
-    none follows at once. The defaults are no phase: their name is ""."""
-    events: list[tuple[float, str, FaultState]] = [(0.0, "", timeline.defaults)]
-    for p in timeline.phases:
-        events.append((p.t_start_s, p.name, p.faults))
-        nxt = timeline.phase_index(p.t_end_s)
-        if p.t_end_s < timeline.duration_s and nxt is None:
-            events.append((p.t_end_s, "", timeline.defaults))
-    if len(events) > 1 and events[1][0] == 0.0:
-        events.pop(0)
-    return events
 
 
 def _schedule_error(exc: FaultMessageError, index: int) -> FaultMessageError:

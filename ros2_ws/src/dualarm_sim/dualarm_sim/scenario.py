@@ -240,3 +240,18 @@ def _joint_index(f: Fields, joint: str, joints: list[str]) -> int:
     if joint not in joints:
         raise f.error(joint, f"unknown joint (joints: {', '.join(joints)})")
     return joints.index(joint)
+
+
+def schedule_events(timeline: Timeline) -> list[tuple[float, str, FaultState]]:
+    """(onset s, phase name, fault state) of the schedule: the defaults at t = 0 (unless a
+    phase starts there), then each phase, and the defaults again where a phase ends and
+    none follows at once. The defaults are no phase: their name is ""."""
+    events: list[tuple[float, str, FaultState]] = [(0.0, "", timeline.defaults)]
+    for p in timeline.phases:
+        events.append((p.t_start_s, p.name, p.faults))
+        nxt = timeline.phase_index(p.t_end_s)
+        if p.t_end_s < timeline.duration_s and nxt is None:
+            events.append((p.t_end_s, "", timeline.defaults))
+    if len(events) > 1 and events[1][0] == 0.0:
+        events.pop(0)
+    return events

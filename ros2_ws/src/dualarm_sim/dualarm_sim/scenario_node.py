@@ -58,8 +58,8 @@ from dualarm_msgs_util.parameters import (
 )
 from dualarm_msgs_util.stamps import NS_PER_S
 
-from .fault_messages import encode, schedule_message, schedule_messages
-from .faults import apply_parameters, onset_stamp_ns, schedule_events, state_parameters
+from .fault_messages import encode, onset_stamp_ns, schedule_message, schedule_messages
+from .faults import apply_parameters, state_parameters
 from .scenario import (
     MAX_COULOMB_NM,
     MAX_MASS_SCALE,
@@ -71,6 +71,7 @@ from .scenario import (
     MIN_MASS_SCALE,
     SCENARIO_TREE,
     FaultState,
+    schedule_events,
     timeline_from_parameters,
 )
 
