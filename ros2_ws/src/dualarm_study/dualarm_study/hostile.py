@@ -32,10 +32,18 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
+from dualarm_description.reference import SCENARIO_TREE
 from dualarm_msgs_util import topics
+from dualarm_msgs_util.config import (
+    DEFAULT_SCENARIO_FILE,
+    WILDCARD_NODE,
+    parameter_file_text,
+    resolve_path,
+)
 from dualarm_msgs_util.errors import GraphError
 from dualarm_msgs_util.node_main import spin_until
 from dualarm_msgs_util.stamps import stamp_ns
+from dualarm_sim.scenario import scenario_tree
 
 #: Numbers that break arithmetic that forgot to check (and ordinary ones).
 EXTREME_NUMBERS = (0.0, -0.0, 1.0, -1.0, 0.5, 1e-300, 5e-324, 1e6, -1e6, 1e150, 1e300,
@@ -429,16 +437,9 @@ def _qos_of(topic: str):
 
 
 def _fault_free_scenario(duration_s: float) -> str:
-    """The paper study's reference and friction, without its faults."""
-    return f"""/**:
-  ros__parameters:
-    scenario:
-      duration_s: {duration_s}
-      reference:
-        offset_deg: [90.0, 0.0, 0.0]
-        amplitude_deg: [30.0, 30.0, 30.0]
-        frequency_hz: [0.1, 0.1, 0.1]
-      defaults:
-        friction:
-          default: {{viscous_nm_s_rad: 0.2, coulomb_nm: 0.3, epsilon_rad_s: 0.01}}
-"""
+    """The shipped paper study (its reference, friction and plant errors) without its
+    fault phases, `duration_s` long, as a scenario file's text."""
+    tree = scenario_tree(resolve_path(DEFAULT_SCENARIO_FILE))
+    tree = {key: value for key, value in tree.items() if key != "phases"}
+    tree["duration_s"] = float(duration_s)
+    return parameter_file_text({WILDCARD_NODE: {SCENARIO_TREE: tree}})
